@@ -183,6 +183,13 @@ void writeResults(const Options& o, const bubble::sim::Scene& scene, const bubbl
         << num(r.collision_position.z()) << "],\n";
     else
       f << "null,\n";
+    f << "  \"collision_obstacle\": ";
+    if (r.collided && r.collision_obstacle.allFinite())
+      f << "[" << num(r.collision_obstacle.x()) << ", " << num(r.collision_obstacle.y()) << ", "
+        << num(r.collision_obstacle.z()) << "],\n  \"collision_obstacle_known\": "
+        << (r.collision_obstacle_known ? "true" : "false") << ",\n";
+    else
+      f << "null,\n";
     f << "  \"wall_time_s\": " << num(r.wall_time_s) << ",\n";
     f << "  \"sim_overhead_s\": " << num(r.sim_overhead_s) << ",\n";
     f << "  \"agent_scan_time_s\": " << num(r.agent_scan_time_s) << ",\n";
@@ -284,6 +291,12 @@ int main(int argc, char** argv) {
                   r.explorable_volume_m3, r.flight_distance_m, 1e3 * r.planner_time.mean_s,
                   1e3 * r.planner_time.max_s, r.replans, r.wall_time_s > 0 ? r.completion_time_s / r.wall_time_s : 0.0,
                   r.cpu_time_s > 0 ? r.completion_time_s / r.cpu_time_s : 0.0);
+      if (r.collided && r.collision_obstacle.allFinite())
+        std::printf("[bubble_sim] contact at (%.2f, %.2f, %.2f) with the obstacle cell at (%.2f, %.2f, %.2f), "
+                    "which the planner's map %s\n",
+                    r.collision_position.x(), r.collision_position.y(), r.collision_position.z(),
+                    r.collision_obstacle.x(), r.collision_obstacle.y(), r.collision_obstacle.z(),
+                    r.collision_obstacle_known ? "knew" : "had not observed (unknown)");
       std::printf("[bubble_sim] results in %s/ (summary.json, timeline.csv, trajectory.csv)\n", o.out.c_str());
     }
     return r.collided || r.status == bubble::sim::RunStatus::AgentFailed ? 3 : 0;

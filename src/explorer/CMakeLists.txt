@@ -1,3 +1,3 @@
 bubble_add_component(explorer
-  SOURCES explorer.cpp planner.cpp inflated_grid.cpp
+  SOURCES explorer.cpp planner.cpp
   DEPENDS core kdtree atsp map frontier viewpoint trajectory)

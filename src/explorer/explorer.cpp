@@ -55,6 +55,10 @@ void ExplorerParams::validate() const {
                      map_resolution_m);
   BUBBLE_CHECK_PARAM(std::isfinite(map_max_range_m) && map_max_range_m <= 1000.0,
                      "ExplorerParams.map_max_range_m", map_max_range_m);
+  BUBBLE_CHECK_PARAM(std::isfinite(map_free_space_range_m) && map_free_space_range_m >= 0.0,
+                     "ExplorerParams.map_free_space_range_m", map_free_space_range_m);
+  BUBBLE_CHECK_PARAM(astar_heuristic_weight >= 1.0 && astar_heuristic_weight <= 10.0,
+                     "ExplorerParams.astar_heuristic_weight", astar_heuristic_weight);
   BUBBLE_CHECK_PARAM(vehicle_radius_m > 0.0 && vehicle_radius_m <= 2.0, "ExplorerParams.vehicle_radius_m",
                      vehicle_radius_m);
   BUBBLE_CHECK_PARAM(safety_margin_m >= 0.0 && safety_margin_m <= 1.0, "ExplorerParams.safety_margin_m",
@@ -124,6 +128,7 @@ map::OccupancyGridParams gridParams(const ExplorerParams& p) {
   map::OccupancyGridParams g;
   g.resolution_m = p.map_resolution_m;
   g.max_range_m = p.map_max_range_m > 0.0 ? p.map_max_range_m : p.sensor.max_range_m;
+  g.free_space_range_m = p.map_free_space_range_m > 0.0 ? std::min(p.map_free_space_range_m, g.max_range_m) : 0.0;
   return g;
 }
 frontier::FrontierParams frontierParams(const ExplorerParams& p) {
@@ -173,7 +178,6 @@ Explorer::Impl::Impl(const ExplorerParams& params)
     : p(effective(params)),
       grid(gridParams(p)),
       kd(kdParams()),
-      inflated(p.map_resolution_m, p.vehicle_radius_m + p.safety_margin_m + 0.5 * p.map_resolution_m),
       fe(grid, frontierParams(p)),
       gate(std::vector<Vec3d>{}, p.map_resolution_m, gateParams(p)),
       sphere_gen(p.sphere),
@@ -181,16 +185,33 @@ Explorer::Impl::Impl(const ExplorerParams& params)
       corridor_builder(p.corridor),
       optimizer(p.optimizer),
       tsp(tspParams(p)),
-      sensor_model(p.sensor) {
-  astar_fly.vehicle_radius_m = 0.0;  // the inflated layer holds the clearance
-  astar_fly.bounds = p.box.inflated(p.map_resolution_m);
-  astar_fly.max_expansions = p.astar_max_expansions;
-  astar_matrix = astar_fly;
-  astar_matrix.max_expansions = p.matrix_astar_max_expansions;
+      astar_fly(flyParams(p)),
+      astar_matrix(matrixParams(p)),
+      fly_planner(grid, astar_fly),
+      matrix_planner(grid, astar_matrix),
+      sensor_model(p.sensor) {}
+
+map::AStarParams Explorer::Impl::flyParams(const ExplorerParams& p) {
+  map::AStarParams a;
+  // Cells whose box lies within vehicle + margin of a path cell centre are
+  // blocked.
+  a.vehicle_radius_m = p.vehicle_radius_m + p.safety_margin_m;
+  a.bounds = p.box.inflated(p.map_resolution_m);
+  a.max_expansions = p.astar_max_expansions;
+  a.heuristic_weight = p.astar_heuristic_weight;
+  return a;
+}
+
+map::AStarParams Explorer::Impl::matrixParams(const ExplorerParams& p) {
+  map::AStarParams a = flyParams(p);
+  a.max_expansions = p.matrix_astar_max_expansions;
   // Cost estimates only (the flown path is searched in known-free space):
   // optimistic through unknown space, as FUEL's cost search, which keeps the
   // searches short and the straight-line shortcut frequent.
-  astar_matrix.unknown_is_free = true;
+  a.unknown_is_free = true;
+  // pathCost() tests the straight segment itself before searching.
+  a.shortcut_straight_line = false;
+  return a;
 }
 
 trajectory::CollisionValidatorParams Explorer::Impl::gateParams(const ExplorerParams& p) {
@@ -243,7 +264,8 @@ bool Explorer::Impl::addScan(const PointCloud& scan) {
     // cells it holds became free (see refreshGate).
     freed_since_gate_rebuild += ch.newly_freed.size();
   }
-  inflated.update(ch, grid, kd);
+  fly_planner.invalidate(ch);
+  matrix_planner.invalidate(ch);
   Stopwatch sw;
   fe.update(ch);
   if (p.frontier_dead_after_scans > 0) observeFrontier(scan);

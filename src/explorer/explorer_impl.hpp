@@ -11,7 +11,6 @@
 #include "bubble/explorer/explorer.hpp"
 #include "bubble/map/astar.hpp"
 #include "bubble/trajectory/collision_validator.hpp"
-#include "inflated_grid.hpp"
 
 namespace bubble {
 namespace explorer {
@@ -44,6 +43,8 @@ struct Explorer::Impl {
   static ExplorerParams effective(ExplorerParams p);
   static trajectory::CollisionValidatorParams gateParams(const ExplorerParams& p);
   static atsp::AtspParams tspParams(const ExplorerParams& p);
+  static map::AStarParams flyParams(const ExplorerParams& p);
+  static map::AStarParams matrixParams(const ExplorerParams& p);
 
   bool addScan(const PointCloud& scan);
   PlanResult plan(const VehicleState& state);
@@ -76,13 +77,11 @@ struct Explorer::Impl {
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
   /// Vehicle start for A*: the position itself, or the nearest traversable
   /// cell within reach when the position is inside the inflation.
-  bool searchStart(const Vec3d& pos, Vec3d& start) const;
+  bool searchStart(const Vec3d& pos, Vec3d& start);
 
   ExplorerParams p;
   map::OccupancyGrid grid;
   kdtree::IkdTree<Vec3f> kd;
-  /// Obstacles inflated by the clearance: all path searches run on it.
-  InflatedGrid inflated;
   frontier::FrontierExtractor fe;
   trajectory::CollisionValidator gate;
   viewpoint::SphereViewpointGenerator sphere_gen;
@@ -91,6 +90,10 @@ struct Explorer::Impl {
   trajectory::CorridorOptimizer optimizer;
   atsp::AtspSolver tsp;
   map::AStarParams astar_fly, astar_matrix;
+  /// All path searches, on `grid` with the clearance vehicle + margin: the
+  /// flown paths through known free space only, the cost-matrix searches
+  /// optimistic through unknown space. Invalidated by every MapChange.
+  map::PathPlanner fly_planner, matrix_planner;
 
   // Viewpoints per cluster id (regenerated only for new cluster ids).
   std::unordered_map<std::uint64_t, std::vector<CachedViewpoint>> vp_by_cluster;

@@ -101,18 +101,28 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   }
   dead_plans = 0;
 
-  switch (p.strategy) {
-    case Strategy::Bubble: planBubble(state, r); break;
-    case Strategy::Fuel: planFuel(state, r); break;
-    case Strategy::Greedy: planGreedy(state, r); break;
-  }
-  if (r.tour.empty()) {
-    r.trajectory = trajectory::Trajectory();
-    return finish(PlanStatus::NoReachableFrontier, r.message.empty() ? "no reachable viewpoint" : r.message);
-  }
-
+  // A target whose trajectory fails the checks (it would leave known free
+  // space, or the corridor cannot be built) is skipped and the strategy asked
+  // again, a few times per plan (the cost matrix entries are cached).
   bool ok = false;
-  {
+  for (int attempt = 0; attempt < 3 && !ok; ++attempt) {
+    if (attempt > 0) {
+      r.queue.clear();
+      r.queue_gains.clear();
+      r.tour.clear();
+      r.path.clear();
+    }
+    switch (p.strategy) {
+      case Strategy::Bubble: planBubble(state, r); break;
+      case Strategy::Fuel: planFuel(state, r); break;
+      case Strategy::Greedy: planGreedy(state, r); break;
+    }
+    if (r.tour.empty()) {
+      r.trajectory = trajectory::Trajectory();
+      if (attempt == 0)
+        return finish(PlanStatus::NoReachableFrontier, r.message.empty() ? "no reachable viewpoint" : r.message);
+      break;
+    }
     ScopedStageTimer t(r.timings, "trajectory");
     ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
     if (!ok && freed_since_gate_rebuild > 0) {
@@ -120,11 +130,12 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
       refreshGate(true);
       ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
     }
-    if (!ok) {
-      // Do not insist on a target we cannot fly to now.
-      markUnreachable(target_uid);
-      brakeTrajectory(state, r);
-    }
+    // Do not insist on a target we cannot fly to now.
+    if (!ok) markUnreachable(target_uid);
+  }
+  if (!ok) {
+    ScopedStageTimer t(r.timings, "trajectory");
+    brakeTrajectory(state, r);
   }
   if (!ok) return finish(PlanStatus::Failed, "no safe trajectory to the target (" + r.message + ")");
   return finish(PlanStatus::Exploring, "");
@@ -216,8 +227,8 @@ void Explorer::Impl::markUnreachable(std::uint64_t uid) {
 
 // ---------------------------------------------------------------- paths
 
-bool Explorer::Impl::searchStart(const Vec3d& pos, Vec3d& start) const {
-  if (map::segmentFree(inflated.grid(), pos, pos, astar_fly)) {
+bool Explorer::Impl::searchStart(const Vec3d& pos, Vec3d& start) {
+  if (fly_planner.segmentFree(pos, pos)) {
     start = pos;
     return true;
   }
@@ -225,7 +236,7 @@ bool Explorer::Impl::searchStart(const Vec3d& pos, Vec3d& start) const {
   // nearest cell within 1 m that is traversable and reachable in a straight
   // line with the bare vehicle radius.
   map::AStarParams bare = astar_fly;
-  bare.vehicle_radius_m = p.vehicle_radius_m;  // on the source grid
+  bare.vehicle_radius_m = p.vehicle_radius_m;
   const double res = p.map_resolution_m;
   const int n = static_cast<int>(std::ceil(1.0 / res));
   const map::CellKey c = grid.coordToKey(pos);
@@ -236,7 +247,7 @@ bool Explorer::Impl::searchStart(const Vec3d& pos, Vec3d& start) const {
         const Vec3d q = grid.keyToCoord(map::CellKey(c.x + dx, c.y + dy, c.z + dz));
         const double d = (q - pos).squaredNorm();
         if (d >= best || d > 1.0) continue;
-        if (!grid.isFree(q) || !map::segmentFree(inflated.grid(), q, q, astar_fly)) continue;
+        if (!grid.isFree(q) || !fly_planner.segmentFree(q, q)) continue;
         if (!map::segmentFree(grid, pos, q, bare)) continue;
         best = d;
         start = q;
@@ -252,9 +263,8 @@ StartPath Explorer::Impl::pathFromStart(const Vec3d& goal, bool full, PlanStats&
     out.status = map::PathStatus::StartBlocked;
     return out;
   }
-  map::AStarParams ap = full ? astar_fly : astar_matrix;
   ++stats.astar_calls;
-  map::PathResult pr = map::findPath(inflated.grid(), start, goal, ap);
+  map::PathResult pr = full ? fly_planner.findPath(start, goal) : matrix_planner.findPath(start, goal);
   out.status = pr.status;
   out.full_search = full;
   if (!pr) return out;
@@ -290,14 +300,12 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
   }
   const double euclid = (pa - pb).norm();
   double cost;
-  if (map::segmentFree(inflated.grid(), pa, pb, astar_matrix)) {
+  if (matrix_planner.segmentFree(pa, pb)) {
     ++stats.straight_line_costs;
     cost = euclid;
   } else {
-    map::AStarParams ap = astar_matrix;
-    ap.shortcut_straight_line = false;  // just tested
     ++stats.astar_calls;
-    const map::PathResult pr = map::findPath(inflated.grid(), pa, pb, ap);
+    const map::PathResult pr = matrix_planner.findPath(pa, pb);
     // Over budget or unreachable in the known map: an estimate, so that the
     // tour stays defined (the flight path is searched again from the vehicle).
     cost = pr ? pr.length_m : p.cost_fallback_factor * euclid;
@@ -539,8 +547,18 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     if (!p.box.inflated(p.map_resolution_m).contains(q)) return false;
     // Unknown is tolerated right around the start (blind spots of a
     // forward-looking sensor next to the vehicle, which is already there).
-    if ((q - start).norm() > 0.6 && !grid.isFree(q)) return false;
     if (grid.isOccupied(q)) return false;
+    const double from_start = (q - start).norm();
+    if (from_start > 0.6 && !grid.isFree(q)) return false;
+    // Nor may the vehicle's sphere reach into unknown space straight below or
+    // above: an unseen floor or ceiling (a forward-looking LiDAR does not see
+    // below a descending vehicle) is an obstacle the corridor cannot know.
+    // (Sideways the sensor looks where the vehicle flies, and a viewpoint
+    // next to the unknown shadow of an obstacle is the normal case.) Near the
+    // start the sensor's blind cone above and below is tolerated.
+    if (from_start > 1.0 && (grid.isUnknown(q + Vec3d(0, 0, -p.vehicle_radius_m)) ||
+                             grid.isUnknown(q + Vec3d(0, 0, p.vehicle_radius_m))))
+      return false;
     if (tt >= T) break;
   }
   return true;
@@ -590,7 +608,7 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   const trajectory::BoundaryState start(s.position, v0, a0);
 
   std::vector<std::vector<Vec3d>> seeds;
-  seeds.push_back(map::shortenPath(inflated.grid(), path, astar_fly));
+  seeds.push_back(fly_planner.shortenPath(path));
   seeds.push_back(path);
   // Narrower corridors hug the path (stay in known-free space). The last
   // one is the escape corridor for a vehicle that ended up close to an

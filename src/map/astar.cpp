@@ -701,6 +701,32 @@ void PathPlanner::invalidate(const Aabb& box) {
   m.large_component.clear();
   m.dropOccupiedColumns();
 }
+void PathPlanner::invalidate(const MapChange& change) {
+  if (change.empty()) return;
+  if (change.changed_chunks.empty()) {  // a hand-made change: use its box
+    invalidate(change.bbox);
+    return;
+  }
+  Impl& m = *impl_;
+  // Chunks within the inflation pad of a changed chunk (the pad is < a
+  // chunk for any practical radius, so usually the 27 neighbours).
+  const std::int32_t reach = (m.pad + 1 + detail::kChunkDim - 1) / detail::kChunkDim;
+  for (const std::uint64_t packed : change.changed_chunks) {
+    std::int32_t cx, cy, cz;
+    detail::unpackChunk(packed, cx, cy, cz);
+    for (std::int32_t x = cx - reach; x <= cx + reach; ++x)
+      for (std::int32_t y = cy - reach; y <= cy + reach; ++y)
+        for (std::int32_t z = cz - reach; z <= cz + reach; ++z) {
+          const std::uint32_t i = m.table.find(detail::packChunk(x, y, z));
+          if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
+        }
+  }
+  m.last_packed = ~0ull;
+  m.last_chunk = nullptr;
+  m.pocket_of.clear();
+  m.large_component.clear();
+  m.dropOccupiedColumns();
+}
 void PathPlanner::invalidateAll() {
   impl_->pocket_of.clear();
   impl_->large_component.clear();

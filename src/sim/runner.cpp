@@ -227,6 +227,28 @@ RunResult runClosedLoop(const Scene& scene, const LidarModel& lidar, Exploration
         r.status = RunStatus::Collided;
         r.collisions = 1;
         r.collision_position = vs.position;
+        {
+          // The nearest ground-truth cell within the vehicle sphere.
+          const double res = scene.occupancy.resolution();
+          const int n = static_cast<int>(std::ceil(rp.vehicle.radius_m / res)) + 1;
+          Vec3i c;
+          double best = std::numeric_limits<double>::infinity();
+          if (scene.occupancy.keyOf(vs.position, c))
+            for (int dz = -n; dz <= n; ++dz)
+              for (int dy = -n; dy <= n; ++dy)
+                for (int dx = -n; dx <= n; ++dx) {
+                  const Vec3i k = c + Vec3i(dx, dy, dz);
+                  if (!scene.occupancy.inside(k) || !scene.occupancy.isOccupied(k)) continue;
+                  const Vec3d q = scene.occupancy.centre(k);
+                  const double d = (q - vs.position).squaredNorm();
+                  if (d < best) {
+                    best = d;
+                    r.collision_obstacle = q;
+                  }
+                }
+          if (best < std::numeric_limits<double>::infinity())
+            r.collision_obstacle_known = agent.isKnown(r.collision_obstacle);
+        }
         r.completion_time_s = vs.stamp_s;
         running = false;
         break;

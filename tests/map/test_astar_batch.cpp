@@ -419,3 +419,74 @@ TEST(PathPlanner, GoalInClosedPocketIsUnreachableWithoutFlooding) {
   for (int z = 1; z <= 3; ++z) g.setCellState(CellKey(10, 0, z), CellState::Free);
   EXPECT_TRUE(bubble::map::findPath(g, out, in, p));
 }
+
+TEST(PathPlanner, InvalidateByMapChangeMatchesFreshPlannerAfterScans) {
+  // Random scans into a room with random boxes: a planner kept across scans
+  // and invalidated with each MapChange answers like a fresh one.
+  bubble::map::OccupancyGridParams gp;
+  gp.max_range_m = 8.0;
+  OccupancyGrid g(gp);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  AStarParams p;
+  p.vehicle_radius_m = 0.25;
+  p.heuristic_weight = 1.5;
+  p.max_expansions = 50000;
+  p.bounds = Aabb(Vec3d(-6, -6, -1), Vec3d(6, 6, 2));
+  PathPlanner kept(g, p);
+  // Obstacles: axis boxes; a scan point is the first box / wall hit along a ray.
+  std::vector<Aabb> boxes;
+  for (int i = 0; i < 8; ++i) {
+    const Vec3d c(4.5 * u(rng), 4.5 * u(rng), 0.5);
+    boxes.emplace_back(c - Vec3d(0.4, 0.4, 1.6), c + Vec3d(0.4, 0.4, 1.6));
+  }
+  const auto firstHit = [&](const Vec3d& o, const Vec3d& d) {
+    double best = 7.0;
+    for (const Aabb& b : boxes) {
+      double t0 = 0.0, t1 = best;
+      bool hit = true;
+      for (int a = 0; a < 3 && hit; ++a) {
+        if (std::abs(d[a]) < 1e-12) {
+          hit = o[a] >= b.min[a] && o[a] <= b.max[a];
+          continue;
+        }
+        double ta = (b.min[a] - o[a]) / d[a], tb = (b.max[a] - o[a]) / d[a];
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+        hit = t0 <= t1;
+      }
+      if (hit && t0 < best) best = t0;
+    }
+    return o + best * d;
+  };
+  int checked = 0;
+  for (int scan = 0; scan < 12; ++scan) {
+    bubble::PointCloud pc;
+    pc.sensor_pose.position = Vec3d(5.0 * u(rng), 5.0 * u(rng), 0.5 + 0.3 * u(rng));
+    bool inside = false;
+    for (const Aabb& b : boxes) inside = inside || b.inflated(0.3).contains(pc.sensor_pose.position);
+    if (inside) continue;
+    for (int i = 0; i < 3000; ++i) {
+      Vec3d d(u(rng), u(rng), 0.4 * u(rng));
+      if (d.norm() < 1e-3) continue;
+      d.normalize();
+      pc.points.push_back(firstHit(pc.sensor_pose.position, d).cast<float>());
+    }
+    const bubble::map::MapChange ch = g.integrate(pc);
+    ASSERT_FALSE(ch.changed_chunks.empty());
+    kept.invalidate(ch);
+    PathPlanner fresh(g, p);
+    for (int q = 0; q < 6; ++q) {
+      const Vec3d a(5.0 * u(rng), 5.0 * u(rng), 0.5), b(5.0 * u(rng), 5.0 * u(rng), 0.5);
+      const PathResult rk = kept.findPath(a, b), rf = fresh.findPath(a, b);
+      ASSERT_EQ(rk.status, rf.status) << "scan " << scan << " query " << q;
+      if (rk) {
+        EXPECT_NEAR(rk.length_m, rf.length_m, 1e-9);
+        ++checked;
+      }
+      EXPECT_EQ(kept.segmentFree(a, b), fresh.segmentFree(a, b));
+    }
+  }
+  EXPECT_GT(checked, 5);
+}

@@ -73,6 +73,13 @@ struct ExplorerParams {
   /// LiDAR rays are integrated up to this range [m]; defaults to the
   /// sensor's max range when <= 0.
   double map_max_range_m = 0.0;
+  /// Free space is cleared only this far along each ray [m]; hits farther
+  /// away (up to map_max_range_m) still mark their cell occupied. A LiDAR's
+  /// far rays are sparse, so the far free space they clear is thin and
+  /// fragmented into frontier the planner cannot use, while it costs most of
+  /// the ray casting (see docs/benchmarks.md, map). 0 = map_max_range_m.
+  /// >= 0.
+  double map_free_space_range_m = 10.0;
   /// Vehicle collision sphere radius [m]. (0, 2].
   double vehicle_radius_m = 0.3;
   /// Extra clearance the global paths keep beyond the vehicle radius [m]
@@ -111,6 +118,10 @@ struct ExplorerParams {
   trajectory::SphereCorridorParams corridor;
   trajectory::CorridorOptimizerParams optimizer;
 
+  /// Weight w of the A* heuristic (f = g + w h) of every path search:
+  /// paths are at most w times the shortest (in practice ~1% longer, see
+  /// docs/benchmarks.md, A*) for a fraction of the expansions. [1, 10].
+  double astar_heuristic_weight = 1.5;
   /// A* node budget for a path the vehicle will fly (vehicle -> target). >= 1.
   std::size_t astar_max_expansions = 400000;
   /// A* node budget for one cost-matrix entry (searched optimistically:

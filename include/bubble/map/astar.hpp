@@ -135,6 +135,10 @@ class PathPlanner {
   /// Drops cached traversability of chunks whose cells may depend on cells
   /// in `box` (grown by the inflation radius). Empty box: no-op.
   void invalidate(const Aabb& box);
+  /// Same, from what OccupancyGrid::integrate() returned: only the chunks
+  /// next to change.changed_chunks (much less than the change's box after a
+  /// long-range scan); falls back to change.bbox when changed_chunks is empty.
+  void invalidate(const MapChange& change);
   void invalidateAll();
   /// Chunks with a cached traversability mask (for tests / memory reports).
   std::size_t cachedChunkCount() const;

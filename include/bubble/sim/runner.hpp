@@ -115,6 +115,11 @@ struct RunResult {
   std::size_t scans = 0;
   std::size_t collisions = 0;          ///< 0 or 1 (a collision ends the run)
   Vec3d collision_position = Vec3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  /// Centre of the ground-truth cell the vehicle touched (nearest one), and
+  /// whether the agent's map knew that cell (free or occupied) at that time:
+  /// "unknown" means an obstacle the agent never saw.
+  Vec3d collision_obstacle = Vec3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  bool collision_obstacle_known = false;
   std::size_t limit_violations = 0;    ///< reference samples beyond v_max / a_max
   double max_speed_mps = 0.0;
   double wall_time_s = 0.0;            ///< whole run
