@@ -10,6 +10,10 @@
 namespace bubble {
 namespace frontier {
 
+namespace {
+constexpr int kWordsPublic = map::detail::kChunkCells / 64;
+}  // namespace
+
 using map::CellKey;
 using map::CellState;
 
@@ -39,6 +43,10 @@ FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const Front
   kmin_ = CellKey(lo(params_.box.min.x()), lo(params_.box.min.y()), lo(params_.box.min.z()));
   kmax_ = CellKey(hi(params_.box.max.x()), hi(params_.box.max.y()), hi(params_.box.max.z()));
   block_cells_ = params_.component_block_chunks * map::detail::kChunkDim;
+  // Blocks of 1, 2 or 4 chunks: a block column (16, 32 or 64 cells in z) fits
+  // one machine word, so components are grown on bit columns.
+  const int bc = params_.component_block_chunks;
+  block_shift_ = bc == 1 ? 0 : bc == 2 ? 1 : bc == 4 ? 2 : -1;
   box_has_cells_ = kmin_.x <= kmax_.x && kmin_.y <= kmax_.y && kmin_.z <= kmax_.z;
 }
 
@@ -60,15 +68,26 @@ bool FrontierExtractor::isFrontierCellInGrid(const CellKey& k) const {
 }
 
 bool FrontierExtractor::isFrontier(const CellKey& k) const {
-  const std::uint32_t c = comp_of_.peek(k.x, k.y, k.z);
-  return c != kNone;
+  const Mask* m = findMask(map::detail::chunkOfKey(k.x, k.y, k.z));
+  if (!m) return false;
+  const int li = map::detail::localIndexOfKey(k.x, k.y, k.z);
+  return ((*m)[li >> 6] >> (li & 63)) & 1ull;
 }
 
 std::vector<CellKey> FrontierExtractor::frontierCells() const {
   std::vector<CellKey> out;
   out.reserve(frontier_count_);
-  for (const Component& c : components_)
-    if (c.alive) out.insert(out.end(), c.cells.begin(), c.cells.end());
+  for (std::size_t i = 0; i < masks_.size(); ++i) {
+    std::int32_t cx, cy, cz;
+    map::detail::unpackChunk(mask_keys_[i], cx, cy, cz);
+    for (int w = 0; w < kWordsPublic; ++w)
+      for (std::uint64_t v = masks_[i][w]; v; v &= v - 1) {
+        const int li = (w << 6) | __builtin_ctzll(v);
+        out.emplace_back(cx * map::detail::kChunkDim + (li >> (2 * map::detail::kChunkBits)),
+                         cy * map::detail::kChunkDim + ((li >> map::detail::kChunkBits) & map::detail::kChunkMask),
+                         cz * map::detail::kChunkDim + (li & map::detail::kChunkMask));
+      }
+  }
   std::sort(out.begin(), out.end());
   return out;
 }
@@ -134,9 +153,15 @@ FrontierExtractor::Mask* FrontierExtractor::storedMask(std::uint64_t packed, boo
     i = static_cast<std::uint32_t>(masks_.size());
     masks_.emplace_back();
     masks_.back().fill(0);
+    mask_keys_.push_back(packed);
     mask_table_.insert(packed, i);
   }
   return &masks_[i];
+}
+
+const FrontierExtractor::Mask* FrontierExtractor::findMask(std::uint64_t packed) const {
+  const std::uint32_t i = mask_table_.find(packed);
+  return i == map::detail::ChunkTable::kNone ? nullptr : &masks_[i];
 }
 
 void FrontierExtractor::inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const {
@@ -249,6 +274,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
   const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
                                  kmax_.z >> map::detail::kChunkBits};
   Mask fresh;
+  dirty_blocks_.clear();
   for (const std::uint64_t packed : dirty) {
     std::int32_t cx, cy, cz;
     map::detail::unpackChunk(packed, cx, cy, cz);
@@ -261,6 +287,21 @@ void FrontierExtractor::update(const map::MapChange& change) {
     if (!old) {
       if (any == 0) continue;
       old = storedMask(packed, true);
+    }
+    if (block_shift_ >= 0) {
+      // Column path: only the masks and the count here; components are
+      // regrown per block from the masks below.
+      bool changed = false;
+      for (int w = 0; w < kWords; ++w) {
+        if ((*old)[w] == fresh[w]) continue;
+        frontier_count_ += static_cast<std::size_t>(__builtin_popcountll(fresh[w]));
+        frontier_count_ -= static_cast<std::size_t>(__builtin_popcountll((*old)[w]));
+        (*old)[w] = fresh[w];
+        changed = true;
+      }
+      if (changed)
+        dirty_blocks_.push_back(map::detail::packChunk(cx >> block_shift_, cy >> block_shift_, cz >> block_shift_));
+      continue;
     }
     const std::int32_t bx = cx * map::detail::kChunkDim, by = cy * map::detail::kChunkDim,
                        bz = cz * map::detail::kChunkDim;
@@ -305,6 +346,17 @@ void FrontierExtractor::update(const map::MapChange& change) {
     }
   }
 
+  if (block_shift_ >= 0) {
+    timings_.add("frontier/detect", sw.elapsedSeconds());
+    sw.restart();
+    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
+    dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
+    std::vector<std::uint64_t> dead_ids;
+    for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    dropClusters(dead_ids);
+    timings_.add("frontier/cluster", sw.elapsedSeconds());
+    return;
+  }
   // Affected components dissolve: their remaining cells become seeds again.
   if (!affected_.empty()) {
     std::vector<std::uint64_t> dead_ids;
@@ -321,18 +373,23 @@ void FrontierExtractor::update(const map::MapChange& change) {
       c = Component();
       free_slots_.push_back(ci);
     }
-    std::sort(dead_ids.begin(), dead_ids.end());
-    removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
-    clusters_.erase(std::remove_if(clusters_.begin(), clusters_.end(),
-                                   [&](const FrontierCluster& fc) {
-                                     return std::binary_search(dead_ids.begin(), dead_ids.end(), fc.id);
-                                   }),
-                    clusters_.end());
+    dropClusters(dead_ids);
   }
   timings_.add("frontier/detect", sw.elapsedSeconds());
   sw.restart();
   rebuildFrom(seeds);
   timings_.add("frontier/cluster", sw.elapsedSeconds());
+}
+
+void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
+  if (dead_ids.empty()) return;
+  std::sort(dead_ids.begin(), dead_ids.end());
+  removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
+  clusters_.erase(std::remove_if(clusters_.begin(), clusters_.end(),
+                                 [&](const FrontierCluster& fc) {
+                                   return std::binary_search(dead_ids.begin(), dead_ids.end(), fc.id);
+                                 }),
+                  clusters_.end());
 }
 
 void FrontierExtractor::recomputeAll() {
@@ -345,6 +402,8 @@ void FrontierExtractor::recomputeAll() {
   comp_of_.clear();
   mask_table_.clear();
   masks_.clear();
+  mask_keys_.clear();
+  block_comps_.clear();
   frontier_count_ = 0;
   std::vector<CellKey> seeds;
   if (box_has_cells_) {
@@ -354,16 +413,31 @@ void FrontierExtractor::recomputeAll() {
                          Vec3d((kmax_.x + 0.5) * r, (kmax_.y + 0.5) * r, (kmax_.z + 0.5) * r));
     grid_.forEachCellInBox(cells_box, [&](const CellKey& k, CellState s) {
       if (s != CellState::Free || !evalFrontier(acc, k.x, k.y, k.z)) return;
-      comp_of_.at(k.x, k.y, k.z) = kPending;
       ++frontier_count_;
-      seeds.push_back(k);
+      if (block_shift_ < 0) {
+        comp_of_.at(k.x, k.y, k.z) = kPending;
+        seeds.push_back(k);
+      }
       const int li = map::detail::localIndexOfKey(k.x, k.y, k.z);
       (*storedMask(map::detail::chunkOfKey(k.x, k.y, k.z), true))[li >> 6] |= 1ull << (li & 63);
     });
   }
   timings_.add("frontier/detect", sw.elapsedSeconds());
   sw.restart();
-  rebuildFrom(seeds);
+  if (block_shift_ >= 0) {
+    dirty_blocks_.clear();
+    for (const std::uint64_t c : mask_keys_) {
+      std::int32_t cx, cy, cz;
+      map::detail::unpackChunk(c, cx, cy, cz);
+      dirty_blocks_.push_back(map::detail::packChunk(cx >> block_shift_, cy >> block_shift_, cz >> block_shift_));
+    }
+    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
+    dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
+    std::vector<std::uint64_t> dead_ids;
+    for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+  } else {
+    rebuildFrom(seeds);
+  }
   timings_.add("frontier/cluster", sw.elapsedSeconds());
 }
 
@@ -396,7 +470,6 @@ void FrontierExtractor::rebuildFrom(std::vector<CellKey>& seeds) {
   // the order in which the scan reported its cells.
   sortKeys(seeds);
   std::vector<CellKey> stack;
-  std::vector<FrontierCluster> fresh;
   for (const CellKey& s : seeds) {
     std::uint32_t& s_slot = comp_of_.at(s.x, s.y, s.z);
     if (s_slot != kPending) continue;
@@ -438,39 +511,68 @@ void FrontierExtractor::rebuildFrom(std::vector<CellKey>& seeds) {
     comp.affected = false;
     comp.cells = std::move(cells);
     comp.cluster_ids.clear();
-    if (comp.cells.size() >= params_.min_cluster_size) {
-      fresh.clear();
-      splitInto(comp.cells, fresh);
-      for (FrontierCluster& fc : fresh) {
-        fc.id = next_id_++;
-        fc.changed = true;
-        components_[ci].cluster_ids.push_back(fc.id);
-        clusters_.push_back(std::move(fc));
-      }
-    }
+    if (comp.cells.size() >= params_.min_cluster_size) emitClusters(comp.cells, comp.cluster_ids);
   }
 }
 
-void FrontierExtractor::splitInto(std::vector<CellKey> cells, std::vector<FrontierCluster>& out) const {
+namespace {
+/// Raw integer moments of a cell set, coordinates relative to a reference
+/// cell (exact; the offsets are bounded by the box, so no overflow).
+struct Moments {
+  std::int64_t n = 0, s[3] = {0, 0, 0}, ss[6] = {0, 0, 0, 0, 0, 0};  // xx xy xz yy yz zz
+  void add(std::int64_t x, std::int64_t y, std::int64_t z) {
+    ++n;
+    s[0] += x, s[1] += y, s[2] += z;
+    ss[0] += x * x, ss[1] += x * y, ss[2] += x * z, ss[3] += y * y, ss[4] += y * z, ss[5] += z * z;
+  }
+  Moments minus(const Moments& o) const {
+    Moments m;
+    m.n = n - o.n;
+    for (int i = 0; i < 3; ++i) m.s[i] = s[i] - o.s[i];
+    for (int i = 0; i < 6; ++i) m.ss[i] = ss[i] - o.ss[i];
+    return m;
+  }
+};
+}  // namespace
+
+void FrontierExtractor::emitClusters(const std::vector<CellKey>& keys, std::vector<std::uint64_t>& ids) {
+  // FUEL's splitLargeFrontiers in 3-D: cut by the plane through the centroid
+  // normal to the first principal axis while the extent along that axis
+  // exceeds max_cluster_extent_m. Done in place on one array: a part is a
+  // range, a cut is a stable partition (so every part stays sorted), and the
+  // moments of the two halves come out of the partition pass (the second is
+  // the difference), so each level costs one read pass plus, when it cuts,
+  // one partition pass.
+  if (keys.empty()) return;
   const double r = grid_.resolution();
-  // Explicit work list instead of recursion (deep splits of long walls).
-  std::vector<std::vector<CellKey>> work;
-  work.push_back(std::move(cells));
+  const CellKey ref = keys.front();
+  std::vector<CellKey>& a = split_keys_;
+  std::vector<CellKey>& tmp = split_tmp_;
+  a.assign(keys.begin(), keys.end());
+  tmp.resize(a.size());
+  Moments all;
+  for (const CellKey& k : a) all.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
+  struct Part {
+    std::size_t begin, end;
+    Moments m;
+  };
+  std::vector<Part> work;
+  work.push_back(Part{0, a.size(), all});
   while (!work.empty()) {
-    std::vector<CellKey> part = std::move(work.back());
+    const Part part = work.back();
     work.pop_back();
-    const std::size_t n = part.size();
-    Vec3d mean = Vec3d::Zero();
-    for (const CellKey& k : part) mean += Vec3d(k.x, k.y, k.z);
-    mean /= static_cast<double>(n);
-    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-    for (const CellKey& k : part) {
-      const Vec3d d = Vec3d(k.x, k.y, k.z) - mean;
-      cov += d * d.transpose();
-    }
-    cov /= static_cast<double>(n);
+    const std::size_t n = part.end - part.begin;
+    const double inv_n = 1.0 / static_cast<double>(n);
+    const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
     Vec3d axis = Vec3d::UnitX();
     if (n > 1) {
+      Eigen::Matrix3d cov;
+      cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
+      cov(0, 1) = cov(1, 0) = part.m.ss[1] * inv_n - mean.x() * mean.y();
+      cov(0, 2) = cov(2, 0) = part.m.ss[2] * inv_n - mean.x() * mean.z();
+      cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
+      cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
+      cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
       axis = es.eigenvectors().col(2);  // eigenvalues ascending
       // Canonical sign, so equal inputs split identically.
@@ -479,34 +581,204 @@ void FrontierExtractor::splitInto(std::vector<CellKey> cells, std::vector<Fronti
         if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
       if (axis[big] < 0) axis = -axis;
     }
+    // Projection of cell k: (k - ref - mean) . axis = k' . axis - c0.
+    const double c0 = mean.dot(axis);
     double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
-    for (const CellKey& k : part) {
-      const double p = (Vec3d(k.x, k.y, k.z) - mean).dot(axis);
+    std::int32_t lo[3] = {a[part.begin].x, std::numeric_limits<std::int32_t>::max(),
+                          std::numeric_limits<std::int32_t>::max()};
+    std::int32_t hi[3] = {a[part.end - 1].x, std::numeric_limits<std::int32_t>::min(),
+                          std::numeric_limits<std::int32_t>::min()};
+    for (std::size_t i = part.begin; i < part.end; ++i) {
+      const CellKey& k = a[i];
+      const double p = (k.x - ref.x) * axis.x() + (k.y - ref.y) * axis.y() + (k.z - ref.z) * axis.z() - c0;
       pmin = std::min(pmin, p);
       pmax = std::max(pmax, p);
+      lo[1] = std::min(lo[1], k.y), hi[1] = std::max(hi[1], k.y);
+      lo[2] = std::min(lo[2], k.z), hi[2] = std::max(hi[2], k.z);
     }
     const double extent_m = (pmax - pmin) * r;
     if (n > 1 && extent_m > params_.max_cluster_extent_m) {
-      std::vector<CellKey> a, b;
-      for (const CellKey& k : part) ((Vec3d(k.x, k.y, k.z) - mean).dot(axis) < 0.0 ? a : b).push_back(k);
-      if (!a.empty() && !b.empty()) {
+      // Stable partition: side "a" (p < 0) to the front in place, side "b"
+      // to tmp, then b copied back behind a.
+      Moments ma;
+      std::size_t na = part.begin, nb = 0;
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const CellKey k = a[i];
+        const std::int32_t dx = k.x - ref.x, dy = k.y - ref.y, dz = k.z - ref.z;
+        const double p = dx * axis.x() + dy * axis.y() + dz * axis.z() - c0;
+        if (p < 0.0) {
+          a[na++] = k;
+          ma.add(dx, dy, dz);
+        } else {
+          tmp[nb++] = k;
+        }
+      }
+      if (na > part.begin && nb > 0) {
+        std::copy(tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(nb),
+                  a.begin() + static_cast<std::ptrdiff_t>(na));
         // Push b first so a (lower side) is emitted first: deterministic order.
-        work.push_back(std::move(b));
-        work.push_back(std::move(a));
+        work.push_back(Part{na, part.end, part.m.minus(ma)});
+        work.push_back(Part{part.begin, na, ma});
         continue;
       }
+      // Cannot happen for n > 1 distinct cells (the mean lies strictly inside
+      // their range along the axis), kept as a guard: restore nothing, since
+      // everything went to one side in order.
+      if (nb > 0) std::copy(tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(nb),
+                            a.begin() + static_cast<std::ptrdiff_t>(part.begin));
     }
     FrontierCluster fc;
-    fc.keys = std::move(part);
-    fc.cells.reserve(n);
-    for (const CellKey& k : fc.keys) {
-      fc.cells.push_back(grid_.keyToCoord(k));
-      fc.bbox.expand(grid_.cellBox(k));
+    fc.keys.assign(a.begin() + static_cast<std::ptrdiff_t>(part.begin),
+                   a.begin() + static_cast<std::ptrdiff_t>(part.end));
+    fc.cells.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      const CellKey& k = fc.keys[i];
+      fc.cells[i] = Vec3d((k.x + 0.5) * r, (k.y + 0.5) * r, (k.z + 0.5) * r);
     }
-    fc.centroid = (mean + Vec3d::Constant(0.5)) * r;
+    fc.bbox = Aabb(Vec3d(lo[0] * r, lo[1] * r, lo[2] * r), Vec3d((hi[0] + 1) * r, (hi[1] + 1) * r, (hi[2] + 1) * r));
+    fc.centroid = (Vec3d(ref.x, ref.y, ref.z) + mean + Vec3d::Constant(0.5)) * r;
     fc.principal_axis = axis;
     fc.extent_m = extent_m;
-    out.push_back(std::move(fc));
+    fc.id = next_id_++;
+    fc.changed = true;
+    ids.push_back(fc.id);
+    clusters_.push_back(std::move(fc));
+  }
+}
+
+namespace {
+/// Cells of `prop` connected along z (within the word) to a cell of `gen`
+/// (gen is a subset of prop): Kogge-Stone occluded fill, both directions.
+inline std::uint64_t fillRuns(std::uint64_t gen, std::uint64_t prop) {
+  std::uint64_t up = gen, pu = prop;
+  up |= pu & (up << 1), pu &= pu << 1;
+  up |= pu & (up << 2), pu &= pu << 2;
+  up |= pu & (up << 4), pu &= pu << 4;
+  up |= pu & (up << 8), pu &= pu << 8;
+  up |= pu & (up << 16), pu &= pu << 16;
+  up |= pu & (up << 32);
+  std::uint64_t dn = gen, pd = prop;
+  dn |= pd & (dn >> 1), pd &= pd >> 1;
+  dn |= pd & (dn >> 2), pd &= pd >> 2;
+  dn |= pd & (dn >> 4), pd &= pd >> 4;
+  dn |= pd & (dn >> 8), pd &= pd >> 8;
+  dn |= pd & (dn >> 16), pd &= pd >> 16;
+  dn |= pd & (dn >> 32);
+  return up | dn;
+}
+}  // namespace
+
+void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std::uint64_t>& dead_ids) {
+  // Region growing on bit columns: the block's frontier cells as one word per
+  // (x, y) column (bit = z), grown by word operations: a column's new cells
+  // are closed along z (fillRuns), dilated by one in z, and intersected with
+  // the 8 neighbouring columns' remaining cells (26-connectivity). Columns
+  // are scanned in (x, y) order and bits from low z, so every component comes
+  // out sorted in CellKey order without a sort.
+  std::int32_t bx, by, bz;
+  map::detail::unpackChunk(packed_block, bx, by, bz);
+  const int kb = 1 << block_shift_;
+  const int W = kb * map::detail::kChunkDim;
+  const std::size_t WW = static_cast<std::size_t>(W) * static_cast<std::size_t>(W);
+  const std::uint64_t zmask = W == 64 ? ~0ull : ((1ull << W) - 1);
+  cols_.assign(WW, 0);
+  if (comp_bits_.size() != WW) comp_bits_.assign(WW, 0);
+  bool any = false;
+  for (int ix = 0; ix < kb; ++ix)
+    for (int iy = 0; iy < kb; ++iy)
+      for (int iz = 0; iz < kb; ++iz) {
+        const Mask* m = findMask(map::detail::packChunk(bx * kb + ix, by * kb + iy, bz * kb + iz));
+        if (!m) continue;
+        for (int w = 0; w < kWords; ++w) {
+          const std::uint64_t v = (*m)[w];
+          if (!v) continue;
+          any = true;
+          const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2));
+          const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2));
+          for (int j = 0; j < 4; ++j) {
+            const std::uint64_t seg = (v >> (16 * j)) & 0xFFFFull;
+            if (seg) cols_[x * static_cast<std::size_t>(W) + y0 + static_cast<std::size_t>(j)] |= seg << (16 * iz);
+          }
+        }
+      }
+  std::vector<BlockComp> old;
+  auto it = block_comps_.find(packed_block);
+  if (it != block_comps_.end()) old.swap(it->second);
+  std::vector<bool> reused(old.size(), false);
+  std::vector<BlockComp> now;
+  const std::int32_t ox = bx * W, oy = by * W, oz = bz * W;
+  for (std::size_t c0 = 0; any && c0 < WW; ++c0) {
+    while (cols_[c0]) {
+      const std::uint64_t seed = cols_[c0] & (~cols_[c0] + 1);
+      cols_[c0] &= ~seed;
+      touched_.clear();
+      queue_.clear();
+      queue_.emplace_back(static_cast<std::uint32_t>(c0), seed);
+      std::size_t count = 0;
+      while (!queue_.empty()) {
+        const std::uint32_t ci = queue_.back().first;
+        const std::uint64_t add = queue_.back().second;
+        queue_.pop_back();
+        const std::uint64_t g = fillRuns(add, add | cols_[ci]);
+        cols_[ci] &= ~g;
+        if (comp_bits_[ci] == 0) touched_.push_back(ci);
+        comp_bits_[ci] |= g;
+        count += static_cast<std::size_t>(__builtin_popcountll(g));
+        const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
+        const int x = static_cast<int>(ci) / W, y = static_cast<int>(ci) % W;
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int nx = x + dx;
+          if (nx < 0 || nx >= W) continue;
+          for (int dy = -1; dy <= 1; ++dy) {
+            const int ny = y + dy;
+            if (ny < 0 || ny >= W || (dx == 0 && dy == 0)) continue;
+            const std::uint32_t nc = static_cast<std::uint32_t>(nx * W + ny);
+            const std::uint64_t hit = cols_[nc] & d;
+            if (hit) {
+              cols_[nc] &= ~hit;
+              queue_.emplace_back(nc, hit);
+            }
+          }
+        }
+      }
+      if (count < params_.min_cluster_size) {  // no cluster: nothing to keep
+        for (const std::uint32_t ci : touched_) comp_bits_[ci] = 0;
+        continue;
+      }
+      std::sort(touched_.begin(), touched_.end());
+      std::vector<CellKey>& keys = comp_keys_;
+      keys.clear();
+      keys.reserve(count);
+      for (const std::uint32_t ci : touched_) {
+        const std::int32_t x = ox + static_cast<std::int32_t>(ci) / W, y = oy + static_cast<std::int32_t>(ci) % W;
+        for (std::uint64_t v = comp_bits_[ci]; v; v &= v - 1) keys.emplace_back(x, y, oz + __builtin_ctzll(v));
+        comp_bits_[ci] = 0;
+      }
+      // Unchanged component (same cell set as before): keep its clusters.
+      bool kept = false;
+      for (std::size_t i = 0; i < old.size(); ++i) {
+        if (reused[i] || old[i].cells.size() != keys.size() || old[i].cells.front() != keys.front() ||
+            !std::equal(keys.begin(), keys.end(), old[i].cells.begin()))
+          continue;
+        reused[i] = true;
+        now.push_back(std::move(old[i]));
+        kept = true;
+        break;
+      }
+      if (kept) continue;
+      now.emplace_back();
+      now.back().cells = keys;
+      emitClusters(keys, now.back().cluster_ids);
+    }
+  }
+  for (std::size_t i = 0; i < old.size(); ++i)
+    if (!reused[i]) dead_ids.insert(dead_ids.end(), old[i].cluster_ids.begin(), old[i].cluster_ids.end());
+  if (now.empty()) {
+    if (it != block_comps_.end()) block_comps_.erase(it);
+  } else if (it != block_comps_.end()) {
+    it->second.swap(now);
+  } else {
+    block_comps_.emplace(packed_block, std::move(now));
   }
 }
 

@@ -42,6 +42,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <unordered_map>
 #include <vector>
 
 #include "bubble/core/timing.hpp"
@@ -139,11 +140,19 @@ class FrontierExtractor {
   bool evalFrontier(const map::OccupancyGrid::Accessor& acc, std::int32_t x, std::int32_t y,
                     std::int32_t z) const;
   void markAffected(std::uint32_t comp);
+  /// Unbounded / large-block path: per-cell region growing from seeds.
   void rebuildFrom(std::vector<map::CellKey>& seeds);
   /// Sorts keys of in-box cells (CellKey order) via packed 63-bit integers.
   void sortKeys(std::vector<map::CellKey>& keys);
-  void splitInto(std::vector<map::CellKey> cells, std::vector<FrontierCluster>& out) const;
+  /// PCA split of one component (sorted keys) into clusters appended to
+  /// clusters_ with fresh ids; their ids are appended to `ids`.
+  void emitClusters(const std::vector<map::CellKey>& keys, std::vector<std::uint64_t>& ids);
   std::uint32_t newComponentSlot();
+  /// Removes the clusters with these ids (sorted here) and records them.
+  void dropClusters(std::vector<std::uint64_t>& dead_ids);
+  /// Column path (block of 1, 2 or 4 chunks): all components of one block
+  /// from the stored frontier masks; unchanged ones keep their clusters.
+  void clusterBlock(std::uint64_t packed_block, std::vector<std::uint64_t>& dead_ids);
 
   using Mask = map::detail::ChunkMask;
   /// Frontier mask of chunk (cx, cy, cz) from the grid's state bits.
@@ -151,18 +160,35 @@ class FrontierExtractor {
   void unknownInBox(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   void inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   Mask* storedMask(std::uint64_t packed, bool create);
+  const Mask* findMask(std::uint64_t packed) const;
+
+  /// A component of the column path: its sorted cells and its clusters'
+  /// ids (only components that made at least one cluster are kept).
+  struct BlockComp {
+    std::vector<map::CellKey> cells;
+    std::vector<std::uint64_t> cluster_ids;
+  };
 
   const map::OccupancyGrid& grid_;
   FrontierParams params_;
   map::CellKey kmin_, kmax_;
   bool box_has_cells_ = true;
   std::int32_t block_cells_ = 0;  ///< block edge in cells, 0 = unbounded
+  int block_shift_ = -1;          ///< log2(block chunks) on the column path, -1 = per-cell path
   map::detail::SparseVolume<std::uint32_t> comp_of_{kNone};
   std::vector<Component> components_;
   std::vector<std::uint32_t> free_slots_;
   std::vector<std::uint32_t> affected_;
   map::detail::ChunkTable mask_table_;  ///< chunk -> index into masks_
   std::vector<Mask> masks_;             ///< stored frontier bits per chunk
+  std::vector<std::uint64_t> mask_keys_;  ///< packed chunk of each masks_ entry
+  std::unordered_map<std::uint64_t, std::vector<BlockComp>> block_comps_;  ///< column path
+  std::vector<std::uint64_t> dirty_blocks_;
+  // Column-path scratch (one block at a time).
+  std::vector<std::uint64_t> cols_, comp_bits_;
+  std::vector<std::uint32_t> touched_;
+  std::vector<std::pair<std::uint32_t, std::uint64_t>> queue_;
+  std::vector<map::CellKey> comp_keys_, split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
   std::vector<FrontierCluster> clusters_;
