@@ -13,9 +13,10 @@ const std::vector<bubble::PointCloud>& scans() {
   return s;
 }
 
-bubble::frontier::FrontierParams params() {
+bubble::frontier::FrontierParams params(int block_chunks = 2) {
   bubble::frontier::FrontierParams p;
   p.box = bubble::Aabb(bubble::Vec3d(-30, -30, 0.1), bubble::Vec3d(30, 30, 5.0));
+  p.component_block_chunks = block_chunks;
   return p;
 }
 
@@ -25,7 +26,7 @@ bubble::map::OccupancyGridParams gridParams(double free_space_range_m) {
   return p;
 }
 
-void runIncremental(benchmark::State& st, double free_space_range_m) {
+void runIncremental(benchmark::State& st, double free_space_range_m, int block_chunks = 2) {
   const auto& sc = scans();
   std::unique_ptr<bubble::map::OccupancyGrid> grid;
   std::unique_ptr<bubble::frontier::FrontierExtractor> fe;
@@ -36,7 +37,7 @@ void runIncremental(benchmark::State& st, double free_space_range_m) {
     st.PauseTiming();
     if (i % sc.size() == 0) {  // a fresh flight along the path
       grid = std::make_unique<bubble::map::OccupancyGrid>(gridParams(free_space_range_m));
-      fe = std::make_unique<bubble::frontier::FrontierExtractor>(*grid, params());
+      fe = std::make_unique<bubble::frontier::FrontierExtractor>(*grid, params(block_chunks));
     }
     grid->integrate(sc[i++ % sc.size()], ch);
     st.ResumeTiming();
@@ -58,6 +59,11 @@ void runIncremental(benchmark::State& st, double free_space_range_m) {
 void BM_FrontierUpdate_Incremental(benchmark::State& st) { runIncremental(st, 0.0); }
 /// The explorer's setting: free space cleared up to 10 m, hits up to 30 m.
 void BM_FrontierUpdate_Incremental_FreeRange10(benchmark::State& st) { runIncremental(st, 10.0); }
+/// Other block sizes (state.range(0) chunks per block edge), both map settings.
+void BM_FrontierUpdate_Incremental_Block(benchmark::State& st) { runIncremental(st, 0.0, static_cast<int>(st.range(0))); }
+void BM_FrontierUpdate_Incremental_FreeRange10_Block(benchmark::State& st) {
+  runIncremental(st, 10.0, static_cast<int>(st.range(0)));
+}
 
 void BM_FrontierUpdate_FromScratch(benchmark::State& st) {
   const auto& sc = scans();
@@ -81,6 +87,8 @@ void BM_FrontierUpdate_FromScratch(benchmark::State& st) {
 
 BENCHMARK(BM_FrontierUpdate_Incremental)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
+BENCHMARK(BM_FrontierUpdate_Incremental_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
+BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 BENCHMARK(BM_FrontierUpdate_FromScratch)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 
 BENCHMARK_MAIN();

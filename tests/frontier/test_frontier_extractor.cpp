@@ -97,12 +97,20 @@ std::vector<std::vector<CellKey>> components(const std::vector<CellKey>& cells, 
 
 TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
   // Seeds 1-3 with blocks of 1 chunk (many block borders in the room), seed 4
-  // with unbounded components.
-  for (unsigned seed = 1; seed <= 4; ++seed) {
+  // with unbounded components (per-cell path), 5 and 6 with blocks of 2 and 4
+  // chunks (column path, 32- and 64-bit columns), 7 with 3 (per-cell path
+  // with blocks). Also checks id stability: every cluster of a (blocked)
+  // component whose cell set did not change keeps its id, and a surviving id
+  // always names the same cells.
+  const int kBlock[8] = {0, 1, 1, 1, 0, 2, 4, 3};
+  for (unsigned seed = 1; seed <= 7; ++seed) {
     const OccupancyGrid truth = bubble::test::clutteredRoom(kLo, kHi, 25, seed);
     OccupancyGrid g;
     FrontierParams fp = defaultParams();
-    fp.component_block_chunks = seed == 4 ? 0 : 1;
+    fp.component_block_chunks = kBlock[seed];
+    std::vector<std::vector<CellKey>> prev_comps;
+    std::map<CellKey, std::uint64_t> prev_id_of;
+    std::map<std::uint64_t, std::vector<CellKey>> prev_keys;
     FrontierExtractor inc(g, fp);
     std::mt19937 rng(seed * 77);
     std::uniform_real_distribution<double> ux(-3.0, 3.0), uy(-2.0, 2.0), uz(0.2, 1.2);
@@ -129,6 +137,32 @@ TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
       // Ids unique and ascending.
       for (std::size_t i = 1; i < inc.clusters().size(); ++i)
         EXPECT_LT(inc.clusters()[i - 1].id, inc.clusters()[i].id);
+      // Id stability.
+      std::map<CellKey, std::uint64_t> id_of;
+      std::map<std::uint64_t, std::vector<CellKey>> keys_of;
+      for (const FrontierCluster& c : inc.clusters()) {
+        keys_of[c.id] = c.keys;
+        for (const CellKey& k : c.keys) id_of[k] = c.id;
+        auto it = prev_keys.find(c.id);
+        if (it != prev_keys.end()) {
+          EXPECT_EQ(it->second, c.keys) << "id " << c.id << " changed its cells";
+        }
+      }
+      std::vector<std::vector<CellKey>> comps = components(brute, fp.component_block_chunks * 16);
+      std::sort(comps.begin(), comps.end());
+      std::size_t kept = 0;
+      for (const auto& comp : comps) {
+        if (comp.size() < fp.min_cluster_size || !std::binary_search(prev_comps.begin(), prev_comps.end(), comp))
+          continue;
+        ++kept;
+        for (const CellKey& k : comp) ASSERT_EQ(id_of.at(k), prev_id_of.at(k)) << "seed " << seed << " scan " << s;
+      }
+      if (s > 4) {
+        EXPECT_GT(kept, 0u) << "seed " << seed << " scan " << s << ": no untouched component";
+      }
+      prev_comps = std::move(comps);
+      prev_id_of = std::move(id_of);
+      prev_keys = std::move(keys_of);
     }
     EXPECT_GT(max_clusters, 3u);
   }
@@ -143,7 +177,7 @@ TEST(FrontierExtractor, ClustersPartitionLargeComponentsAndRespectPcaBound) {
     g.integrate(bubble::test::gridScan(truth, Vec3d(0.2 * s - 0.5, 0.1, 0.8),
                                        bubble::test::randomUnit(rng), 0.7, 3.5, 3000, rng));
   for (double extent : {0.5, 1.0, 3.0, 30.0})
-  for (int block : {0, 1, 2}) {
+  for (int block : {0, 1, 2, 3, 4}) {
     fp.max_cluster_extent_m = extent;
     fp.component_block_chunks = block;
     FrontierExtractor fe(g, fp);
