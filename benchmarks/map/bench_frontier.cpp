@@ -83,8 +83,34 @@ void BM_FrontierUpdate_FromScratch(benchmark::State& st) {
   }
 }
 
+/// What the block cut costs the explorer: on the map after the whole path
+/// (16 scans), recomputeAll() with blocks of state.range(1) chunks (0 =
+/// unbounded, FUEL-like) at free range state.range(0) m. Counters: share of
+/// frontier cells that end up in a cluster (the rest lie in components or
+/// border pieces below min_cluster_size), clusters, clusters under 50 cells.
+void BM_FrontierClusterQuality(benchmark::State& st) {
+  const auto& sc = scans();
+  bubble::map::OccupancyGrid grid(gridParams(static_cast<double>(st.range(0))));
+  for (const auto& s : sc) grid.integrate(s);
+  bubble::frontier::FrontierExtractor fe(grid, params(static_cast<int>(st.range(1))));
+  for (auto _ : st) fe.recomputeAll();
+  std::size_t in = 0, small = 0;
+  for (const auto& c : fe.clusters()) {
+    in += c.keys.size();
+    small += c.keys.size() < 50 ? 1 : 0;
+  }
+  st.counters["frontier_cells"] = static_cast<double>(fe.frontierCellCount());
+  st.counters["clustered_pct"] = 100.0 * static_cast<double>(in) / static_cast<double>(fe.frontierCellCount());
+  st.counters["clusters"] = static_cast<double>(fe.clusters().size());
+  st.counters["clusters_lt50"] = static_cast<double>(small);
+}
+
 }  // namespace
 
+BENCHMARK(BM_FrontierClusterQuality)
+    ->ArgsProduct({{10, 0}, {0, 1, 2, 4}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
 BENCHMARK(BM_FrontierUpdate_Incremental)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 BENCHMARK(BM_FrontierUpdate_Incremental_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);

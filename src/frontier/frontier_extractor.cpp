@@ -767,8 +767,9 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       }
       if (kept) continue;
       now.emplace_back();
-      now.back().cells = keys;
       emitClusters(keys, now.back().cluster_ids);
+      now.back().cells = std::move(comp_keys_);  // comp_keys_ is left empty; reserved again next time
+      comp_keys_.clear();
     }
   }
   for (std::size_t i = 0; i < old.size(); ++i)

@@ -29,11 +29,19 @@
 // word shifts (z inside a 16-bit lane, y across lanes, x across words, and
 // the neighbour chunks' faces at the borders). XOR with the chunk's stored
 // frontier mask gives exactly the cells whose frontier status changed, so the
-// per-cell work (component bookkeeping, region growing) is proportional to
-// the frontier cells that changed, not to the cells the scan changed. A component is rebuilt when it lost a cell or when a new
-// frontier cell touches it (26-adjacency); all other components and their
-// clusters are kept with their ids. The result equals recomputeAll() as sets
-// of cells per cluster (ids aside); the tests check this on random scans.
+// clustering is confined to the blocks (see component_block_chunks) holding
+// such a cell. With blocks of 1, 2 or 4 chunks (the default 2 included) the
+// components of a dirty block are regrown from the stored masks on bit
+// columns, one machine word per (x, y) column of the block (z-runs closed by
+// a Kogge-Stone fill, dilated by one in z and intersected with the 8
+// neighbouring columns), with no per-cell hash lookups; a regrown component
+// whose cell set equals one the block had before keeps that component's
+// clusters and ids. Other block sizes (and 0 = unbounded) use per-cell region
+// growing from the changed cells, where a component is rebuilt when it lost
+// a cell or when a new frontier cell touches it (26-adjacency). Either way
+// all other components and their clusters are kept with their ids, and the
+// result equals recomputeAll() as sets of cells per cluster (ids aside); the
+// tests check this, and the id stability, on random scan sequences.
 //
 // Lifetime/threading: keeps a reference to the grid, which must outlive the
 // extractor; call update() with every MapChange of the grid, in order.
@@ -68,7 +76,11 @@ struct FrontierParams {
   /// touches it and the whole sheet (~2e5 cells) is regrown and re-split;
   /// with blocks only the blocks holding a changed frontier cell are. The
   /// default 2 (3.2 m) exceeds FUEL's 2 m split extent, so most cuts are
-  /// still made by the PCA split. Range [0, 64].
+  /// still made by the PCA split. 1, 2 and 4 take the word-parallel column
+  /// path (about 5x faster per update than the per-cell path the other
+  /// values take). Cost of the cut: a piece of a component that a block
+  /// border leaves below min_cluster_size is dropped (in the benchmark map
+  /// 0.9% of the frontier cells, see docs/frontier.md). Range [0, 64].
   int component_block_chunks = 2;
 
   void validate() const;
