@@ -13,9 +13,10 @@ const std::vector<bubble::PointCloud>& scans() {
   return s;
 }
 
-bubble::frontier::FrontierParams params() {
+bubble::frontier::FrontierParams params(int block_chunks = 2) {
   bubble::frontier::FrontierParams p;
   p.box = bubble::Aabb(bubble::Vec3d(-30, -30, 0.1), bubble::Vec3d(30, 30, 5.0));
+  p.component_block_chunks = block_chunks;
   return p;
 }
 
@@ -25,7 +26,7 @@ bubble::map::OccupancyGridParams gridParams(double free_space_range_m) {
   return p;
 }
 
-void runIncremental(benchmark::State& st, double free_space_range_m) {
+void runIncremental(benchmark::State& st, double free_space_range_m, int block_chunks = 2) {
   const auto& sc = scans();
   std::unique_ptr<bubble::map::OccupancyGrid> grid;
   std::unique_ptr<bubble::frontier::FrontierExtractor> fe;
@@ -36,7 +37,7 @@ void runIncremental(benchmark::State& st, double free_space_range_m) {
     st.PauseTiming();
     if (i % sc.size() == 0) {  // a fresh flight along the path
       grid = std::make_unique<bubble::map::OccupancyGrid>(gridParams(free_space_range_m));
-      fe = std::make_unique<bubble::frontier::FrontierExtractor>(*grid, params());
+      fe = std::make_unique<bubble::frontier::FrontierExtractor>(*grid, params(block_chunks));
     }
     grid->integrate(sc[i++ % sc.size()], ch);
     st.ResumeTiming();
@@ -58,6 +59,11 @@ void runIncremental(benchmark::State& st, double free_space_range_m) {
 void BM_FrontierUpdate_Incremental(benchmark::State& st) { runIncremental(st, 0.0); }
 /// The explorer's setting: free space cleared up to 10 m, hits up to 30 m.
 void BM_FrontierUpdate_Incremental_FreeRange10(benchmark::State& st) { runIncremental(st, 10.0); }
+/// Other block sizes (state.range(0) chunks per block edge), both map settings.
+void BM_FrontierUpdate_Incremental_Block(benchmark::State& st) { runIncremental(st, 0.0, static_cast<int>(st.range(0))); }
+void BM_FrontierUpdate_Incremental_FreeRange10_Block(benchmark::State& st) {
+  runIncremental(st, 10.0, static_cast<int>(st.range(0)));
+}
 
 void BM_FrontierUpdate_FromScratch(benchmark::State& st) {
   const auto& sc = scans();
@@ -77,10 +83,38 @@ void BM_FrontierUpdate_FromScratch(benchmark::State& st) {
   }
 }
 
+/// What the block cut costs the explorer: on the map after the whole path
+/// (16 scans), recomputeAll() with blocks of state.range(1) chunks (0 =
+/// unbounded, FUEL-like) at free range state.range(0) m. Counters: share of
+/// frontier cells that end up in a cluster (the rest lie in components or
+/// border pieces below min_cluster_size), clusters, clusters under 50 cells.
+void BM_FrontierClusterQuality(benchmark::State& st) {
+  const auto& sc = scans();
+  bubble::map::OccupancyGrid grid(gridParams(static_cast<double>(st.range(0))));
+  for (const auto& s : sc) grid.integrate(s);
+  bubble::frontier::FrontierExtractor fe(grid, params(static_cast<int>(st.range(1))));
+  for (auto _ : st) fe.recomputeAll();
+  std::size_t in = 0, small = 0;
+  for (const auto& c : fe.clusters()) {
+    in += c.keys.size();
+    small += c.keys.size() < 50 ? 1 : 0;
+  }
+  st.counters["frontier_cells"] = static_cast<double>(fe.frontierCellCount());
+  st.counters["clustered_pct"] = 100.0 * static_cast<double>(in) / static_cast<double>(fe.frontierCellCount());
+  st.counters["clusters"] = static_cast<double>(fe.clusters().size());
+  st.counters["clusters_lt50"] = static_cast<double>(small);
+}
+
 }  // namespace
 
+BENCHMARK(BM_FrontierClusterQuality)
+    ->ArgsProduct({{10, 0}, {0, 1, 2, 4}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
 BENCHMARK(BM_FrontierUpdate_Incremental)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
+BENCHMARK(BM_FrontierUpdate_Incremental_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
+BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 BENCHMARK(BM_FrontierUpdate_FromScratch)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
 
 BENCHMARK_MAIN();

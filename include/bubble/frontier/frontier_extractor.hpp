@@ -29,11 +29,19 @@
 // word shifts (z inside a 16-bit lane, y across lanes, x across words, and
 // the neighbour chunks' faces at the borders). XOR with the chunk's stored
 // frontier mask gives exactly the cells whose frontier status changed, so the
-// per-cell work (component bookkeeping, region growing) is proportional to
-// the frontier cells that changed, not to the cells the scan changed. A component is rebuilt when it lost a cell or when a new
-// frontier cell touches it (26-adjacency); all other components and their
-// clusters are kept with their ids. The result equals recomputeAll() as sets
-// of cells per cluster (ids aside); the tests check this on random scans.
+// clustering is confined to the blocks (see component_block_chunks) holding
+// such a cell. With blocks of 1, 2 or 4 chunks (the default 2 included) the
+// components of a dirty block are regrown from the stored masks on bit
+// columns, one machine word per (x, y) column of the block (z-runs closed by
+// a Kogge-Stone fill, dilated by one in z and intersected with the 8
+// neighbouring columns), with no per-cell hash lookups; a regrown component
+// whose cell set equals one the block had before keeps that component's
+// clusters and ids. Other block sizes (and 0 = unbounded) use per-cell region
+// growing from the changed cells, where a component is rebuilt when it lost
+// a cell or when a new frontier cell touches it (26-adjacency). Either way
+// all other components and their clusters are kept with their ids, and the
+// result equals recomputeAll() as sets of cells per cluster (ids aside); the
+// tests check this, and the id stability, on random scan sequences.
 //
 // Lifetime/threading: keeps a reference to the grid, which must outlive the
 // extractor; call update() with every MapChange of the grid, in order.
@@ -42,6 +50,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <unordered_map>
 #include <vector>
 
 #include "bubble/core/timing.hpp"
@@ -67,7 +76,11 @@ struct FrontierParams {
   /// touches it and the whole sheet (~2e5 cells) is regrown and re-split;
   /// with blocks only the blocks holding a changed frontier cell are. The
   /// default 2 (3.2 m) exceeds FUEL's 2 m split extent, so most cuts are
-  /// still made by the PCA split. Range [0, 64].
+  /// still made by the PCA split. 1, 2 and 4 take the word-parallel column
+  /// path (about 5x faster per update than the per-cell path the other
+  /// values take). Cost of the cut: a piece of a component that a block
+  /// border leaves below min_cluster_size is dropped (in the benchmark map
+  /// 0.9% of the frontier cells, see docs/frontier.md). Range [0, 64].
   int component_block_chunks = 2;
 
   void validate() const;
@@ -139,11 +152,19 @@ class FrontierExtractor {
   bool evalFrontier(const map::OccupancyGrid::Accessor& acc, std::int32_t x, std::int32_t y,
                     std::int32_t z) const;
   void markAffected(std::uint32_t comp);
+  /// Unbounded / large-block path: per-cell region growing from seeds.
   void rebuildFrom(std::vector<map::CellKey>& seeds);
   /// Sorts keys of in-box cells (CellKey order) via packed 63-bit integers.
   void sortKeys(std::vector<map::CellKey>& keys);
-  void splitInto(std::vector<map::CellKey> cells, std::vector<FrontierCluster>& out) const;
+  /// PCA split of one component (sorted keys) into clusters appended to
+  /// clusters_ with fresh ids; their ids are appended to `ids`.
+  void emitClusters(const std::vector<map::CellKey>& keys, std::vector<std::uint64_t>& ids);
   std::uint32_t newComponentSlot();
+  /// Removes the clusters with these ids (sorted here) and records them.
+  void dropClusters(std::vector<std::uint64_t>& dead_ids);
+  /// Column path (block of 1, 2 or 4 chunks): all components of one block
+  /// from the stored frontier masks; unchanged ones keep their clusters.
+  void clusterBlock(std::uint64_t packed_block, std::vector<std::uint64_t>& dead_ids);
 
   using Mask = map::detail::ChunkMask;
   /// Frontier mask of chunk (cx, cy, cz) from the grid's state bits.
@@ -151,18 +172,35 @@ class FrontierExtractor {
   void unknownInBox(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   void inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   Mask* storedMask(std::uint64_t packed, bool create);
+  const Mask* findMask(std::uint64_t packed) const;
+
+  /// A component of the column path: its sorted cells and its clusters'
+  /// ids (only components that made at least one cluster are kept).
+  struct BlockComp {
+    std::vector<map::CellKey> cells;
+    std::vector<std::uint64_t> cluster_ids;
+  };
 
   const map::OccupancyGrid& grid_;
   FrontierParams params_;
   map::CellKey kmin_, kmax_;
   bool box_has_cells_ = true;
   std::int32_t block_cells_ = 0;  ///< block edge in cells, 0 = unbounded
+  int block_shift_ = -1;          ///< log2(block chunks) on the column path, -1 = per-cell path
   map::detail::SparseVolume<std::uint32_t> comp_of_{kNone};
   std::vector<Component> components_;
   std::vector<std::uint32_t> free_slots_;
   std::vector<std::uint32_t> affected_;
   map::detail::ChunkTable mask_table_;  ///< chunk -> index into masks_
   std::vector<Mask> masks_;             ///< stored frontier bits per chunk
+  std::vector<std::uint64_t> mask_keys_;  ///< packed chunk of each masks_ entry
+  std::unordered_map<std::uint64_t, std::vector<BlockComp>> block_comps_;  ///< column path
+  std::vector<std::uint64_t> dirty_blocks_;
+  // Column-path scratch (one block at a time).
+  std::vector<std::uint64_t> cols_, comp_bits_;
+  std::vector<std::uint32_t> touched_;
+  std::vector<std::pair<std::uint32_t, std::uint64_t>> queue_;
+  std::vector<map::CellKey> comp_keys_, split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
   std::vector<FrontierCluster> clusters_;
