@@ -9,7 +9,9 @@
 // that plans on the ground truth (never a default, for trying the simulator).
 #include <unistd.h>
 
+#include <atomic>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -23,6 +25,13 @@
 #include "bubble/sim/sim.hpp"
 #include "bubble_sim_agent.hpp"
 #include "oracle_test_agent.hpp"
+
+namespace {
+// SIGINT / SIGTERM end the run early; the results so far are still written
+// (status "cancelled").
+volatile std::sig_atomic_t g_stop = 0;
+extern "C" void onStopSignal(int) { g_stop = 1; }
+}  // namespace
 
 namespace {
 
@@ -260,7 +269,10 @@ int main(int argc, char** argv) {
 
     const bool tty = ::isatty(STDOUT_FILENO) != 0;
     double next_line_s = 0.0;
+    std::signal(SIGINT, onStopSignal);
+    std::signal(SIGTERM, onStopSignal);
     rp.progress = [&](const bubble::sim::RunProgress& p) {
+      if (g_stop) return false;
       if (o.quiet) return true;
       if (tty) {
         const int width = 30;

@@ -189,7 +189,12 @@ Explorer::Impl::Impl(const ExplorerParams& params)
       astar_matrix(matrixParams(p)),
       fly_planner(grid, astar_fly),
       matrix_planner(grid, astar_matrix),
-      sensor_model(p.sensor) {}
+      sensor_model(p.sensor) {
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z)
+        if (x != 0 || y != 0 || z != 0) shell_dirs.push_back(Vec3d(x, y, z).normalized());
+}
 
 map::AStarParams Explorer::Impl::flyParams(const ExplorerParams& p) {
   map::AStarParams a;

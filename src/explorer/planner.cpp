@@ -540,6 +540,7 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
   // also stay in space known to be free (unknown may hide an obstacle).
   // Within a cell of the start the vehicle already is.
   const double T = traj.duration();
+  const Vec3d end = traj.position(T);
   const double dt = std::max(0.01, 0.5 * p.map_resolution_m / p.v_max_mps);
   for (double t = 0.0;; t += dt) {
     const double tt = std::min(t, T);
@@ -550,18 +551,37 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     if (grid.isOccupied(q)) return false;
     const double from_start = (q - start).norm();
     if (from_start > 0.6 && !grid.isFree(q)) return false;
-    // Nor may the vehicle's sphere reach into unknown space straight below or
-    // above: an unseen floor or ceiling (a forward-looking LiDAR does not see
-    // below a descending vehicle) is an obstacle the corridor cannot know.
-    // (Sideways the sensor looks where the vehicle flies, and a viewpoint
-    // next to the unknown shadow of an obstacle is the normal case.) Near the
-    // start the sensor's blind cone above and below is tolerated.
-    if (from_start > 1.0 && (grid.isUnknown(q + Vec3d(0, 0, -p.vehicle_radius_m)) ||
-                             grid.isUnknown(q + Vec3d(0, 0, p.vehicle_radius_m))))
-      return false;
+    // Nor may the vehicle's sphere reach into unknown space: an unseen floor
+    // or ceiling (a forward-looking LiDAR does not see below a descending
+    // vehicle) or a wall seen only at grazing angles is an obstacle the
+    // corridor cannot know. Tolerated: the sensor's blind cone above and
+    // below the start, and sideways within the last metres before a
+    // viewpoint (it sits next to the frontier by construction, and the
+    // vehicle arrives slowly, looking ahead).
+    if (from_start > 1.0) {
+      const bool near_end = (q - end).norm() < 1.5;
+      for (const Vec3d& d : shell_dirs) {
+        const bool vertical = d.x() == 0.0 && d.y() == 0.0;
+        if (near_end && !vertical) continue;
+        const map::CellKey k = grid.coordToKey(q + p.vehicle_radius_m * d);
+        if (!grid.isUnknown(k)) continue;
+        // Unknown right behind a seen surface: the shadow of an obstacle the
+        // path already keeps its clearance from.
+        if (!vertical && nextToOccupied(k)) continue;
+        return false;
+      }
+    }
     if (tt >= T) break;
   }
   return true;
+}
+
+bool Explorer::Impl::nextToOccupied(const map::CellKey& k) const {
+  for (int dx = -1; dx <= 1; ++dx)
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dz = -1; dz <= 1; ++dz)
+        if (grid.isOccupied(map::CellKey(k.x + dx, k.y + dy, k.z + dz))) return true;
+  return false;
 }
 
 void Explorer::Impl::buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const {
