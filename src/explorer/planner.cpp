@@ -555,10 +555,10 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // or ceiling (a forward-looking LiDAR does not see below a descending
     // vehicle) or a wall seen only at grazing angles is an obstacle the
     // corridor cannot know. Tolerated: the sensor's blind cone above and
-    // below the start, and sideways within the last metres before a
+    // below the start (1.2 m), and sideways within the last metres before a
     // viewpoint (it sits next to the frontier by construction, and the
     // vehicle arrives slowly, looking ahead).
-    if (from_start > 1.0) {
+    if (from_start > 1.2) {
       const bool near_end = (q - end).norm() < 1.5;
       for (const Vec3d& d : shell_dirs) {
         const bool vertical = d.x() == 0.0 && d.y() == 0.0;
