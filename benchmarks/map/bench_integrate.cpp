@@ -5,6 +5,7 @@
 #include <benchmark/benchmark.h>
 #include <octomap/OcTree.h>
 
+#include <algorithm>
 #include <cstring>
 #include <memory>
 #include <vector>
@@ -28,13 +29,31 @@ void runOurs(benchmark::State& st, bubble::map::OccupancyGridParams p) {
   const auto& sc = scans();
   std::size_t i = 0, visits = 0, changed = 0, n = 0;
   bubble::map::MapChange ch;
+  std::vector<double> crit, prep, near_h, far_h, merge;
   for (auto _ : st) {
     grid.integrate(sc[i++ % sc.size()], ch);
     visits += ch.cells_visited;
     changed += ch.changed_cells.size();
     ++n;
+    crit.push_back(ch.cpu.prepare_s + std::max(ch.cpu.near_half_s, ch.cpu.far_half_s) + ch.cpu.merge_s);
+    prep.push_back(ch.cpu.prepare_s);
+    near_h.push_back(ch.cpu.near_half_s);
+    far_h.push_back(ch.cpu.far_half_s);
+    merge.push_back(ch.cpu.merge_s);
     benchmark::DoNotOptimize(ch.changed_cells.data());
   }
+  const auto median_ms = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v.empty() ? 0.0 : 1e3 * v[v.size() / 2];
+  };
+  // Thread CPU times from the library's own record: with 2 threads the
+  // critical path (prepare + max(halves) + merge) is what an idle 2-core
+  // machine would take; the process CPU time is the total work.
+  st.counters["crit_path_ms"] = median_ms(crit);
+  st.counters["prep_ms"] = median_ms(prep);
+  st.counters["near_ms"] = median_ms(near_h);
+  st.counters["far_ms"] = median_ms(far_h);
+  st.counters["merge_ms"] = median_ms(merge);
   st.counters["cell_visits_per_scan"] = static_cast<double>(visits) / static_cast<double>(n);
   st.counters["changed_per_scan"] = static_cast<double>(changed) / static_cast<double>(n);
   st.counters["map_MB"] = static_cast<double>(grid.memoryBytes()) / 1e6;
@@ -174,7 +193,7 @@ void BM_Integrate_DenseDDA(benchmark::State& st) {
 }  // namespace
 
 BENCHMARK(BM_Integrate_Ours_1T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
-BENCHMARK(BM_Integrate_Ours_2T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
+BENCHMARK(BM_Integrate_Ours_2T)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
 BENCHMARK(BM_Integrate_Ours_FreeRange10_1T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
 BENCHMARK(BM_Integrate_Ours_Exact_1T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
 BENCHMARK(BM_Integrate_DenseDDA)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);

@@ -2,8 +2,13 @@
 
 #include <algorithm>
 #include <cstring>
+#include <array>
+#include <atomic>
+#include <exception>
 #include <limits>
 #include <thread>
+
+#include <time.h>
 
 #include "bubble/core/error.hpp"
 #include "bubble/map/detail/dda.hpp"
@@ -22,6 +27,207 @@ constexpr std::uint8_t kUnknown = static_cast<std::uint8_t>(CellState::Unknown);
 constexpr std::uint8_t kFree = static_cast<std::uint8_t>(CellState::Free);
 constexpr std::uint8_t kOcc = static_cast<std::uint8_t>(CellState::Occupied);
 }  // namespace
+
+// ---- integration working memory ---------------------------------------------
+
+namespace detail {
+
+/// One ray of a scan, prepared for the DDA.
+struct IntRay {
+  Vec3d start;        ///< DDA start: the end point, or its cut at the free-space range
+  CellKey start_key;  ///< cell of `start`
+  CellKey hit_key;    ///< cell of the end point (when has_hit)
+  bool has_hit;       ///< the end point is marked occupied
+  bool skip_first;    ///< the start cell is the hit cell (it got its hit)
+};
+
+/// DDA state of a far-half ray that reached the split plane; the near half
+/// resumes it exactly where it stopped (same DDA, same termination run).
+struct Remainder {
+  Dda dda{Vec3d::Zero(), Vec3d::Zero(), 1.0};
+  int run = 0;
+  bool valid = false;
+};
+
+/// One half of a scan. It writes only chunks on its side of the split plane,
+/// reads the grid's chunk table (not modified while the halves run) and keeps
+/// the chunks it creates to itself until the merge, so two halves can run on
+/// two threads without locks.
+struct HalfWorker {
+  // Per scan, set by integrateImpl.
+  const ChunkTable* table = nullptr;
+  const std::vector<std::unique_ptr<GridChunk>>* chunks = nullptr;
+  MapChange* out = nullptr;
+  std::uint16_t stamp = 0;
+  std::uint64_t scan = 0;
+  int q_hit = 0, q_miss = 0, q_min = 0, q_max = 0, q_occ = 0;
+  double res = 0.1;
+  int early = 0;
+
+  // Results.
+  std::vector<std::unique_ptr<GridChunk>> fresh;  ///< created by this half, in creation order
+  std::vector<std::uint64_t> fresh_keys;
+  ChunkTable fresh_table;
+  std::int32_t mn[3], mx[3];
+  std::size_t known_delta = 0, visits = 0;
+
+  /// Direct-mapped chunk pointer cache in front of the hash tables: with
+  /// coherent ray order most chunk entries hit it (16 KiB, stays in L1/L2).
+  static constexpr int kCacheBits = 10;
+  struct Slot {
+    std::uint64_t key;
+    GridChunk* chunk;
+  };
+  std::array<Slot, (1u << kCacheBits)> cache;
+
+  void begin() {
+    for (Slot& s : cache) s = Slot{~0ull, nullptr};
+    fresh.clear();
+    fresh_keys.clear();
+    fresh_table.clear();
+    for (int a = 0; a < 3; ++a) {
+      mn[a] = std::numeric_limits<std::int32_t>::max();
+      mx[a] = std::numeric_limits<std::int32_t>::min();
+    }
+    known_delta = visits = 0;
+  }
+
+  GridChunk* enter(std::uint64_t packed) {
+    Slot& s = cache[static_cast<std::size_t>((packed * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits))];
+    if (s.key == packed) return s.chunk;
+    GridChunk* c = nullptr;
+    std::uint32_t i = table->find(packed);
+    if (i != ChunkTable::kNone) {
+      c = (*chunks)[i].get();
+    } else {
+      i = fresh_table.find(packed);
+      if (i != ChunkTable::kNone) {
+        c = fresh[i].get();
+      } else {
+        auto nc = std::make_unique<GridChunk>();
+        std::memset(nc->cell, 0, sizeof(nc->cell));
+        std::memset(nc->free_bits, 0, sizeof(nc->free_bits));
+        std::memset(nc->occ_bits, 0, sizeof(nc->occ_bits));
+        nc->stamp_since = scan;
+        unpackChunk(packed, nc->cx, nc->cy, nc->cz);
+        c = nc.get();
+        fresh_table.insert(packed, static_cast<std::uint32_t>(fresh.size()));
+        fresh.push_back(std::move(nc));
+        fresh_keys.push_back(packed);
+      }
+    }
+    // Scan stamps are 6 bits (1..63) per cell; GridChunk::stamp_since keeps
+    // them unambiguous: stamps older than a stamp period are wiped on entry.
+    if (scan - c->stamp_since >= static_cast<std::uint64_t>(kStampPeriod)) {
+      for (std::uint16_t& w : c->cell) w = static_cast<std::uint16_t>(w & ~kStampMask);
+      c->stamp_since = scan;
+    }
+    s = Slot{packed, c};
+    return c;
+  }
+
+  bool stamped(const GridChunk* c, int li) const { return (c->cell[li] & kStampMask) == stamp; }
+
+  /// Applies one hit/miss to a cell not yet updated by this scan.
+  void update(GridChunk* c, int li, int dq) {
+    const std::uint16_t w = c->cell[li];
+    const std::uint8_t old = cellState(w);
+    int q = old == kUnknown ? 0 : cellLogOddsQ(w);
+    q = std::min(q_max, std::max(q_min, q + dq));
+    const std::uint8_t now = q > q_occ ? kOcc : kFree;
+    c->cell[li] = static_cast<std::uint16_t>(
+        (static_cast<std::uint16_t>(static_cast<std::uint8_t>(static_cast<std::int8_t>(q))) << 8) | stamp | now);
+    if (old == kUnknown) {
+      ++c->known;
+      ++known_delta;
+    }
+    if (now == old) return;
+    setStateBits(*c, li, now);
+    if (c->change_scan != scan) {
+      c->change_scan = scan;
+      out->changed_chunks.push_back(packChunk(c->cx, c->cy, c->cz));
+    }
+    const std::int32_t x = c->cx * kChunkDim + (li >> (2 * kChunkBits));
+    const std::int32_t y = c->cy * kChunkDim + ((li >> kChunkBits) & kChunkMask);
+    const std::int32_t z = c->cz * kChunkDim + (li & kChunkMask);
+    out->changed_cells.emplace_back(x, y, z);
+    if (now == kOcc)
+      out->newly_occupied.emplace_back((x + 0.5) * res, (y + 0.5) * res, (z + 0.5) * res);
+    else if (old == kOcc)
+      out->newly_freed.emplace_back((x + 0.5) * res, (y + 0.5) * res, (z + 0.5) * res);
+    mn[0] = std::min(mn[0], x), mn[1] = std::min(mn[1], y), mn[2] = std::min(mn[2], z);
+    mx[0] = std::max(mx[0], x), mx[1] = std::max(mx[1], y), mx[2] = std::max(mx[2], z);
+  }
+
+  void hit(const CellKey& k) {
+    GridChunk* c = enter(chunkOfKey(k.x, k.y, k.z));
+    const int li = localIndexOfKey(k.x, k.y, k.z);
+    if (!stamped(c, li)) update(c, li, q_hit);
+  }
+
+  /// Walks `dda` from its current cell towards the sensor, clearing cells
+  /// not yet updated by this scan, until the sensor cell or early
+  /// termination (returns false), or, with kStopAtPlane, until the step
+  /// that crosses the split plane (returns true; `dda` then sits on the
+  /// first near-side cell, not yet visited). `run` carries the early
+  /// termination count across the stop.
+  template <bool kStopAtPlane>
+  bool trace(Dda& dda_io, bool skip, int& run_io, int axis, std::int32_t plane, bool far_is_above) {
+    static constexpr int kStride[3] = {1 << (2 * kChunkBits), 1 << kChunkBits, 1};
+    // Local copies: the loop calls out (vector growth), so state behind a
+    // reference would be reloaded and stored at every step.
+    Dda dda = dda_io;
+    int run = run_io;
+    int l[3] = {dda.key[0] & kChunkMask, dda.key[1] & kChunkMask, dda.key[2] & kChunkMask};
+    GridChunk* c = enter(chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
+    int li = localIndex(l[0], l[1], l[2]);
+    std::size_t n = 0;
+    bool stopped = false;
+    while (true) {
+      ++n;
+      if (!skip) {
+        if (stamped(c, li)) {
+          if (early > 0 && ++run >= early) break;
+        } else {
+          run = 0;
+          update(c, li, q_miss);
+        }
+      }
+      skip = false;
+      if (dda.done()) break;
+      const int ax = dda.advance();
+      if (kStopAtPlane && ax == axis && (far_is_above ? dda.key[ax] < plane : dda.key[ax] >= plane)) {
+        stopped = true;
+        break;
+      }
+      l[ax] += dda.step[ax];
+      if (static_cast<unsigned>(l[ax]) > static_cast<unsigned>(kChunkMask)) {
+        l[ax] &= kChunkMask;
+        c = enter(chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
+        li = localIndex(l[0], l[1], l[2]);
+      } else {
+        li += dda.step[ax] * kStride[ax];
+      }
+    }
+    visits += n;
+    if (stopped) {
+      dda_io = dda;
+      run_io = run;
+    }
+    return stopped;
+  }
+};
+
+struct IntegrateScratch {
+  std::vector<IntRay> rays;                 ///< finite rays, input order
+  std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | ray index
+  std::vector<std::uint32_t> far_rays, near_rays, far_hits, near_hits;  ///< in processing order
+  std::vector<Remainder> rem;               ///< per far ray
+  MapChange far_change;                     ///< the far half's records, appended after the near half's
+  HalfWorker near_w, far_w;
+};
+
+}  // namespace detail
 
 const char* toString(CellState s) {
   switch (s) {
@@ -76,6 +282,10 @@ OccupancyGrid::OccupancyGrid(const OccupancyGridParams& params) : params_(params
   l_occ_ = q_occ_ / scale_;
 }
 
+OccupancyGrid::~OccupancyGrid() = default;
+OccupancyGrid::OccupancyGrid(OccupancyGrid&&) noexcept = default;
+OccupancyGrid& OccupancyGrid::operator=(OccupancyGrid&&) noexcept = default;
+
 OccupancyGrid::OccupancyGrid(const OccupancyGrid& o)
     : params_(o.params_),
       inv_res_(o.inv_res_),
@@ -104,8 +314,6 @@ OccupancyGrid& OccupancyGrid::operator=(const OccupancyGrid& o) {
   }
   return *this;
 }
-
-OccupancyGrid::~OccupancyGrid() = default;
 
 bool OccupancyGrid::coordToKeyChecked(const Vec3d& p, CellKey& key) const {
   if (!p.allFinite()) return false;
@@ -279,37 +487,67 @@ void OccupancyGrid::clear() {
 
 namespace {
 
-/// Accumulates the change record of one scan.
-struct ChangeSink {
-  MapChange* change;
-  double res;
-  std::int32_t mn[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
-                        std::numeric_limits<std::int32_t>::max()};
-  std::int32_t mx[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
-                        std::numeric_limits<std::int32_t>::min()};
+/// CPU time of the calling thread [s] (POSIX).
+double threadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
-  void record(std::int32_t x, std::int32_t y, std::int32_t z, std::uint8_t old_state, std::uint8_t new_state) {
-    change->changed_cells.emplace_back(x, y, z);
-    if (new_state == kOcc)
-      change->newly_occupied.emplace_back((x + 0.5) * res, (y + 0.5) * res, (z + 0.5) * res);
-    else if (old_state == kOcc)
-      change->newly_freed.emplace_back((x + 0.5) * res, (y + 0.5) * res, (z + 0.5) * res);
-    mn[0] = std::min(mn[0], x), mn[1] = std::min(mn[1], y), mn[2] = std::min(mn[2], z);
-    mx[0] = std::max(mx[0], x), mx[1] = std::max(mx[1], y), mx[2] = std::max(mx[2], z);
+/// Spreads the low 10 bits of v to the even bits of a 20-bit word.
+inline std::uint32_t spreadBits10(std::uint32_t v) {
+  v &= 0x3ffu;
+  v = (v | (v << 8)) & 0x00ff00ffu;
+  v = (v | (v << 4)) & 0x0f0f0f0fu;
+  v = (v | (v << 2)) & 0x33333333u;
+  v = (v | (v << 1)) & 0x55555555u;
+  return v;
+}
+
+/// Direction key: cube-map face (0..5) and the Morton code of the 1024 x 1024
+/// face coordinates, so rays sorted by it sweep the scan in small patches.
+inline std::uint32_t directionKey(const Vec3d& d) {
+  const double ax = std::abs(d.x()), ay = std::abs(d.y()), az = std::abs(d.z());
+  int face;
+  double m, u, v;
+  if (ax >= ay && ax >= az) {
+    face = d.x() < 0 ? 1 : 0, m = ax, u = d.y(), v = d.z();
+  } else if (ay >= az) {
+    face = d.y() < 0 ? 3 : 2, m = ay, u = d.x(), v = d.z();
+  } else {
+    face = d.z() < 0 ? 5 : 4, m = az, u = d.x(), v = d.y();
   }
-};
+  if (!(m > 0.0)) return 0;
+  const auto q = [](double t) {
+    return static_cast<std::uint32_t>(std::min(1023.0, std::max(0.0, (t + 1.0) * 512.0)));
+  };
+  return (static_cast<std::uint32_t>(face) << 20) | spreadBits10(q(u / m)) | (spreadBits10(q(v / m)) << 1);
+}
+
+/// Stable LSD radix sort of (key << 32 | index) words by their 23-bit key.
+void radixSortByKey(std::vector<std::uint64_t>& a, std::vector<std::uint64_t>& tmp) {
+  tmp.resize(a.size());
+  for (int pass = 0; pass < 3; ++pass) {
+    const int shift = 32 + 8 * pass;
+    std::size_t count[257] = {0};
+    for (const std::uint64_t v : a) ++count[((v >> shift) & 0xff) + 1];
+    for (int b = 0; b < 256; ++b) count[b + 1] += count[b];
+    for (const std::uint64_t v : a) tmp[count[(v >> shift) & 0xff]++] = v;
+    a.swap(tmp);
+  }
+}
+
+/// Appends src to dst.
+template <class T>
+void append(std::vector<T>& dst, const std::vector<T>& src) {
+  dst.insert(dst.end(), src.begin(), src.end());
+}
 
 }  // namespace
 
 MapChange OccupancyGrid::integrate(const PointCloud& cloud) {
-  const Vec3d& o = cloud.origin();
-  BUBBLE_CHECK_PARAM(o.allFinite(), "PointCloud.sensor_pose.position", o.norm());
-  const double lim = static_cast<double>(detail::kKeyLimit) * params_.resolution_m - params_.max_range_m -
-                     4.0 * params_.resolution_m;
-  BUBBLE_CHECK_PARAM(o.cwiseAbs().maxCoeff() < lim, "PointCloud.sensor_pose.position (outside key range)",
-                     o.cwiseAbs().maxCoeff());
   MapChange change;
-  integrateImpl(cloud, change);
+  integrate(cloud, change);
   return change;
 }
 
@@ -331,59 +569,22 @@ void OccupancyGrid::integrate(const PointCloud& cloud, MapChange& change) {
 }
 
 void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
-  // Scan stamps are 6 bits (1..63) per cell; GridChunk::stamp_since keeps them
-  // unambiguous (see enter()).
+  const double t_start = threadCpuSeconds();
   ++scan_count_;
-  const std::uint16_t stamp =
-      static_cast<std::uint16_t>(((scan_count_ % detail::kStampPeriod) + 1) << 2);
-  const std::uint64_t scan = scan_count_;
-  const auto enter = [&](std::uint64_t packed) {
-    detail::GridChunk* c = chunkForWrite(packed);
-    if (scan - c->stamp_since >= static_cast<std::uint64_t>(detail::kStampPeriod)) {
-      for (std::uint16_t& w : c->cell) w = static_cast<std::uint16_t>(w & ~detail::kStampMask);
-      c->stamp_since = scan;
-    }
-    return c;
-  };
+  if (!scratch_) scratch_ = std::make_unique<detail::IntegrateScratch>();
+  detail::IntegrateScratch& S = *scratch_;
   const Vec3d o = cloud.origin();
+  const CellKey ok = coordToKey(o);
   const double max_r = params_.max_range_m;
   const double free_r = freeSpaceRange();
-  ChangeSink sink{&change, params_.resolution_m};
 
-  // Applies one hit/miss to a cell not yet updated by this scan.
-  const auto update = [&](detail::GridChunk* c, int li, int dq) {
-    const std::uint16_t w = c->cell[li];
-    const std::uint8_t old = detail::cellState(w);
-    int q = old == kUnknown ? 0 : detail::cellLogOddsQ(w);
-    q = std::min(q_max_, std::max(q_min_, q + dq));
-    const std::uint8_t now = q > q_occ_ ? kOcc : kFree;
-    c->cell[li] = static_cast<std::uint16_t>(
-        (static_cast<std::uint16_t>(static_cast<std::uint8_t>(static_cast<std::int8_t>(q))) << 8) | stamp | now);
-    if (old == kUnknown) {
-      ++c->known;
-      ++known_cells_;
-    }
-    if (now != old) {
-      detail::setStateBits(*c, li, now);
-      if (c->change_scan != scan) {
-        c->change_scan = scan;
-        change.changed_chunks.push_back(detail::packChunk(c->cx, c->cy, c->cz));
-      }
-      sink.record(c->cx * detail::kChunkDim + (li >> (2 * detail::kChunkBits)),
-                  c->cy * detail::kChunkDim + ((li >> detail::kChunkBits) & detail::kChunkMask),
-                  c->cz * detail::kChunkDim + (li & detail::kChunkMask), old, now);
-    }
-  };
-  const auto stamped = [&](const detail::GridChunk* c, int li) {
-    return (c->cell[li] & detail::kStampMask) == stamp;
-  };
-
-  // Pass 1: end points. Hits are applied first so that a hit takes precedence
-  // over any miss of the same scan (OctoMap's rule), and so that rays passing
-  // through another ray's end cell do not clear it.
-  std::vector<Ray>& rays = ray_scratch_;
-  rays.clear();
-  rays.reserve(cloud.points.size());
+  // Rays: end points within max range are hits; beyond the free-space range a
+  // ray clears only its first free_r metres (its cut start cell is a free
+  // cell); beyond max range no hit is marked.
+  S.rays.clear();
+  S.order.clear();
+  S.rays.reserve(cloud.points.size());
+  S.order.reserve(cloud.points.size());
   for (const Vec3f& pf : cloud.points) {
     if (!pf.allFinite()) {
       ++change.points_dropped_nonfinite;
@@ -393,61 +594,208 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     const Vec3d p = pf.cast<double>();
     const Vec3d d = p - o;
     const double dist = d.norm();
-    if (dist > max_r) {
-      ++change.points_beyond_range;
-      rays.push_back(Ray{o + d * (free_r / dist), false});
-      continue;
+    detail::IntRay r;
+    r.has_hit = dist <= max_r;
+    if (!r.has_hit) ++change.points_beyond_range;
+    r.start = dist > free_r ? Vec3d(o + d * (free_r / dist)) : p;
+    r.start_key = coordToKey(r.start);
+    r.hit_key = r.has_hit ? coordToKey(p) : r.start_key;
+    r.skip_first = r.has_hit && dist <= free_r;
+    S.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | S.rays.size());
+    S.rays.push_back(r);
+  }
+  radixSortByKey(S.order, S.tmp);
+
+  // Split plane: a chunk boundary on one axis that best balances the
+  // estimated cost of the far side against the near side. A cell step costs
+  // in proportion to the chance that the cell is new to this scan: near the
+  // sensor the rays are denser than the cells and share them (early
+  // termination), beyond r0 (where the ray spacing reaches one cell) nearly
+  // every step is a new cell. So a ray's cost density along its length r is
+  // w(r) = min(1, (r / r0)^2), with the cumulative W below. r0 is estimated
+  // from the rays per steradian (occupied bins of a coarse direction map).
+  // Every 4th ray is enough for the estimate.
+  double r0 = 1.0;
+  {
+    std::vector<std::uint64_t>& bins = S.tmp;
+    bins.assign(6 * 1024 / 64, 0);
+    for (const std::uint64_t w : S.order) {
+      const std::uint32_t key = static_cast<std::uint32_t>(w >> 32);
+      const std::uint32_t b = ((key >> 20) << 10) | ((key >> 10) & 0x3ffu);  // face, 32 x 32 Morton bins
+      bins[b >> 6] |= 1ull << (b & 63);
     }
-    // Beyond the free-space range the hit is still marked, but the ray clears
-    // only its first free_r metres (its cut end cell is a free cell).
-    rays.push_back(dist > free_r ? Ray{o + d * (free_r / dist), false} : Ray{p, true});
-    const CellKey k = coordToKey(p);
-    detail::GridChunk* c = enter(detail::chunkOfKey(k.x, k.y, k.z));
-    const int li = detail::localIndexOfKey(k.x, k.y, k.z);
-    if (!stamped(c, li)) update(c, li, q_hit_);
+    std::size_t occupied = 0;
+    for (const std::uint64_t w : bins) occupied += static_cast<std::size_t>(__builtin_popcountll(w));
+    const double sr = 4.0 * M_PI * static_cast<double>(std::max<std::size_t>(occupied, 1)) / (6.0 * 1024.0);
+    r0 = std::max(params_.resolution_m,
+                  params_.resolution_m * std::sqrt(static_cast<double>(S.rays.size()) / sr));
+  }
+  const auto W = [r0](double r) { return r < r0 ? r * r * r / (3.0 * r0 * r0) : r0 / 3.0 + (r - r0); };
+  constexpr int kMaxK = 24;
+  const int K = std::min(kMaxK, static_cast<int>(std::ceil(max_r * inv_res_ / detail::kChunkDim)) + 2);
+  double far_est[3][2 * kMaxK + 1] = {};
+  double total_est = 0.0;
+  const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
+  const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits, ok.z >> detail::kChunkBits};
+  const double res = params_.resolution_m;
+  for (std::size_t i = 0; i < S.rays.size(); i += 4) {
+    const detail::IntRay& ray = S.rays[i];
+    const Vec3d d = ray.start - o;
+    const double len = d.norm();
+    if (!(len > 0.0)) continue;
+    const double wl = W(len) * (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / len;  // x cells per metre
+    total_est += wl;
+    const std::int32_t kv[3] = {ray.start_key.x, ray.start_key.y, ray.start_key.z};
+    for (int a = 0; a < 3; ++a) {
+      const std::int32_t e = kv[a];
+      if (e == okv[a] || std::abs(d[a]) < 1e-12) continue;
+      const auto farCost = [&](std::int32_t B) {  // cost of the part beyond the plane at cell boundary B
+        const double rc = len * std::min(1.0, std::max(0.0, (B * res - o[a]) / d[a]));
+        return (W(len) - W(rc)) * wl / W(len);
+      };
+      if (e > okv[a]) {  // boundaries B = (oc + k) * 16 with ok < B <= e, k >= 1
+        const int kmax = std::min(K, (e >> detail::kChunkBits) - ocv[a]);
+        for (int kk = 1; kk <= kmax; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+      } else {  // boundaries e < B <= ok, k <= 0
+        const int kmin = std::max(-K + 1, (e >> detail::kChunkBits) + 1 - ocv[a]);
+        for (int kk = kmin; kk <= 0; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+      }
+    }
+  }
+  int split_axis = 0, split_k = 1;
+  double best = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a)
+    for (int kk = -K + 1; kk <= K; ++kk) {
+      const double f = far_est[a][kk + kMaxK];
+      const double cost = std::max(f, total_est - f);
+      if (cost < best) best = cost, split_axis = a, split_k = kk;
+    }
+  const std::int32_t plane = (ocv[split_axis] + split_k) * detail::kChunkDim;
+  const bool far_is_above = split_k >= 1;
+  const auto isFar = [&](const CellKey& k) {
+    const std::int32_t v = split_axis == 0 ? k.x : split_axis == 1 ? k.y : k.z;
+    return far_is_above ? v >= plane : v < plane;
+  };
+
+  S.far_rays.clear(), S.near_rays.clear(), S.far_hits.clear(), S.near_hits.clear();
+  for (const std::uint64_t w : S.order) {
+    const std::uint32_t i = static_cast<std::uint32_t>(w & 0xffffffffu);
+    const detail::IntRay& r = S.rays[i];
+    (isFar(r.start_key) ? S.far_rays : S.near_rays).push_back(i);
+    if (r.has_hit) (isFar(r.hit_key) ? S.far_hits : S.near_hits).push_back(i);
+  }
+  S.rem.resize(S.far_rays.size());
+
+  const std::uint16_t stamp = static_cast<std::uint16_t>(((scan_count_ % detail::kStampPeriod) + 1) << 2);
+  MapChange& fc = S.far_change;
+  fc.changed_cells.clear();
+  fc.newly_occupied.clear();
+  fc.newly_freed.clear();
+  fc.changed_chunks.clear();
+  detail::HalfWorker* workers[2] = {&S.near_w, &S.far_w};
+  MapChange* outs[2] = {&change, &fc};
+  for (int w = 0; w < 2; ++w) {
+    detail::HalfWorker& hw = *workers[w];
+    hw.table = &table_;
+    hw.chunks = &chunks_;
+    hw.out = outs[w];
+    hw.stamp = stamp;
+    hw.scan = scan_count_;
+    hw.q_hit = q_hit_, hw.q_miss = q_miss_, hw.q_min = q_min_, hw.q_max = q_max_, hw.q_occ = q_occ_;
+    hw.res = params_.resolution_m;
+    hw.early = params_.early_termination_cells;
+    hw.begin();
   }
 
-  // Pass 2: free space, each ray from its end cell back to the sensor cell.
-  const int early = params_.early_termination_cells;
-  std::size_t visits = 0;
-  static constexpr int kStride[3] = {1 << (2 * detail::kChunkBits), 1 << detail::kChunkBits, 1};
-  for (const Ray& ray : rays) {
-    detail::Dda dda(ray.end, o, inv_res_);
-    int l[3] = {dda.key[0] & detail::kChunkMask, dda.key[1] & detail::kChunkMask, dda.key[2] & detail::kChunkMask};
-    detail::GridChunk* c = enter(detail::chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
-    int li = detail::localIndex(l[0], l[1], l[2]);
-    bool skip = ray.hit;  // the end cell already got its hit
-    int run = 0;
-    while (true) {
-      ++visits;
-      if (!skip) {
-        if (stamped(c, li)) {
-          if (early > 0 && ++run >= early) break;
-        } else {
-          run = 0;
-          update(c, li, q_miss_);
-        }
-      }
-      skip = false;
-      if (dda.done()) break;
-      const int ax = dda.advance();
-      l[ax] += dda.step[ax];
-      if (static_cast<unsigned>(l[ax]) > static_cast<unsigned>(detail::kChunkMask)) {
-        l[ax] &= detail::kChunkMask;
-        c = enter(detail::chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
-        li = detail::localIndex(l[0], l[1], l[2]);
-      } else {
-        li += dda.step[ax] * kStride[ax];
-      }
+  // Hits first on each side, so that a hit takes precedence over any miss of
+  // the same scan (OctoMap's rule) and rays passing through another ray's end
+  // cell do not clear it: a side's hit cells are all on that side.
+  std::atomic<std::size_t> far_done{0};
+  const double t_prepared = threadCpuSeconds();
+  change.cpu.prepare_s = t_prepared - t_start;
+  const auto runFar = [&] {
+    const double t0 = threadCpuSeconds();
+    detail::HalfWorker& hw = S.far_w;
+    for (const std::uint32_t i : S.far_hits) hw.hit(S.rays[i].hit_key);
+    for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
+      const detail::IntRay& r = S.rays[S.far_rays[j]];
+      detail::Remainder& rm = S.rem[j];
+      rm.dda = detail::Dda(r.start, o, inv_res_);
+      rm.run = 0;
+      rm.valid = hw.trace<true>(rm.dda, r.skip_first, rm.run, split_axis, plane, far_is_above);
+      far_done.store(j + 1, std::memory_order_release);
     }
+    change.cpu.far_half_s = threadCpuSeconds() - t0;
+  };
+  const auto runNear = [&] {
+    const double t0 = threadCpuSeconds();
+    detail::HalfWorker& hw = S.near_w;
+    for (const std::uint32_t i : S.near_hits) hw.hit(S.rays[i].hit_key);
+    for (const std::uint32_t i : S.near_rays) {
+      const detail::IntRay& r = S.rays[i];
+      detail::Dda dda(r.start, o, inv_res_);
+      int run = 0;
+      hw.trace<false>(dda, r.skip_first, run, 0, 0, false);
+    }
+    // The far rays' near-side remainders, in far order, as the far half
+    // releases them.
+    for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
+      while (far_done.load(std::memory_order_acquire) <= j) std::this_thread::yield();
+      detail::Remainder& rm = S.rem[j];
+      if (rm.valid) hw.trace<false>(rm.dda, false, rm.run, 0, 0, false);
+    }
+    change.cpu.near_half_s = threadCpuSeconds() - t0;
+  };
+  if (params_.num_threads >= 2 && !S.far_rays.empty() && !S.near_rays.empty()) {
+    std::exception_ptr err;
+    std::thread t([&] {
+      try {
+        runFar();
+      } catch (...) {
+        err = std::current_exception();
+        far_done.store(S.far_rays.size(), std::memory_order_release);
+      }
+    });
+    try {
+      runNear();
+    } catch (...) {
+      t.join();
+      throw;
+    }
+    t.join();
+    if (err) std::rethrow_exception(err);
+  } else {
+    runFar();
+    runNear();
   }
-  change.cells_visited = visits;
 
+  const double t_merge = threadCpuSeconds();
+  // Merge: the halves' new chunks (near first, each in creation order), the
+  // far half's records after the near half's.
+  for (detail::HalfWorker* hw : workers) {
+    for (std::size_t i = 0; i < hw->fresh.size(); ++i) {
+      table_.insert(hw->fresh_keys[i], static_cast<std::uint32_t>(chunks_.size()));
+      chunks_.push_back(std::move(hw->fresh[i]));
+    }
+    hw->fresh.clear();
+    known_cells_ += hw->known_delta;
+  }
+  append(change.changed_cells, fc.changed_cells);
+  append(change.newly_occupied, fc.newly_occupied);
+  append(change.newly_freed, fc.newly_freed);
+  append(change.changed_chunks, fc.changed_chunks);
+  change.cells_visited = S.near_w.visits + S.far_w.visits;
   if (!change.changed_cells.empty()) {
     const double r = params_.resolution_m;
-    change.bbox = Aabb(Vec3d(sink.mn[0] * r, sink.mn[1] * r, sink.mn[2] * r),
-                       Vec3d((sink.mx[0] + 1) * r, (sink.mx[1] + 1) * r, (sink.mx[2] + 1) * r));
+    std::int32_t mn[3], mx[3];
+    for (int a = 0; a < 3; ++a) {
+      mn[a] = std::min(S.near_w.mn[a], S.far_w.mn[a]);
+      mx[a] = std::max(S.near_w.mx[a], S.far_w.mx[a]);
+    }
+    change.bbox = Aabb(Vec3d(mn[0] * r, mn[1] * r, mn[2] * r),
+                       Vec3d((mx[0] + 1) * r, (mx[1] + 1) * r, (mx[2] + 1) * r));
   }
+  change.cpu.merge_s = threadCpuSeconds() - t_merge;
 }
 
 }  // namespace map

@@ -29,6 +29,16 @@
 // *neighbours* of the earlier ray's cells; requiring a run of shared cells
 // means the ray has merged into already-cleared space. 0 = exact traversal.
 //
+// Ray order and the two halves: rays are processed in a cube-map Morton
+// order of their direction (neighbouring rays walk neighbouring cells, so the
+// chunks they touch stay in cache), and the scan is split by a plane on a
+// chunk boundary near the sensor, chosen to balance the estimated cell steps.
+// The far half (rays ending beyond the plane, up to the plane) and the near
+// half (rays ending on the sensor side, then the far rays' remainders, in
+// order) touch disjoint chunks, so with num_threads = 2 they run on two
+// threads without locks; the split and the order are the same for 1 and 2
+// threads, so the grid and the MapChange are identical.
+//
 // Threading: const queries may run concurrently from many threads while no
 // thread calls a non-const method. Use an Accessor (cheap, per thread) for
 // fast repeated lookups; it caches the last chunk.
@@ -108,9 +118,10 @@ struct OccupancyGridParams {
   /// 10 m). FUEL and similar planners use a shorter free-space range than the
   /// sensor range for this reason. Explorer setting: 10. Range [0, 1000].
   double free_space_range_m = 0.0;
-  /// Worker threads for integrate(), 1 or 2. Reserved: 2 is accepted but
-  /// integration currently runs on one thread (planned: split the rays by a
-  /// plane through the sensor cell, the one-cell slab on it done serially).
+  /// Worker threads for integrate(), 1 or 2. The result (grid and MapChange,
+  /// including the order of its lists) does not depend on it: the scan is
+  /// always split in two halves that write disjoint chunks (header comment);
+  /// 2 runs the halves concurrently.
   int num_threads = 1;
 
   /// Throws InvalidArgument naming the field when a value is out of range.
@@ -122,7 +133,8 @@ struct OccupancyGridParams {
 struct MapChange {
   /// Union of the boxes of the changed cells (empty when nothing changed).
   Aabb bbox;
-  /// Keys of the cells whose state changed, in traversal order.
+  /// Keys of the cells whose state changed, each once, in processing order
+  /// (deterministic, the same for 1 and 2 threads).
   std::vector<CellKey> changed_cells;
   /// Centres of the cells that became Occupied (from Unknown or Free), and of
   /// the cells that went from Occupied to Free: exactly the kd-tree's inserts
@@ -141,11 +153,20 @@ struct MapChange {
   /// extractor works on these; when empty but changed_cells is not (a
   /// hand-made MapChange), consumers derive it from changed_cells.
   std::vector<std::uint64_t> changed_chunks;
+  /// Thread CPU time [s] of integrate()'s stages: preparing the rays (order,
+  /// split), each half (see the header comment), and the merge. With
+  /// num_threads = 2 the halves run concurrently, so prepare_s +
+  /// max(near_half_s, far_half_s) + merge_s is the critical path; with 1 the
+  /// sum is the cost.
+  struct CpuTimes {
+    double prepare_s = 0.0, near_half_s = 0.0, far_half_s = 0.0, merge_s = 0.0;
+  } cpu;
 
   bool empty() const { return changed_cells.empty(); }
 };
 
 namespace detail {
+struct IntegrateScratch;
 /// One 16^3 chunk. Each cell is one 16-bit word, so a DDA step costs one
 /// memory access: bits 0-1 state, bits 2-7 scan stamp (1..63; which scan last
 /// updated it), bits 8-15 log-odds as signed 8-bit fixed point.
@@ -185,8 +206,8 @@ class OccupancyGrid {
   explicit OccupancyGrid(const OccupancyGridParams& params = {});
   OccupancyGrid(const OccupancyGrid& other);
   OccupancyGrid& operator=(const OccupancyGrid& other);
-  OccupancyGrid(OccupancyGrid&&) noexcept = default;
-  OccupancyGrid& operator=(OccupancyGrid&&) noexcept = default;
+  OccupancyGrid(OccupancyGrid&&) noexcept;
+  OccupancyGrid& operator=(OccupancyGrid&&) noexcept;
   ~OccupancyGrid();
 
   const OccupancyGridParams& params() const { return params_; }
@@ -338,11 +359,9 @@ class OccupancyGrid {
   float scale_ = 1.0f;  ///< log-odds -> fixed point
   int q_hit_ = 0, q_miss_ = 0, q_min_ = 0, q_max_ = 0, q_occ_ = 0;
   std::uint64_t scan_count_ = 0;
-  struct Ray {
-    Vec3d end;
-    bool hit;
-  };
-  std::vector<Ray> ray_scratch_;
+  /// Per-scan working memory of integrate() (rays, orders, the second
+  /// half's records), kept so that its capacity is reused. Not copied.
+  std::unique_ptr<detail::IntegrateScratch> scratch_;
 };
 
 // ---- template implementation ----------------------------------------------
