@@ -606,15 +606,18 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   }
   radixSortByKey(S.order, S.tmp);
 
-  // Split plane: a chunk boundary on one axis that best balances the
-  // estimated cost of the far side against the near side. A cell step costs
-  // in proportion to the chance that the cell is new to this scan: near the
-  // sensor the rays are denser than the cells and share them (early
-  // termination), beyond r0 (where the ray spacing reaches one cell) nearly
-  // every step is a new cell. So a ray's cost density along its length r is
-  // w(r) = min(1, (r / r0)^2), with the cumulative W below. r0 is estimated
-  // from the rays per steradian (occupied bins of a coarse direction map).
-  // Every 4th ray is enough for the estimate.
+  // Split plane: a chunk boundary on one axis (within max range of the
+  // sensor) that best balances the estimated cost of the far side against
+  // the near side (which also gets the far rays' remainders). A cell step
+  // costs more the likelier the cell is new to this scan: near the sensor the
+  // rays are denser than the cells and share them (early termination),
+  // beyond r0 (where the ray spacing reaches one cell) nearly every step is
+  // a new cell. The cost density along a ray is modelled as
+  // w(r) = min(1, r / r0) (cumulative W below; a quadratic ramp, the solid
+  // angle argument, put too little on the near side: measured 12.6 vs 15.7
+  // ms halves). r0 is estimated from the rays per steradian (occupied bins
+  // of a coarse direction map). Every 16th ray is enough for the estimate.
+  // The split depends only on the scan, never on num_threads.
   double r0 = 1.0;
   {
     std::vector<std::uint64_t>& bins = S.tmp;
@@ -630,7 +633,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     r0 = std::max(params_.resolution_m,
                   params_.resolution_m * std::sqrt(static_cast<double>(S.rays.size()) / sr));
   }
-  const auto W = [r0](double r) { return r < r0 ? r * r * r / (3.0 * r0 * r0) : r0 / 3.0 + (r - r0); };
+  const auto W = [r0](double r) { return r < r0 ? r * r / (2.0 * r0) : r0 / 2.0 + (r - r0); };
   constexpr int kMaxK = 24;
   const int K = std::min(kMaxK, static_cast<int>(std::ceil(max_r * inv_res_ / detail::kChunkDim)) + 2);
   double far_est[3][2 * kMaxK + 1] = {};
@@ -638,7 +641,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
   const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits, ok.z >> detail::kChunkBits};
   const double res = params_.resolution_m;
-  for (std::size_t i = 0; i < S.rays.size(); i += 4) {
+  for (std::size_t i = 0; i < S.rays.size(); i += 16) {
     const detail::IntRay& ray = S.rays[i];
     const Vec3d d = ray.start - o;
     const double len = d.norm();

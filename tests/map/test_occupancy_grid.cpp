@@ -6,9 +6,11 @@
 #include <map>
 #include <random>
 #include <set>
+#include <string>
 #include <unordered_map>
 
 #include "bubble/core/error.hpp"
+#include "bubble/map/detail/dda.hpp"
 #include "bubble/map/occupancy_grid.hpp"
 #include "scenes.hpp"
 
@@ -535,4 +537,182 @@ TEST(OccupancyGrid, ScanStampWrapAroundStaysExact) {
   EXPECT_TRUE(g.isFree(Vec3d(0.25, 0.05, 0.05)));
   // 5 cells from pc, 201 (to 20.05 m: 0..200) share 4 cells with pc's ray.
   EXPECT_EQ(g.knownCellCount(), 201u);
+}
+
+// ---- ray order, the two halves, threads --------------------------------------
+
+namespace {
+
+struct CellRecord {
+  CellKey key;
+  CellState state;
+  float logodds;
+  bool operator==(const CellRecord& o) const { return key == o.key && state == o.state && logodds == o.logodds; }
+};
+/// Every known cell with its log-odds, in the grid's own iteration order
+/// (chunk storage order), so equal lists also mean equal chunk order.
+std::vector<CellRecord> cellList(const OccupancyGrid& g) {
+  std::vector<CellRecord> out;
+  g.forEachKnownCell([&](const CellKey& k, CellState s) { out.push_back({k, s, g.logOdds(k)}); });
+  return out;
+}
+
+void expectSameChange(const MapChange& a, const MapChange& b, const std::string& what) {
+  EXPECT_EQ(a.changed_cells, b.changed_cells) << what;
+  EXPECT_EQ(a.newly_occupied, b.newly_occupied) << what;
+  EXPECT_EQ(a.newly_freed, b.newly_freed) << what;
+  EXPECT_EQ(a.changed_chunks, b.changed_chunks) << what;
+  EXPECT_EQ(a.bbox.isEmpty(), b.bbox.isEmpty()) << what;
+  if (!a.bbox.isEmpty() && !b.bbox.isEmpty()) {
+    EXPECT_EQ(a.bbox.min, b.bbox.min) << what;
+    EXPECT_EQ(a.bbox.max, b.bbox.max) << what;
+  }
+  EXPECT_EQ(a.points_integrated, b.points_integrated) << what;
+  EXPECT_EQ(a.points_dropped_nonfinite, b.points_dropped_nonfinite) << what;
+  EXPECT_EQ(a.points_beyond_range, b.points_beyond_range) << what;
+  EXPECT_EQ(a.cells_visited, b.cells_visited) << what;
+}
+
+/// Scans of a cluttered 20 x 20 x 6 m room from a moving sensor, cones turning
+/// through all directions (so the split plane falls on different axes and
+/// sides), with rays beyond max range and a few non-finite points.
+std::vector<PointCloud> clutterScans(int count, int rays, double range_m, unsigned seed) {
+  static const OccupancyGrid truth =
+      bubble::test::clutteredRoom(Vec3d(-10, -10, -1), Vec3d(10, 10, 5), 60, 77);
+  std::mt19937 rng(seed);
+  std::vector<PointCloud> out;
+  for (int s = 0; s < count; ++s) {
+    const double a = 1.3 * s;
+    const Vec3d o(-6.0 + 2.1 * s, 0.7 * std::sin(a) + 0.03, 1.2 + 0.3 * std::cos(a));
+    PointCloud pc = bubble::test::gridScan(truth, o, Vec3d(std::cos(a), std::sin(a), 0.2 * std::sin(2 * a)),
+                                           0.7, range_m, rays, rng);
+    pc.points.push_back(Vec3f(std::numeric_limits<float>::quiet_NaN(), 0, 0));
+    out.push_back(pc);
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(OccupancyGrid, OneAndTwoThreadsGiveIdenticalGridAndChanges) {
+  const std::vector<PointCloud> scans = clutterScans(6, 4000, 7.0, 21);
+  for (const int early : {8, 0, 1}) {
+    for (const double free_range : {0.0, 3.0}) {
+      OccupancyGridParams p1;
+      p1.early_termination_cells = early;
+      p1.free_space_range_m = free_range;
+      p1.max_range_m = 7.0;
+      OccupancyGridParams p2 = p1;
+      p2.num_threads = 2;
+      OccupancyGrid g1(p1), g2(p2);
+      MapChange c2;  // reused, as the explorer does
+      for (std::size_t s = 0; s < scans.size(); ++s) {
+        const std::string what = "early " + std::to_string(early) + " free " + std::to_string(free_range) +
+                                 " scan " + std::to_string(s);
+        const MapChange c1 = g1.integrate(scans[s]);
+        g2.integrate(scans[s], c2);
+        EXPECT_GT(c1.points_beyond_range, 0u) << what;
+        EXPECT_FALSE(c1.empty()) << what;
+        expectSameChange(c1, c2, what);
+        EXPECT_EQ(g1.knownCellCount(), g2.knownCellCount()) << what;
+        EXPECT_EQ(g1.chunkCount(), g2.chunkCount()) << what;
+        ASSERT_TRUE(cellList(g1) == cellList(g2)) << what;
+      }
+    }
+  }
+}
+
+TEST(OccupancyGrid, ExactScanEqualsUnionOfRayCellsAcrossTheSplit) {
+  // Exact traversal (no early termination) makes the result independent of
+  // the ray order and of where the scan is split: every cell of every ray's
+  // DDA walk (end cell back to the sensor cell) is updated once, hits first.
+  // The oracle walks each ray whole; the grid walks the far rays in two
+  // pieces on two threads.
+  const std::vector<PointCloud> scans = clutterScans(3, 1500, 6.0, 5);
+  for (const int threads : {1, 2}) {
+    for (const PointCloud& pc : scans) {
+      OccupancyGridParams p;
+      p.early_termination_cells = 0;
+      p.max_range_m = 6.0;
+      p.free_space_range_m = 4.0;
+      p.num_threads = threads;
+      OccupancyGrid g(p);
+      g.integrate(pc);
+      const Vec3d o = pc.origin();
+      std::set<CellKey> hits, traversed;
+      for (const Vec3f& pf : pc.points) {
+        if (!pf.allFinite()) continue;
+        const Vec3d pt = pf.cast<double>(), d = pt - o;
+        const double dist = d.norm();
+        if (dist <= p.max_range_m) hits.insert(g.coordToKey(pt));
+        const Vec3d start = dist > 4.0 ? Vec3d(o + d * (4.0 / dist)) : pt;
+        bubble::map::detail::Dda dda(start, o, 1.0 / p.resolution_m);
+        while (true) {
+          traversed.insert(CellKey(dda.key[0], dda.key[1], dda.key[2]));
+          if (dda.done()) break;
+          dda.advance();
+        }
+      }
+      std::size_t known = 0;
+      g.forEachKnownCell([&](const CellKey& k, CellState s) {
+        ++known;
+        if (hits.count(k)) {
+          EXPECT_EQ(s, CellState::Occupied);
+          EXPECT_NEAR(g.logOdds(k), g.logOddsHit(), 1e-6);
+        } else {
+          ASSERT_TRUE(traversed.count(k)) << k.x << " " << k.y << " " << k.z;
+          EXPECT_EQ(s, CellState::Free);
+          EXPECT_NEAR(g.logOdds(k), g.logOddsMiss(), 1e-6);
+        }
+      });
+      std::set<CellKey> all = traversed;
+      all.insert(hits.begin(), hits.end());
+      EXPECT_EQ(known, all.size()) << threads << " threads";
+    }
+  }
+}
+
+TEST(OccupancyGrid, EarlyStopUpdatesASubsetOfTheExactCellsWithTheSameValues) {
+  // On a map that had not seen the region before, an early-stopped ray
+  // updates a prefix (from its end point) of the cells the exact walk
+  // updates, with the same hit/miss: every cell it knows has the exact
+  // state and log-odds, the occupied cells are exactly the same (hits are
+  // applied before any ray), and it only leaves cells unknown ("holes").
+  // On a map that already knows the region this no longer holds cell by cell:
+  // a stopped ray does not lower the log-odds of the cells it skipped
+  // (including a stale Occupied cell), which the exact walk would.
+  const std::vector<PointCloud> scans = clutterScans(3, 3000, 7.0, 9);
+  for (const PointCloud& pc : scans) {
+    OccupancyGridParams pe;
+    pe.early_termination_cells = 0;
+    pe.max_range_m = 7.0;
+    OccupancyGrid exact(pe);
+    const MapChange ce = exact.integrate(pc);
+    const std::set<CellKey> exact_changed(ce.changed_cells.begin(), ce.changed_cells.end());
+    std::set<CellKey> exact_occ;
+    exact.forEachKnownCell([&](const CellKey& k, CellState s) {
+      if (s == CellState::Occupied) exact_occ.insert(k);
+    });
+    for (const int early : {1, 4, 8}) {
+      for (const int threads : {1, 2}) {
+        OccupancyGridParams p = pe;
+        p.early_termination_cells = early;
+        p.num_threads = threads;
+        OccupancyGrid g(p);
+        const MapChange c = g.integrate(pc);
+        EXPECT_LT(c.cells_visited, ce.cells_visited);
+        std::set<CellKey> occ;
+        std::size_t mismatches = 0;
+        g.forEachKnownCell([&](const CellKey& k, CellState s) {
+          if (s == CellState::Occupied) occ.insert(k);
+          mismatches += exact.state(k) != s || exact.logOdds(k) != g.logOdds(k);
+        });
+        EXPECT_EQ(mismatches, 0u) << "early " << early;
+        EXPECT_EQ(occ, exact_occ) << "early " << early;
+        EXPECT_LE(g.knownCellCount(), exact.knownCellCount());
+        for (const CellKey& k : c.changed_cells) ASSERT_TRUE(exact_changed.count(k));
+        EXPECT_EQ(c.newly_occupied.size(), ce.newly_occupied.size());
+      }
+    }
+  }
 }
