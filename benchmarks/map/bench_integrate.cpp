@@ -1,12 +1,15 @@
 // Scan integration: OccupancyGrid::integrate vs octomap::OcTree::insertPointCloud
 // and vs a plain dense-array DDA, on the same AVIA-like scans in the same run.
 // Each benchmark integrates the scan sequence in order into one persistent map
-// (cycling), so later scans update a populated map, as in flight.
+// (cycling), so later scans update a populated map, as in flight. Counter
+// scan_cpu_ms: median per-scan thread CPU time; for ours also crit_path_ms,
+// the 2-thread critical path (prepare + max(halves) + merge) from MapChange::cpu.
 #include <benchmark/benchmark.h>
 #include <octomap/OcTree.h>
 
 #include <algorithm>
 #include <cstring>
+#include <ctime>
 #include <memory>
 #include <vector>
 
@@ -17,6 +20,16 @@
 namespace {
 
 using bubble::PointCloud;
+
+double threadCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
+double medianOf(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[v.size() / 2];
+}
 using bubble::Vec3d;
 
 const std::vector<PointCloud>& scans() {
@@ -29,13 +42,14 @@ void runOurs(benchmark::State& st, bubble::map::OccupancyGridParams p) {
   const auto& sc = scans();
   std::size_t i = 0, visits = 0, changed = 0, n = 0;
   bubble::map::MapChange ch;
-  std::vector<double> crit, prep, near_h, far_h, merge;
+  std::vector<double> crit, total, prep, near_h, far_h, merge;
   for (auto _ : st) {
     grid.integrate(sc[i++ % sc.size()], ch);
     visits += ch.cells_visited;
     changed += ch.changed_cells.size();
     ++n;
     crit.push_back(ch.cpu.prepare_s + std::max(ch.cpu.near_half_s, ch.cpu.far_half_s) + ch.cpu.merge_s);
+    total.push_back(ch.cpu.prepare_s + ch.cpu.near_half_s + ch.cpu.far_half_s + ch.cpu.merge_s);
     prep.push_back(ch.cpu.prepare_s);
     near_h.push_back(ch.cpu.near_half_s);
     far_h.push_back(ch.cpu.far_half_s);
@@ -50,6 +64,7 @@ void runOurs(benchmark::State& st, bubble::map::OccupancyGridParams p) {
   // critical path (prepare + max(halves) + merge) is what an idle 2-core
   // machine would take; the process CPU time is the total work.
   st.counters["crit_path_ms"] = median_ms(crit);
+  st.counters["scan_cpu_ms"] = median_ms(total);
   st.counters["prep_ms"] = median_ms(prep);
   st.counters["near_ms"] = median_ms(near_h);
   st.counters["far_ms"] = median_ms(far_h);
@@ -96,13 +111,17 @@ void BM_Integrate_OctoMap(benchmark::State& st) {
   for (std::size_t k = 0; k < sc.size(); ++k)
     for (const auto& p : sc[k].points) clouds[k].push_back(p.x(), p.y(), p.z());
   std::size_t i = 0;
+  std::vector<double> per_scan;
   for (auto _ : st) {
     const std::size_t k = i++ % sc.size();
+    const double t0 = threadCpuMs();
     const Vec3d& o = sc[k].origin();
     tree.insertPointCloud(clouds[k], octomap::point3d(static_cast<float>(o.x()), static_cast<float>(o.y()),
                                                       static_cast<float>(o.z())),
                           30.0);
+    per_scan.push_back(threadCpuMs() - t0);
   }
+  st.counters["scan_cpu_ms"] = medianOf(per_scan);
 }
 
 /// Baseline 2: a plain dense array over the scene (64 x 64 x 16 m) with the
@@ -183,10 +202,14 @@ void BM_Integrate_DenseDDA(benchmark::State& st) {
   static DenseGrid* grid = new DenseGrid();  // 64 x 64 x 16 m at 0.1 m: ~460 MB, built once
   const auto& sc = scans();
   std::size_t i = 0, visits = 0, n = 0;
+  std::vector<double> per_scan;
   for (auto _ : st) {
+    const double t0 = threadCpuMs();
     visits += grid->integrate(sc[i++ % sc.size()]);
+    per_scan.push_back(threadCpuMs() - t0);
     ++n;
   }
+  st.counters["scan_cpu_ms"] = medianOf(per_scan);
   st.counters["cell_visits_per_scan"] = static_cast<double>(visits) / static_cast<double>(n);
 }
 
