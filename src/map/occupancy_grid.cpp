@@ -6,6 +6,7 @@
 #include <atomic>
 #include <exception>
 #include <limits>
+#include <system_error>
 #include <thread>
 
 #include <time.h>
@@ -714,6 +715,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   // the same scan (OctoMap's rule) and rays passing through another ray's end
   // cell do not clear it: a side's hit cells are all on that side.
   std::atomic<std::size_t> far_done{0};
+  std::atomic<bool> far_failed{false};  // the far half threw (bad_alloc): stop, rethrow after join
   const double t_prepared = threadCpuSeconds();
   change.cpu.prepare_s = t_prepared - t_start;
   const auto runFar = [&] {
@@ -744,21 +746,30 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     // releases them.
     for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
       while (far_done.load(std::memory_order_acquire) <= j) std::this_thread::yield();
+      if (far_failed.load(std::memory_order_acquire)) break;
       detail::Remainder& rm = S.rem[j];
       if (rm.valid) hw.trace<false>(rm.dda, false, rm.run, 0, 0, false);
     }
     change.cpu.near_half_s = threadCpuSeconds() - t0;
   };
+  std::exception_ptr err;
+  std::thread t;
   if (params_.num_threads >= 2 && !S.far_rays.empty() && !S.near_rays.empty()) {
-    std::exception_ptr err;
-    std::thread t([&] {
-      try {
-        runFar();
-      } catch (...) {
-        err = std::current_exception();
-        far_done.store(S.far_rays.size(), std::memory_order_release);
-      }
-    });
+    try {
+      t = std::thread([&] {
+        try {
+          runFar();
+        } catch (...) {
+          err = std::current_exception();
+          far_failed.store(true, std::memory_order_release);
+          far_done.store(S.far_rays.size(), std::memory_order_release);
+        }
+      });
+    } catch (const std::system_error&) {
+      // No thread available: run the halves in turn (same result).
+    }
+  }
+  if (t.joinable()) {
     try {
       runNear();
     } catch (...) {
