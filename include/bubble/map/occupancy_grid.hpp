@@ -31,8 +31,9 @@
 //
 // Ray order and the two halves: rays are processed in a cube-map Morton
 // order of their direction (neighbouring rays walk neighbouring cells, so the
-// chunks they touch stay in cache), and the scan is split by a plane on a
-// chunk boundary near the sensor, chosen to balance the estimated cell steps.
+// chunks they touch stay in cache), and the scan is split by an axis-aligned
+// plane on a chunk boundary (any axis, within max range of the sensor),
+// chosen to balance the estimated cost of the two halves.
 // The far half (rays ending beyond the plane, up to the plane) and the near
 // half (rays ending on the sensor side, then the far rays' remainders, in
 // order) touch disjoint chunks, so with num_threads = 2 they run on two
@@ -40,7 +41,8 @@
 // threads, so the grid and the MapChange are identical.
 //
 // Threading: const queries may run concurrently from many threads while no
-// thread calls a non-const method. Use an Accessor (cheap, per thread) for
+// thread calls a non-const method (integrate() with num_threads = 2 starts
+// one worker thread per call and joins it before returning). Use an Accessor (cheap, per thread) for
 // fast repeated lookups; it caches the last chunk.
 #pragma once
 
