@@ -39,6 +39,24 @@ FovTable buildFovTable(const SensorModel& sensor) {
     t.inner[u] = std::min({edge[u], edge[u + 1], mid});
     mx[u] = std::max({edge[u], edge[u + 1], mid});
   }
+  // Lower bound per bin over the bin and its neighbours (edges and
+  // midpoints: for the Cone the half-width is concave in the elevation, for
+  // Rectangular and Ring a step, so the minimum over an interval is at a
+  // sample). A bin whose range touches a direction out of view gets -1.
+  std::vector<double> mn(kYawTableBins);
+  for (int i = 0; i < kYawTableBins; ++i) {
+    const auto u = static_cast<std::size_t>(i);
+    const double lo_edge = edge[u], hi_edge = edge[u + 1];
+    mn[u] = (lo_edge < 0.0 || hi_edge < 0.0 || t.inner[u] < 0.0) ? -1.0 : t.inner[u];
+  }
+  t.sure.resize(kYawTableBins);
+  for (int i = 0; i < kYawTableBins; ++i) {
+    double m = mn[static_cast<std::size_t>(i)];
+    if (i > 0) m = std::min(m, mn[static_cast<std::size_t>(i - 1)]);
+    if (i + 1 < kYawTableBins) m = std::min(m, mn[static_cast<std::size_t>(i + 1)]);
+    t.sure[static_cast<std::size_t>(i)] = m < 0.0 ? -1.0 : m - kSureMarginRad;
+  }
+  t.sure_valid = sensor.params().mount_pitch_rad == 0.0;
   t.outer.resize(kYawTableBins);
   for (int i = 0; i < kYawTableBins; ++i) {
     double m = mx[static_cast<std::size_t>(i)];
@@ -49,30 +67,88 @@ FovTable buildFovTable(const SensorModel& sensor) {
   return t;
 }
 
-void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m,
+ViewTest::ViewTest(const SensorModel& sensor, const FovTable& table, const Vec3d& p, double yaw_rad)
+    : sensor_(&sensor), table_(&table), p_(p), yaw_(yaw_rad), c_(std::cos(yaw_rad)), s_(std::sin(yaw_rad)) {
+  const SensorModelParams& sp = sensor.params();
+  const double mn2 = sp.min_range_m * sp.min_range_m, mx2 = sp.max_range_m * sp.max_range_m;
+  // The exact test measures the range on the rotated vector (a few ulps off
+  // |q - p|): reject / accept only outside a relative band of 1e-9.
+  min_r2_out_ = mn2 * (1.0 - 1e-9);
+  max_r2_out_ = mx2 * (1.0 + 1e-9);
+  min_r2_in_ = mn2 * (1.0 + 1e-9) + 1e-300;
+  max_r2_in_ = mx2 * (1.0 - 1e-9);
+  // The fast angle test assumes yaw in [0, 2 pi) (what the generators emit).
+  sure_ok_ = table.sure_valid && yaw_rad >= 0.0 && yaw_rad < kTwoPi && std::isfinite(yaw_rad);
+}
+
+void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m, GroupScratch& sc,
                 std::vector<CellGroup>& out) {
   out.clear();
-  if (voxel_m <= 0.0) {
+  if (voxel_m <= 0.0 || idx.empty()) {
     out.reserve(idx.size());
     for (const std::uint32_t k : idx) out.push_back({F.pos(k), 1});
     return;
   }
   const double inv = 1.0 / voxel_m;
-  std::unordered_map<std::uint64_t, std::uint32_t> slot;
-  slot.reserve(idx.size() / 4 + 8);
-  for (const std::uint32_t k : idx) {
-    const Vec3d& q = F.pos(k);
-    const auto u = [&](double v) {
-      return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v * inv)) + (1 << 20)) & 0x1FFFFF;
-    };
-    const std::uint64_t key = (u(q.x()) << 42) | (u(q.y()) << 21) | u(q.z());
-    const auto it = slot.emplace(key, static_cast<std::uint32_t>(out.size()));
-    if (it.second) {
-      out.push_back({q, 1});
-    } else {
-      CellGroup& g = out[it.first->second];
-      g.p += q;
-      ++g.weight;
+  // Voxel bounds of the cells (aligned to the world origin, as the grouping
+  // must not depend on the query).
+  std::int64_t lo[3], hi[3];
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = std::numeric_limits<std::int64_t>::max();
+    hi[a] = std::numeric_limits<std::int64_t>::min();
+  }
+  const auto vox = [inv](double v) { return static_cast<std::int64_t>(std::floor(v * inv)); };
+  for (const std::uint32_t k : idx)
+    for (int a = 0; a < 3; ++a) {
+      const std::int64_t v = vox(F.pos(k)[a]);
+      lo[a] = std::min(lo[a], v);
+      hi[a] = std::max(hi[a], v);
+    }
+  const std::int64_t nx = hi[0] - lo[0] + 1, ny = hi[1] - lo[1] + 1, nz = hi[2] - lo[2] + 1;
+  const std::int64_t n = nx * ny * nz;
+  if (n <= 0 || n > (std::int64_t{1} << 22)) {
+    // Too sparse for a dense slot grid (huge ball, tiny voxel): a hash map.
+    std::unordered_map<std::uint64_t, std::uint32_t> slot;
+    slot.reserve(idx.size() / 4 + 8);
+    for (const std::uint32_t k : idx) {
+      const Vec3d& q = F.pos(k);
+      const std::uint64_t key = (static_cast<std::uint64_t>(vox(q.x()) - lo[0]) * static_cast<std::uint64_t>(ny) +
+                                 static_cast<std::uint64_t>(vox(q.y()) - lo[1])) *
+                                    static_cast<std::uint64_t>(nz) +
+                                static_cast<std::uint64_t>(vox(q.z()) - lo[2]);
+      const auto it = slot.emplace(key, static_cast<std::uint32_t>(out.size()));
+      if (it.second) {
+        out.push_back({q, 1});
+      } else {
+        CellGroup& g = out[it.first->second];
+        g.p += q;
+        ++g.weight;
+      }
+    }
+  } else {
+    const auto un = static_cast<std::size_t>(n);
+    if (sc.stamp.size() < un) {
+      sc.stamp.assign(un, 0);
+      sc.slot.resize(un);
+      sc.gen = 0;
+    }
+    if (++sc.gen == 0) {  // wrapped: clear the stamps once
+      std::fill(sc.stamp.begin(), sc.stamp.end(), 0);
+      sc.gen = 1;
+    }
+    for (const std::uint32_t k : idx) {
+      const Vec3d& q = F.pos(k);
+      const auto key = static_cast<std::size_t>(((vox(q.x()) - lo[0]) * ny + (vox(q.y()) - lo[1])) * nz +
+                                                (vox(q.z()) - lo[2]));
+      if (sc.stamp[key] != sc.gen) {
+        sc.stamp[key] = sc.gen;
+        sc.slot[key] = static_cast<std::uint32_t>(out.size());
+        out.push_back({q, 1});
+      } else {
+        CellGroup& g = out[sc.slot[key]];
+        g.p += q;
+        ++g.weight;
+      }
     }
   }
   for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
@@ -80,7 +156,6 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
 
 void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
                         std::size_t& dropped_nonfinite) {
-  inv_bucket_ = 1.0 / bucket_m;
   std::vector<Vec3d> pos;
   std::vector<std::uint64_t> cl;
   for (const auto& c : clusters)
@@ -92,46 +167,67 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
       pos.push_back(q);
       cl.push_back(c.id);
     }
-  std::vector<std::uint64_t> key(pos.size());
-  for (std::size_t i = 0; i < pos.size(); ++i)
-    key[i] = pack(bucketCoord(pos[i].x()), bucketCoord(pos[i].y()), bucketCoord(pos[i].z()));
-  std::vector<std::uint32_t> order(pos.size());
-  std::iota(order.begin(), order.end(), 0u);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](std::uint32_t a, std::uint32_t b) { return key[a] < key[b]; });
+  lo_ = hi_ = Vec3d::Zero();
+  if (!pos.empty()) {
+    lo_ = hi_ = pos.front();
+    for (const Vec3d& q : pos) {
+      lo_ = lo_.cwiseMin(q);
+      hi_ = hi_.cwiseMax(q);
+    }
+  }
+  // Dense buckets over the bounding box; coarser when the box is huge (at
+  // most ~2^21 buckets, so the CSR index stays small next to the cells).
+  double b = bucket_m;
+  for (;;) {
+    inv_bucket_ = 1.0 / b;
+    double cnt = 1.0;
+    for (int a = 0; a < 3; ++a) cnt *= std::floor((hi_[a] - lo_[a]) * inv_bucket_) + 1.0;
+    if (cnt <= static_cast<double>(1 << 21)) break;
+    b *= 2.0;
+  }
+  for (int a = 0; a < 3; ++a) n_[a] = coord(hi_[a], a) + 1;
+  const std::size_t nb = static_cast<std::size_t>(n_[0] * n_[1] * n_[2]);
+  // Counting sort by bucket (stable: input order within a bucket).
+  std::vector<std::uint32_t> bucket(pos.size());
+  start_.assign(nb + 1, 0);
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    std::int64_t c[3];
+    for (int a = 0; a < 3; ++a) c[a] = std::min(std::max<std::int64_t>(coord(pos[i][a], a), 0), n_[a] - 1);
+    bucket[i] = static_cast<std::uint32_t>((c[0] * n_[1] + c[1]) * n_[2] + c[2]);
+    ++start_[bucket[i] + 1];
+  }
+  for (std::size_t k = 0; k < nb; ++k) start_[k + 1] += start_[k];
+  std::vector<std::uint32_t> fill(start_.begin(), start_.end() - 1);
   pos_.resize(pos.size());
   cluster_.resize(pos.size());
-  alive_.assign(pos.size(), 1);
-  buckets_.clear();
-  buckets_.reserve(pos.size() / 8 + 16);
-  for (std::size_t j = 0; j < order.size(); ++j) {
-    pos_[j] = pos[order[j]];
-    cluster_[j] = cl[order[j]];
-    const std::uint64_t k = key[order[j]];
-    auto it = buckets_.find(k);
-    if (it == buckets_.end())
-      buckets_.emplace(k, std::make_pair(static_cast<std::uint32_t>(j), static_cast<std::uint32_t>(j + 1)));
-    else
-      it->second.second = static_cast<std::uint32_t>(j + 1);
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    const std::uint32_t j = fill[bucket[i]]++;
+    pos_[j] = pos[i];
+    cluster_[j] = cl[i];
   }
+  alive_.assign(pos.size(), 1);
+  alive_count_ = pos.size();
 }
 
-void FrontierSet::aliveInBall(const Vec3d& c, double r, std::vector<std::uint32_t>& out) const {
-  if (pos_.empty() || !(r >= 0.0)) return;
+void FrontierSet::inBall(const Vec3d& c, double r, bool alive_only, std::vector<std::uint32_t>& out) const {
+  if (pos_.empty() || !(r >= 0.0) || !c.allFinite()) return;
   const double r2 = r * r;
-  const std::int64_t x0 = bucketCoord(c.x() - r), x1 = bucketCoord(c.x() + r);
-  const std::int64_t y0 = bucketCoord(c.y() - r), y1 = bucketCoord(c.y() + r);
-  const std::int64_t z0 = bucketCoord(c.z() - r), z1 = bucketCoord(c.z() + r);
-  const std::size_t first = out.size();
-  for (std::int64_t x = x0; x <= x1; ++x)
-    for (std::int64_t y = y0; y <= y1; ++y)
-      for (std::int64_t z = z0; z <= z1; ++z) {
-        const auto it = buckets_.find(pack(x, y, z));
-        if (it == buckets_.end()) continue;
-        for (std::uint32_t i = it->second.first; i < it->second.second; ++i)
-          if (alive_[i] && (pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
-      }
-  std::sort(out.begin() + static_cast<std::ptrdiff_t>(first), out.end());
+  std::int64_t a0[3], a1[3];
+  for (int a = 0; a < 3; ++a) {
+    a0[a] = std::max<std::int64_t>(coord(c[a] - r, a), 0);
+    a1[a] = std::min<std::int64_t>(coord(c[a] + r, a), n_[a] - 1);
+    if (a0[a] > a1[a]) return;
+  }
+  // Buckets in increasing linear order and cells stored in bucket order: the
+  // output comes out in cell order. A z run of buckets is one cell range.
+  for (std::int64_t x = a0[0]; x <= a1[0]; ++x)
+    for (std::int64_t y = a0[1]; y <= a1[1]; ++y) {
+      const std::int64_t base = (x * n_[1] + y) * n_[2];
+      const std::uint32_t i0 = start_[static_cast<std::size_t>(base + a0[2])];
+      const std::uint32_t i1 = start_[static_cast<std::size_t>(base + a1[2] + 1)];
+      for (std::uint32_t i = i0; i < i1; ++i)
+        if ((alive_[i] || !alive_only) && (pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+    }
 }
 
 }  // namespace detail

@@ -55,8 +55,16 @@ inline double fastAtan2(double y, double x) {
 /// skip the exact test for cells that cannot be in view.
 constexpr int kYawTableBins = 256;
 constexpr double kOuterMarginRad = 0.02;
+constexpr double kSureMarginRad = 1e-3;
 struct FovTable {
   std::vector<double> inner, outer;
+  /// Per bin a lower bound of the half-width over the bin and its neighbours
+  /// minus kSureMarginRad (-1: none), valid only when sure_valid: the FoV
+  /// types whose in-view yaws at a fixed elevation provably form one interval
+  /// around the cell's azimuth (no mount pitch). Used by ViewTest to accept
+  /// without the exact test.
+  std::vector<double> sure;
+  bool sure_valid = false;
   static int bin(double sin_elevation) {
     const int i = static_cast<int>((sin_elevation + 1.0) * (0.5 * kYawTableBins));
     return std::min(std::max(i, 0), kYawTableBins - 1);
@@ -93,6 +101,8 @@ class YawBins {
         res_(kTwoPi / n_),
         inv_res_(n_ / kTwoPi),
         diff_(static_cast<std::size_t>(n_) + 1, 0) {}
+  // Counts are int32 (a weight is at most the frontier size): half the
+  // memory traffic of reset() and best(), which run once per candidate.
 
   int bins() const { return n_; }
   double yawOf(int k) const { return k * res_; }
@@ -103,7 +113,7 @@ class YawBins {
   }
   /// Adds a cell (or a group of `weight` cells) at offset d = q - p, |d| =
   /// dist > 0. False when no yaw bin sees it.
-  bool add(const Vec3d& d, double dist, long weight = 1) {
+  bool add(const Vec3d& d, double dist, std::int32_t weight = 1) {
     const double w = (*table_)[static_cast<std::size_t>(FovTable::bin(d.z() / dist))];
     if (w < 0.0) return false;
     if (w >= kPi) {
@@ -139,32 +149,73 @@ class YawBins {
   }
   /// Best bin (lowest index among ties) and its count.
   std::pair<int, std::size_t> best() const {
-    long run = 0, best = -1;
+    std::int32_t run = 0, best = -1;
     int bk = 0;
+    const std::int32_t* d = diff_.data();
     for (int k = 0; k < n_; ++k) {
-      run += diff_[static_cast<std::size_t>(k)];
+      run += d[k];
       if (run > best) {
         best = run;
         bk = k;
       }
     }
-    return {bk, static_cast<std::size_t>(std::max(0L, best) + full_)};
+    return {bk, static_cast<std::size_t>(std::max<std::int32_t>(0, best)) + static_cast<std::size_t>(full_)};
   }
 
  private:
   const std::vector<double>* table_;
   int n_;
   double res_, inv_res_;
-  std::vector<long> diff_;
-  long full_ = 0;
+  std::vector<std::int32_t> diff_;
+  std::int64_t full_ = 0;
+};
+
+/// SensorModel::inView(p, yaw, q) for many q at one (p, yaw), with the same
+/// answer for every q. The rotation is precomputed exactly as
+/// SensorModel::inView computes it, so the exact path is bit-identical to it.
+/// Two table tests skip it for most cells: `outer` (an upper bound of the
+/// yaw half-width, plus a margin) rejects, and `sure` (a lower bound, minus
+/// a margin; FovTable::sure_valid) accepts cells well inside the FoV and range.
+class ViewTest {
+ public:
+  ViewTest(const SensorModel& sensor, const FovTable& table, const Vec3d& p, double yaw_rad);
+  bool operator()(const Vec3d& q) const {
+    const Vec3d w = q - p_;
+    const double d2 = w.squaredNorm();
+    if (!(d2 > 0.0) || d2 > max_r2_out_ || d2 < min_r2_out_) return false;
+    const double dist = std::sqrt(d2);
+    const std::size_t b = static_cast<std::size_t>(FovTable::bin(w.z() / dist));
+    const double wo = table_->outer[b];
+    if (wo < 0.0) return false;
+    double rel = 0.0;
+    if (wo < kPi || sure_ok_) {
+      // fastAtan2 in [-pi, pi], yaw_ in [0, 2 pi): rel in [-3 pi, pi].
+      rel = fastAtan2(w.y(), w.x()) - yaw_;
+      if (rel < -kPi) rel += kTwoPi;
+      rel = std::abs(rel);
+      if (wo < kPi && rel > wo) return false;
+    }
+    if (sure_ok_ && d2 >= min_r2_in_ && d2 <= max_r2_in_ && rel <= table_->sure[b]) return true;
+    return sensor_->inViewLocal(Vec3d(c_ * w.x() + s_ * w.y(), -s_ * w.x() + c_ * w.y(), w.z()));
+  }
+
+ private:
+  const SensorModel* sensor_;
+  const FovTable* table_;
+  Vec3d p_;
+  double yaw_, c_, s_;
+  double min_r2_out_, max_r2_out_, min_r2_in_, max_r2_in_;
+  bool sure_ok_;
 };
 
 /// The frontier cells of one generate() call: finite cell centres, their
-/// cluster ids, alive flags, and a bucket grid for ball queries.
+/// cluster ids, alive flags, and a dense bucket grid (counting-sorted, CSR)
+/// over their bounding box for ball queries.
 class FrontierSet {
  public:
   /// Collects the finite cells of `clusters` (in input order), counting the
-  /// dropped non-finite ones, and sorts them by bucket for locality.
+  /// dropped non-finite ones, and orders them by bucket (cubes of at least
+  /// bucket_m; larger when the bounding box would need too many buckets).
   void build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
              std::size_t& dropped_nonfinite);
 
@@ -172,28 +223,34 @@ class FrontierSet {
   const Vec3d& pos(std::size_t i) const { return pos_[i]; }
   std::uint64_t cluster(std::size_t i) const { return cluster_[i]; }
   bool alive(std::size_t i) const { return alive_[i] != 0; }
-  void kill(std::size_t i) { alive_[i] = 0; }
+  void kill(std::size_t i) {
+    alive_count_ -= alive_[i];
+    alive_[i] = 0;
+  }
+  std::size_t aliveCount() const { return alive_count_; }
+  /// Bounding box of the cells (empty set: a zero box at the origin).
+  const Vec3d& lo() const { return lo_; }
+  const Vec3d& hi() const { return hi_; }
 
   /// Appends to `out` the alive cells with |q - c| <= r, in cell order.
-  void aliveInBall(const Vec3d& c, double r, std::vector<std::uint32_t>& out) const;
+  void aliveInBall(const Vec3d& c, double r, std::vector<std::uint32_t>& out) const { inBall(c, r, true, out); }
+  /// Same for all cells, alive or not.
+  void cellsInBall(const Vec3d& c, double r, std::vector<std::uint32_t>& out) const { inBall(c, r, false, out); }
 
  private:
-  std::int64_t bucketCoord(double v) const {
-    return static_cast<std::int64_t>(std::floor(v * inv_bucket_));
-  }
-  static std::uint64_t pack(std::int64_t x, std::int64_t y, std::int64_t z) {
-    const auto f = [](std::int64_t v) {
-      return static_cast<std::uint64_t>(std::min<std::int64_t>(std::max<std::int64_t>(v + (1 << 20), 0),
-                                                               (1 << 21) - 1));
-    };
-    return (f(x) << 42) | (f(y) << 21) | f(z);
+  void inBall(const Vec3d& c, double r, bool alive_only, std::vector<std::uint32_t>& out) const;
+  std::int64_t coord(double v, int axis) const {
+    return static_cast<std::int64_t>(std::floor((v - lo_[axis]) * inv_bucket_));
   }
 
   std::vector<Vec3d> pos_;
   std::vector<std::uint64_t> cluster_;
   std::vector<std::uint8_t> alive_;
+  std::size_t alive_count_ = 0;
+  Vec3d lo_ = Vec3d::Zero(), hi_ = Vec3d::Zero();
   double inv_bucket_ = 1.0;
-  std::unordered_map<std::uint64_t, std::pair<std::uint32_t, std::uint32_t>> buckets_;
+  std::int64_t n_[3] = {1, 1, 1};
+  std::vector<std::uint32_t> start_;  // bucket b holds cells [start_[b], start_[b + 1])
 };
 
 /// Frontier cells merged per cube of the ranking voxel: mean position and
@@ -202,11 +259,18 @@ class FrontierSet {
 /// instead of O(cells)); the winner's coverage is then counted cell by cell.
 struct CellGroup {
   Vec3d p;
-  long weight;
+  std::int32_t weight;
 };
-/// Groups the cells `idx` (in their order) into `out`; voxel_m = 0: one
-/// group per cell.
-void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m,
+/// Reusable scratch of groupCells (a stamped dense slot grid, so a call costs
+/// O(cells), not a hash map per call).
+struct GroupScratch {
+  std::vector<std::uint32_t> stamp, slot;
+  std::uint32_t gen = 0;
+};
+/// Groups the cells `idx` (in their order; voxels aligned to the world
+/// origin) into `out`, in order of first appearance; voxel_m = 0: one group
+/// per cell.
+void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m, GroupScratch& scratch,
                 std::vector<CellGroup>& out);
 
 }  // namespace detail

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 #include <queue>
+#include <unordered_map>
+#include <utility>
 
 #include "bubble/core/error.hpp"
 #include "common.hpp"
@@ -62,6 +64,10 @@ void SphereViewpointParams::validate() const {
                      "SphereViewpointParams.fallback_ray_candidates", fallback_ray_candidates);
   BUBBLE_CHECK_PARAM(refill_passes >= 0 && refill_passes <= 10, "SphereViewpointParams.refill_passes",
                      refill_passes);
+  BUBBLE_CHECK_PARAM(leftover_max_rays >= 1 && leftover_max_rays <= 10000, "SphereViewpointParams.leftover_max_rays",
+                     leftover_max_rays);
+  BUBBLE_CHECK_PARAM(leftover_max_distance_m >= 0.0 && leftover_max_distance_m <= 1000.0,
+                     "SphereViewpointParams.leftover_max_distance_m", leftover_max_distance_m);
   BUBBLE_CHECK_PARAM(fallback_radial_samples >= 1 && fallback_radial_samples <= 100,
                      "SphereViewpointParams.fallback_radial_samples", fallback_radial_samples);
 }
@@ -71,6 +77,8 @@ SphereViewpointGenerator::SphereViewpointGenerator(const SphereViewpointParams& 
   const detail::FovTable t = detail::buildFovTable(sensor_);
   yaw_inner_ = t.inner;
   yaw_outer_ = t.outer;
+  yaw_sure_ = t.sure;
+  sure_valid_ = t.sure_valid;
 }
 
 double SphereViewpointGenerator::radiusCap() const {
@@ -109,6 +117,8 @@ struct Candidate {
   std::size_t order = 0;
 };
 
+constexpr std::uint32_t kNoCell = std::numeric_limits<std::uint32_t>::max();
+
 bool byScore(const Candidate& a, const Candidate& b) {
   return a.score != b.score ? a.score > b.score : a.order < b.order;
 }
@@ -129,6 +139,8 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   detail::FovTable fov;
   fov.inner = yaw_inner_;
   fov.outer = yaw_outer_;
+  fov.sure = yaw_sure_;
+  fov.sure_valid = sure_valid_;
 
   // ---- DownsampleFrontier ----------------------------------------------------
   detail::FrontierSet F;
@@ -144,34 +156,62 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   }
   // One centre per cube of center_downsample_m: the alive cell nearest the
   // cube centre (ties: lower index); returned in cell order. Cells that were
-  // already the centre of a processed sphere are not picked again.
+  // already the centre of a processed sphere are not picked again. The cubes
+  // are a dense array over the frontier's bounding box when that is small
+  // next to the cell count, a hash map otherwise.
   std::vector<std::uint8_t> tried(F.size(), 0);
+  std::vector<std::uint32_t> owner(F.size(), kNoCell);  // viewpoint that covered the cell
+  struct Best {
+    double d2;
+    std::uint32_t i;
+  };
+  std::vector<Best> dense_cubes;
   const auto downsample = [&]() {
-    const double inv = 1.0 / P.center_downsample_m;
-    struct Best {
-      double d2;
-      std::uint32_t i;
-    };
-    std::unordered_map<std::uint64_t, Best> cubes;
-    cubes.reserve(F.size() / 8 + 16);
-    for (std::uint32_t i = 0; i < F.size(); ++i) {
-      if (!F.alive(i) || tried[i]) continue;
-      const Vec3d& q = F.pos(i);
-      const Vec3d f(std::floor(q.x() * inv), std::floor(q.y() * inv), std::floor(q.z() * inv));
-      const double d2 = (q - (f + Vec3d::Constant(0.5)) * P.center_downsample_m).squaredNorm();
-      const auto u = [](double v) {
-        return static_cast<std::uint64_t>(static_cast<std::int64_t>(v) + (1 << 20)) & 0x1FFFFF;
-      };
-      const std::uint64_t key = (u(f.x()) << 42) | (u(f.y()) << 21) | u(f.z());
-      auto it = cubes.find(key);
-      if (it == cubes.end())
-        cubes.emplace(key, Best{d2, i});
-      else if (d2 < it->second.d2)
-        it->second = Best{d2, i};
+    const double cd = P.center_downsample_m, inv = 1.0 / cd;
+    const auto cube = [inv](double v) { return static_cast<std::int64_t>(std::floor(v * inv)); };
+    std::int64_t lo[3], n[3];
+    double count = 1.0;
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = cube(F.lo()[a]);
+      n[a] = cube(F.hi()[a]) - lo[a] + 1;
+      count *= static_cast<double>(n[a]);
     }
     std::vector<std::uint32_t> c;
-    c.reserve(cubes.size());
-    for (const auto& kv : cubes) c.push_back(kv.second.i);
+    const auto consider = [&](Best& b, double d2, std::uint32_t i) {
+      if (b.i == kNoCell || d2 < b.d2) b = Best{d2, i};
+    };
+    const auto dist2 = [&](const Vec3d& q, const std::int64_t* f) {
+      const Vec3d m((static_cast<double>(f[0]) + 0.5) * cd, (static_cast<double>(f[1]) + 0.5) * cd,
+                    (static_cast<double>(f[2]) + 0.5) * cd);
+      return (q - m).squaredNorm();
+    };
+    if (count <= std::max(4096.0, 4.0 * static_cast<double>(F.size()))) {
+      dense_cubes.assign(static_cast<std::size_t>(count), Best{0.0, kNoCell});
+      for (std::uint32_t i = 0; i < F.size(); ++i) {
+        if (!F.alive(i) || tried[i]) continue;
+        const Vec3d& q = F.pos(i);
+        const std::int64_t f[3] = {cube(q.x()), cube(q.y()), cube(q.z())};
+        const auto key = static_cast<std::size_t>(((f[0] - lo[0]) * n[1] + (f[1] - lo[1])) * n[2] + (f[2] - lo[2]));
+        consider(dense_cubes[key], dist2(q, f), i);
+      }
+      for (const Best& b : dense_cubes)
+        if (b.i != kNoCell) c.push_back(b.i);
+    } else {
+      std::unordered_map<std::uint64_t, Best> cubes;
+      cubes.reserve(F.size() / 8 + 16);
+      for (std::uint32_t i = 0; i < F.size(); ++i) {
+        if (!F.alive(i) || tried[i]) continue;
+        const Vec3d& q = F.pos(i);
+        const std::int64_t f[3] = {cube(q.x()), cube(q.y()), cube(q.z())};
+        const std::uint64_t key = (static_cast<std::uint64_t>(f[0] - lo[0]) * static_cast<std::uint64_t>(n[1]) +
+                                   static_cast<std::uint64_t>(f[1] - lo[1])) *
+                                      static_cast<std::uint64_t>(n[2]) +
+                                  static_cast<std::uint64_t>(f[2] - lo[2]);
+        consider(cubes.emplace(key, Best{0.0, kNoCell}).first->second, dist2(q, f), i);
+      }
+      c.reserve(cubes.size());
+      for (const auto& kv : cubes) c.push_back(kv.second.i);
+    }
     std::sort(c.begin(), c.end());
     return c;
   };
@@ -195,7 +235,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   };
 
   // ---- the queue loop ----------------------------------------------------------
-  double t_loop = 0.0, t_fallback = 0.0;
+  double t_loop = 0.0, t_fallback = 0.0, t_leftover = 0.0;
   const auto cmp = [&](std::size_t a, std::size_t b) {
     // std::priority_queue pops the "largest": larger radius first, then lower index.
     if (out.spheres[a].radius_m != out.spheres[b].radius_m) return out.spheres[a].radius_m < out.spheres[b].radius_m;
@@ -204,6 +244,24 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   std::priority_queue<std::size_t, std::vector<std::size_t>, decltype(cmp)> queue(cmp);
 
   detail::YawBins bins(fov, P.yaw_resolution_rad);
+  detail::GroupScratch group_scratch;
+  // OccupancyGrid::isFree through a cached chunk and the chunk's free-cell
+  // bitset (512 B per chunk instead of the 8 KB cell array: the candidates of
+  // a sphere are near each other, but spread over cache lines).
+  std::uint64_t last_chunk_key = ~0ull;
+  const map::detail::GridChunk* last_chunk = nullptr;
+  const auto isFree = [&](const Vec3d& p) {
+    map::CellKey k;
+    if (!grid.coordToKeyChecked(p, k)) return false;
+    const std::uint64_t ck = map::detail::chunkOfKey(k.x, k.y, k.z);
+    if (ck != last_chunk_key) {
+      last_chunk_key = ck;
+      last_chunk = grid.findChunkPacked(ck);
+    }
+    if (!last_chunk) return false;
+    const int li = map::detail::localIndexOfKey(k.x, k.y, k.z);
+    return ((last_chunk->free_bits[li >> 6] >> (li & 63)) & 1u) != 0;
+  };
   std::vector<std::uint32_t> inside, visible, best_visible, covered;
   std::vector<detail::CellGroup> groups;
   std::vector<Candidate> cands;
@@ -237,6 +295,79 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
     }
     const auto b = bins.best();
     if (b.second >= P.min_coverage) cands.push_back({p, bins.yawOf(b.first), b.second, order});
+  };
+
+  // ---- leftover claim (extension, SphereViewpointParams::claim_leftovers) ------
+  // Every still uncovered cell is offered to the emitted viewpoints whose FoV
+  // and range hold it; the first with a clear ray (castRay) claims it.
+  // Outside the spheres the paper's no-ray-casting argument does not apply,
+  // hence the ray. Offer order: first the owners of the covered cells next
+  // to it (a leftover is mostly a cell at the rim of a covered patch, so its
+  // neighbours' viewpoint usually sees it: one ray), then the others,
+  // nearest first.
+  std::vector<detail::ViewTest> tests;
+  std::vector<std::pair<double, std::uint32_t>> offers;
+  std::vector<std::uint32_t> near_cells, offered_stamp;
+  std::uint32_t stamp = 0;
+  const double reach = P.leftover_max_distance_m > 0.0 ? std::min(P.leftover_max_distance_m, P.sensor.max_range_m)
+                                                       : P.sensor.max_range_m;
+  const double reach2 = reach * reach;
+  const double hint_radius = 2.5 * res;  // the 26-neighbourhood and a little more
+  const auto claimLeftovers = [&]() {
+    if (out.viewpoints.empty() || F.aliveCount() == 0) return;
+    Stopwatch lw;
+    for (std::size_t v = tests.size(); v < out.viewpoints.size(); ++v)
+      tests.emplace_back(sensor_, fov, out.viewpoints[v].position, out.viewpoints[v].yaw_rad);
+    offered_stamp.assign(out.viewpoints.size(), 0);
+    stamp = 0;
+    for (std::uint32_t k = 0; k < F.size(); ++k) {
+      if (!F.alive(k)) continue;
+      const Vec3d& q = F.pos(k);
+      ++stamp;
+      int rays_left = P.leftover_max_rays;
+      const auto tryOffer = [&](std::uint32_t v) {
+        Viewpoint& vp = out.viewpoints[v];
+        --rays_left;
+        ++st.rays_cast;
+        if (grid.castRay(vp.position, q, /*unknown_blocks=*/false).blocked) return false;
+        vp.covered_cells.push_back(q);
+        ++vp.coverage;
+        ++vp.leftover_cells;
+        ++st.covered_cells;
+        ++st.leftover_cells;
+        owner[k] = v;
+        F.kill(k);
+        return true;
+      };
+      const auto admissible = [&](std::uint32_t v) {
+        if (offered_stamp[v] == stamp) return false;
+        offered_stamp[v] = stamp;
+        return (q - out.viewpoints[v].position).squaredNorm() <= reach2 && tests[v](q);
+      };
+      // Owners of the covered neighbours, nearest neighbour first.
+      near_cells.clear();
+      F.cellsInBall(q, hint_radius, near_cells);
+      offers.clear();
+      for (const std::uint32_t j : near_cells)
+        if (owner[j] != kNoCell) offers.emplace_back((F.pos(j) - q).squaredNorm(), owner[j]);
+      std::sort(offers.begin(), offers.end());
+      bool done = false;
+      for (const auto& o : offers) {
+        if (rays_left <= 0) break;
+        if (!admissible(o.second)) continue;
+        if ((done = tryOffer(o.second))) break;
+      }
+      if (done || rays_left <= 0) continue;
+      // The others, nearest first.
+      offers.clear();
+      for (std::uint32_t v = 0; v < out.viewpoints.size(); ++v)
+        if (admissible(v)) offers.emplace_back((q - out.viewpoints[v].position).squaredNorm(), v);
+      std::sort(offers.begin(), offers.end());
+      for (const auto& o : offers) {
+        if (rays_left <= 0 || tryOffer(o.second)) break;
+      }
+    }
+    t_leftover += lw.elapsedSeconds();
   };
 
   for (int pass = 0; pass <= P.refill_passes; ++pass) {
@@ -278,12 +409,12 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
         inside.clear();
         F.aliveInBall(sp.center, sp.radius_m, inside);
         if (inside.size() >= P.min_coverage) {
-          detail::groupCells(F, inside, P.ranking_voxel_m, groups);
+          detail::groupCells(F, inside, P.ranking_voxel_m, group_scratch, groups);
           for (int j = 0; j < P.elevation_samples; ++j)
             for (int i = 0; i < P.azimuth_samples; ++i) {
               const Vec3d p = sp.center + sp.radius_m * dir(i, j);
               ++st.candidates_sampled;
-              if (!grid.isFree(p)) {
+              if (!isFree(p)) {
                 ++st.candidates_rejected;
                 continue;
               }
@@ -302,9 +433,11 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
             have = true;
             break;
           }
-          if (have)
+          if (have) {
+            const detail::ViewTest in_view(sensor_, fov, win.p, win.yaw);
             for (const std::uint32_t k : inside)
-              if (detail::inViewExact(sensor_, fov, win.p, win.yaw, F.pos(k))) covered.push_back(k);
+              if (in_view(F.pos(k))) covered.push_back(k);
+          }
         }
       } else {
         // FUEL-style fallback in the shell [r', 3r'] with ray casting.
@@ -318,15 +451,20 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
           // Rank the shell candidates by the cells their best yaw would see
           // ignoring occlusion (cheap), then ray-cast only the best few: as in
           // FUEL, occlusion is checked only for candidates worth it.
-          detail::groupCells(F, inside, P.ranking_voxel_m, groups);
+          detail::groupCells(F, inside, P.ranking_voxel_m, group_scratch, groups);
           std::size_t order = 0;
-          for (int l = 0; l < P.fallback_radial_samples; ++l) {
-            const double rho = rin + (rout - rin) * (l + 0.5) / P.fallback_radial_samples;
-            for (int j = 0; j < P.elevation_samples; ++j)
-              for (int i = 0; i < P.azimuth_samples; ++i, ++order) {
+          // The radial levels interleave over the surface grid: direction
+          // (i, j) at level (i + j) mod L, so the shell is sampled across its
+          // depth at the cost of one surface grid (azimuth x elevation).
+          const int L = P.fallback_radial_samples;
+          for (int j = 0; j < P.elevation_samples; ++j)
+            for (int i = 0; i < P.azimuth_samples; ++i, ++order) {
+              const int l = (i + j) % L;
+              const double rho = rin + (rout - rin) * (l + 0.5) / L;
+              {
                 const Vec3d p = sp.center + rho * dir(i, j);
                 ++st.candidates_sampled;
-                if (!grid.isFree(p)) {
+                if (!isFree(p)) {
                   ++st.candidates_rejected;
                   continue;
                 }
@@ -349,9 +487,10 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
             // As FUEL: occlusion is checked for the cells in the FoV at the
             // candidate's yaw (here: the best occlusion-free yaw).
             visible.clear();
+            const detail::ViewTest in_view(sensor_, fov, c.p, c.yaw);
             for (const std::uint32_t k : inside) {
               const Vec3d& q = F.pos(k);
-              if (!detail::inViewExact(sensor_, fov, c.p, c.yaw, q)) continue;
+              if (!in_view(q)) continue;
               ++st.rays_cast;
               if (!grid.castRay(c.p, q, /*unknown_blocks=*/false).blocked) visible.push_back(k);
             }
@@ -378,6 +517,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
         vp.covered_cells.reserve(covered.size());
         for (const std::uint32_t k : covered) {
           vp.covered_cells.push_back(F.pos(k));
+          owner[k] = static_cast<std::uint32_t>(out.viewpoints.size());
           F.kill(k);
         }
         vp.coverage = covered.size();
@@ -392,8 +532,12 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
     }
     t_loop += loop_watch.elapsedSeconds();
   }
+  // After the last pass: the refill passes work best on everything Alg. 1
+  // left, and the claim then only sees the few cells they left in turn.
+  if (P.claim_leftovers) claimLeftovers();
   st.timings.add("viewpoints", t_loop - t_fallback);
   st.timings.add("fallback", t_fallback);
+  st.timings.add("leftovers", t_leftover);
   out.status = out.viewpoints.empty() ? GeneratorStatus::NoViewpoint : GeneratorStatus::Ok;
   st.timings.add("total", total.elapsedSeconds());
   return out;

@@ -100,14 +100,32 @@ void checkSphereSet(const World& w, const ViewpointSet& set, const SphereViewpoi
     }
   }
   EXPECT_EQ(set.stats.fallback_spheres, fallback_spheres);
+  std::size_t leftover_total = 0;
   for (const auto& vp : set.viewpoints) {
-    vptest::checkViewpoint(vp, w.grid, sensor, p.min_clearance_m, p.min_coverage);
+    // FoV + range + an unoccluded castRay for every covered cell, including
+    // the leftover claims.
+    vptest::checkViewpoint(vp, w.grid, sensor, p.min_clearance_m, 1);
+    ASSERT_LE(vp.leftover_cells, vp.coverage);
+    if (!p.claim_leftovers) {
+      EXPECT_EQ(vp.leftover_cells, 0u);
+    }
+    leftover_total += vp.leftover_cells;
+    const std::size_t own = vp.coverage - vp.leftover_cells;  // the Alg. 1 removal set
+    EXPECT_GE(own, p.min_coverage);
     EXPECT_EQ(vp.from_fallback, vp.sphere_radius_m < p.small_sphere_threshold_m);
     if (!vp.from_fallback) {
-      // On the sphere surface, covering only cells inside the sphere.
+      // On the sphere surface; the removal set lies inside the sphere, and a
+      // leftover claim outside it (inside and in view, it would have been
+      // removed when the viewpoint was emitted).
       EXPECT_NEAR((vp.position - vp.sphere_center).norm(), vp.sphere_radius_m, 1e-9);
-      for (const Vec3d& q : vp.covered_cells)
-        EXPECT_LE((q - vp.sphere_center).norm(), vp.sphere_radius_m + 1e-9);
+      for (std::size_t i = 0; i < vp.covered_cells.size(); ++i) {
+        const double d = (vp.covered_cells[i] - vp.sphere_center).norm();
+        if (i < own) {
+          EXPECT_LE(d, vp.sphere_radius_m + 1e-9);
+        } else {
+          EXPECT_GT(d, vp.sphere_radius_m - 1e-9);
+        }
+      }
     } else {
       const double rin = std::max(vp.sphere_radius_m, p.fallback_min_radius_m);
       const double d = (vp.position - vp.sphere_center).norm();
@@ -122,6 +140,7 @@ void checkSphereSet(const World& w, const ViewpointSet& set, const SphereViewpoi
     covered_total += vp.coverage;
   }
   EXPECT_EQ(set.stats.covered_cells, covered_total);
+  EXPECT_EQ(set.stats.leftover_cells, leftover_total);
   EXPECT_LE(set.stats.candidates_evaluated, set.stats.candidates_sampled);
   EXPECT_LE(set.stats.candidates_rejected, set.stats.candidates_sampled);
 }
@@ -172,6 +191,7 @@ TEST(SphereViewpoint, PropertiesOnRandomForests) {
 TEST(SphereViewpoint, RefillPassOnlyAdds) {
   const auto w = buildingWorld(9);
   SphereViewpointParams p = testParams();
+  p.claim_leftovers = false;  // Alg. 1 and its refill passes alone
   p.refill_passes = 0;
   const auto one = SphereViewpointGenerator(p).generate(w->clusters, w->tree, w->grid);
   for (const auto& s : one.spheres) EXPECT_EQ(s.pass, 0);
@@ -185,10 +205,43 @@ TEST(SphereViewpoint, RefillPassOnlyAdds) {
   EXPECT_GE(three.stats.covered_cells, one.stats.covered_cells);
 }
 
+// The leftover claim only adds: the same viewpoints (position, yaw, removal
+// set in the same order), then cells nobody covered, each seen by a ray.
+TEST(SphereViewpoint, LeftoverClaimOnlyAdds) {
+  for (unsigned seed : {12u, 13u}) {
+    SCOPED_TRACE(seed);
+    const auto w = seed == 12u ? buildingWorld(seed) : forestWorld(seed);
+    SphereViewpointParams p = testParams();
+    p.claim_leftovers = false;
+    const auto off = SphereViewpointGenerator(p).generate(w->clusters, w->tree, w->grid);
+    p.claim_leftovers = true;
+    const auto on = SphereViewpointGenerator(p).generate(w->clusters, w->tree, w->grid);
+    checkSphereSet(*w, on, p);
+    ASSERT_EQ(on.viewpoints.size(), off.viewpoints.size());
+    std::set<vptest::KeyT> off_cells;
+    for (const auto& vp : off.viewpoints)
+      for (const Vec3d& q : vp.covered_cells) off_cells.insert(vptest::keyOf(w->grid, q));
+    for (std::size_t i = 0; i < on.viewpoints.size(); ++i) {
+      const auto& a = on.viewpoints[i];
+      const auto& b = off.viewpoints[i];
+      EXPECT_EQ(a.position, b.position);
+      EXPECT_EQ(a.yaw_rad, b.yaw_rad);
+      ASSERT_EQ(a.coverage - a.leftover_cells, b.coverage);
+      for (std::size_t k = 0; k < b.coverage; ++k) EXPECT_EQ(a.covered_cells[k], b.covered_cells[k]);
+      for (std::size_t k = b.coverage; k < a.coverage; ++k)
+        EXPECT_FALSE(off_cells.count(vptest::keyOf(w->grid, a.covered_cells[k])));
+    }
+    EXPECT_GT(on.stats.leftover_cells, 0u);
+    EXPECT_EQ(on.stats.covered_cells, off.stats.covered_cells + on.stats.leftover_cells);
+    EXPECT_GT(on.stats.rays_cast, off.stats.rays_cast);
+  }
+}
+
 TEST(SphereViewpoint, NoRayCastingWithoutSmallSpheres) {
   const auto w = buildingWorld(7);
   SphereViewpointParams p = testParams();
   p.small_sphere_threshold_m = 0.0;
+  p.claim_leftovers = false;  // the leftover claim casts rays by design
   const auto set = SphereViewpointGenerator(p).generate(w->clusters, w->tree, w->grid);
   EXPECT_EQ(set.stats.fallback_spheres, 0u);
   EXPECT_EQ(set.stats.rays_cast, 0u);
@@ -251,6 +304,7 @@ TEST(SphereViewpoint, FallbackExactlyBelowThreshold) {
     SCOPED_TRACE(thr);
     SphereViewpointParams p = testParams();
     p.small_sphere_threshold_m = thr;
+    p.claim_leftovers = false;  // rays only from the fallback
     const auto set = SphereViewpointGenerator(p).generate(w->clusters, w->tree, w->grid);
     std::size_t expected = 0;
     for (const auto& s : set.spheres)
@@ -354,6 +408,12 @@ TEST(SphereViewpoint, ParamsValidateNamesField) {
   p = {};
   p.fallback_shell_factor = 0.5;
   expectThrow(p, "SphereViewpointParams.fallback_shell_factor");
+  p = {};
+  p.leftover_max_rays = 0;
+  expectThrow(p, "SphereViewpointParams.leftover_max_rays");
+  p = {};
+  p.leftover_max_distance_m = -1.0;
+  expectThrow(p, "SphereViewpointParams.leftover_max_distance_m");
   p = {};
   p.sensor.max_range_m = -1.0;
   expectThrow(p, "SensorModelParams.max_range_m");

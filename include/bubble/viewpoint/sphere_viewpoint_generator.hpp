@@ -116,6 +116,18 @@ struct SphereViewpointParams {
   /// whose centre was covered even if cells inside it were not; a pass picks
   /// those up. Range [0, 10].
   int refill_passes = 1;
+  /// Leftover claim (an extension of Alg. 1; false = the paper's coverage):
+  /// after each pass, every frontier cell still uncovered is offered to the
+  /// emitted viewpoints whose FoV and range hold it, nearest first, and the
+  /// first with an unoccluded ray (OccupancyGrid::castRay) claims it. These
+  /// are cells outside the viewpoint's sphere (mostly next to obstacles, where
+  /// spheres are small), for which the no-ray-casting argument does not hold.
+  bool claim_leftovers = true;
+  /// Rays tried per leftover cell (the nearest viewpoints first). Range [1, 10000].
+  int leftover_max_rays = 16;
+  /// Only viewpoints within this distance of a leftover cell are offered it
+  /// [m]; 0 = the sensor range. Range [0, 1000].
+  double leftover_max_distance_m = 0.0;
   /// Seed of the per-sphere azimuth phase.
   std::uint64_t seed = 1;
 
@@ -151,7 +163,8 @@ class SphereViewpointGenerator {
  private:
   SphereViewpointParams params_;
   SensorModel sensor_;
-  std::vector<double> yaw_inner_, yaw_outer_;  // FoV yaw half-widths per sin(elevation) bin
+  std::vector<double> yaw_inner_, yaw_outer_, yaw_sure_;  // FoV yaw half-widths per sin(elevation) bin
+  bool sure_valid_ = false;
 };
 
 }  // namespace viewpoint

@@ -44,6 +44,10 @@ struct Viewpoint {
   std::vector<Vec3d> covered_cells;
   /// covered_cells.size().
   std::size_t coverage = 0;
+  /// Sphere generator: how many of covered_cells (the last ones) were claimed
+  /// by the leftover pass (SphereViewpointParams::claim_leftovers): cells
+  /// outside the sphere, seen by ray casting. 0 for the sampling generator.
+  std::size_t leftover_cells = 0;
   /// Sphere generator: true when the sphere was below small_sphere_threshold_m
   /// and the viewpoint came from the ray-cast shell sampling.
   bool from_fallback = false;
@@ -67,6 +71,7 @@ struct GeneratorStats {
   std::size_t spheres_skipped_covered = 0;  ///< popped with the centre already covered
   std::size_t spheres_without_viewpoint = 0;  ///< popped, processed, no candidate reached min_coverage
   std::size_t covered_cells = 0;          ///< sum of Viewpoint::coverage
+  std::size_t leftover_cells = 0;         ///< sum of Viewpoint::leftover_cells (sphere generator)
 };
 
 /// Expected outcomes of generate() (not errors).

@@ -1,0 +1,89 @@
+// detail::ViewTest (src/viewpoint/common.hpp) must give exactly
+// SensorModel::inView: every covered cell the sphere generator reports relies
+// on it. Brute-force oracle on random points, plus points placed just inside
+// and just outside the FoV and range boundaries.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "common.hpp"
+
+namespace bubble {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+void checkSensor(const SensorModelParams& sp, unsigned seed) {
+  const SensorModel sensor(sp);
+  const viewpoint::detail::FovTable table = viewpoint::detail::buildFovTable(sensor);
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  std::size_t in = 0, total = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const Vec3d p(20.0 * U(rng) - 10.0, 20.0 * U(rng) - 10.0, 6.0 * U(rng) - 3.0);
+    const double yaw = 2.0 * kPi * U(rng) * 0.999999;
+    const viewpoint::detail::ViewTest test(sensor, table, p, yaw);
+    const auto expectSame = [&](const Vec3d& q) {
+      ++total;
+      const bool want = sensor.inView(p, yaw, q);
+      in += want ? 1 : 0;
+      ASSERT_EQ(test(q), want) << "p " << p.transpose() << " yaw " << yaw << " q " << q.transpose();
+    };
+    // Uniform in a box reaching past the range.
+    const double R = 1.2 * sp.max_range_m;
+    for (int k = 0; k < 3000; ++k) {
+      const double x = R * (2 * U(rng) - 1), y = R * (2 * U(rng) - 1), z = R * (2 * U(rng) - 1);
+      expectSame(Vec3d(p.x() + x, p.y() + y, p.z() + z));
+    }
+    // Near the angular boundary: at a random elevation, bisect the in-view
+    // relative azimuth, then probe just either side of it.
+    for (int k = 0; k < 300; ++k) {
+      const double e = (U(rng) - 0.5) * kPi;
+      const double r = sp.min_range_m + (sp.max_range_m - sp.min_range_m) * (0.05 + 0.9 * U(rng));
+      const auto dir = [&](double delta) {
+        return Vec3d(p.x() + r * std::cos(e) * std::cos(yaw + delta), p.y() + r * std::cos(e) * std::sin(yaw + delta),
+                     p.z() + r * std::sin(e));
+      };
+      if (!sensor.inView(p, yaw, dir(0.0)) || sensor.inView(p, yaw, dir(kPi))) continue;
+      double lo = 0.0, hi = kPi;
+      for (int it = 0; it < 50; ++it) {
+        const double mid = 0.5 * (lo + hi);
+        (sensor.inView(p, yaw, dir(mid)) ? lo : hi) = mid;
+      }
+      for (double eps : {-1e-2, -1e-3, -1e-5, -1e-9, 0.0, 1e-9, 1e-5, 1e-3}) {
+        expectSame(dir(lo + eps));
+        expectSame(dir(-(lo + eps)));
+      }
+    }
+    // Near the range limits.
+    for (int k = 0; k < 300; ++k) {
+      const double delta = (U(rng) - 0.5) * 0.5, e = (U(rng) - 0.5) * 0.5;
+      for (double r0 : {sp.min_range_m, sp.max_range_m})
+        for (double rel : {-1e-6, -1e-12, 0.0, 1e-12, 1e-6}) {
+          const double r = r0 * (1.0 + rel);
+          expectSame(Vec3d(p.x() + r * std::cos(e) * std::cos(yaw + delta),
+                           p.y() + r * std::cos(e) * std::sin(yaw + delta), p.z() + r * std::sin(e)));
+        }
+    }
+  }
+  EXPECT_GT(in, total / 50);  // the oracle saw both answers
+  EXPECT_LT(in, total);
+}
+
+TEST(ViewTest, MatchesSensorModelAvia) { checkSensor(SensorModelParams::livoxAvia(10.0), 1); }
+TEST(ViewTest, MatchesSensorModelMid360) { checkSensor(SensorModelParams::livoxMid360(8.0), 2); }
+TEST(ViewTest, MatchesSensorModelRectangular) {
+  checkSensor(SensorModelParams::rectangular(1.2, 0.8, 5.0), 3);
+  checkSensor(SensorModelParams::rectangular(4.0, 1.0, 6.0), 4);  // wider than pi
+}
+TEST(ViewTest, MatchesSensorModelPitchedAndMinRange) {
+  SensorModelParams sp = SensorModelParams::livoxAvia(9.0);
+  sp.mount_pitch_rad = 0.3;  // the sure-accept table is off: every answer exact
+  sp.min_range_m = 0.8;
+  checkSensor(sp, 5);
+  sp.mount_pitch_rad = 0.0;
+  checkSensor(sp, 6);
+}
+
+}  // namespace
+}  // namespace bubble
