@@ -70,6 +70,7 @@ void report(benchmark::State& state, const World& w, const bubble::viewpoint::Vi
   state.counters["candidates"] = static_cast<double>(set.stats.candidates_evaluated);
   state.counters["spheres"] = static_cast<double>(set.stats.spheres);
   state.counters["fallback"] = static_cast<double>(set.stats.fallback_spheres);
+  state.counters["leftover"] = static_cast<double>(set.stats.leftover_cells);
 }
 
 void BM_Sphere(benchmark::State& state) {
@@ -77,6 +78,7 @@ void BM_Sphere(benchmark::State& state) {
   bubble::viewpoint::SphereViewpointParams p;
   p.sensor = sensor();
   p.refill_passes = static_cast<int>(state.range(1));
+  p.claim_leftovers = state.range(2) != 0;
   const bubble::viewpoint::SphereViewpointGenerator gen(p);
   bubble::viewpoint::ViewpointSet set;
   for (auto _ : state) {
@@ -102,8 +104,16 @@ void BM_Sampling(benchmark::State& state) {
   report(state, w, set);
 }
 
-// Sphere: refill_passes = 1 (the default) and 0 (the paper's Alg. 1 exactly).
-BENCHMARK(BM_Sphere)->Args({0, 1})->Args({1, 1})->Args({0, 0})->Args({1, 0})->Unit(benchmark::kMillisecond);
+// Sphere: {scene, refill_passes, claim_leftovers}. {1, 1} is the default;
+// {0, 0} is the paper's Alg. 1 exactly; {1, 0} is the session-1 default.
+BENCHMARK(BM_Sphere)
+    ->Args({0, 1, 1})
+    ->Args({1, 1, 1})
+    ->Args({0, 1, 0})
+    ->Args({1, 1, 0})
+    ->Args({0, 0, 0})
+    ->Args({1, 0, 0})
+    ->Unit(benchmark::kMillisecond);
 // Sampling: k = 1 viewpoint per cluster (what FUEL's tour visits) and k = 3
 // (the "best few"). Slow, so a single iteration per repetition.
 BENCHMARK(BM_Sampling)->Args({0, 1})->Args({1, 1})->Args({0, 3})->Args({1, 3})->Unit(benchmark::kMillisecond)->Iterations(1);
@@ -135,16 +145,17 @@ class RatioReporter : public benchmark::ConsoleReporter {
     std::printf("\n%-9s %8s | %-9s %9s %9s %5s %8s %8s | %8s %8s %8s\n", "scene", "frontier", "generator",
                 "real ms", "cpu ms", "#vp", "covered", "rays", "x real", "x cpu", "coverage");
     for (int i = 0; i < 2; ++i) {
-      const std::string a = std::string("BM_Sphere/") + std::to_string(i) + "/1";
-      const std::string a0 = std::string("BM_Sphere/") + std::to_string(i) + "/0";
+      const std::string a = std::string("BM_Sphere/") + std::to_string(i) + "/1/1";
       if (!entries_.count(a)) continue;
       const Entry& s = entries_.at(a);
       std::printf("%-9s %8.0f | %-9s %9.2f %9.2f %5.0f %8.0f %8.0f |\n", nameOf(i), s.frontier, "sphere", s.ms,
                   s.cpu_ms, s.viewpoints, s.covered, s.rays);
-      if (entries_.count(a0)) {
+      for (const char* v : {"1/0", "0/0"}) {
+        const std::string a0 = std::string("BM_Sphere/") + std::to_string(i) + "/" + v;
+        if (!entries_.count(a0)) continue;
         const Entry& z = entries_.at(a0);
-        std::printf("%-9s %8s | %-9s %9.2f %9.2f %5.0f %8.0f %8.0f |\n", "", "", "sphere r0", z.ms, z.cpu_ms,
-                    z.viewpoints, z.covered, z.rays);
+        std::printf("%-9s %8s | sphere %s %6.2f %9.2f %5.0f %8.0f %8.0f |\n", "", "", v, z.ms, z.cpu_ms, z.viewpoints,
+                    z.covered, z.rays);
       }
       for (int k : {1, 3}) {
         const std::string b = std::string("BM_Sampling/") + std::to_string(i) + "/" + std::to_string(k) +
@@ -156,7 +167,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
                     s.covered / std::max(1.0, f.covered));
       }
     }
-    std::printf("sphere: refill_passes = 1 (default); sphere r0: refill_passes = 0 (Alg. 1 as in the paper)\n");
+    std::printf("sphere: refill 1 + leftover claim (default); sphere 1/0: refill 1, no claim; sphere 0/0: Alg. 1 as in the paper\n");
     std::printf("x = sampling time / sphere time; coverage = sphere covered / sampling covered\n");
   }
 

@@ -29,7 +29,8 @@
 //    remove the cells it covers. Until the queue is empty.
 // 4. Spheres with radius < small_sphere_threshold_m: FUEL-style fallback —
 //    candidates in the spherical shell [r', 3r'] around the centre, r' =
-//    max(r, fallback_min_radius_m), ranked by the remaining frontier cells
+//    max(r, fallback_min_radius_m) (the surface grid, its directions spread
+//    over fallback_radial_samples depths), ranked by the remaining frontier cells
 //    within 3r' their best yaw puts in FoV and range; the best
 //    fallback_ray_candidates of them (that pass the clearance test) are scored
 //    as FUEL does, by ray casting on the grid every cell in the FoV at that
@@ -38,6 +39,13 @@
 //    when the queue is empty, the cells left uncovered are down-sampled into
 //    new centres (never a cell that already was one) and steps 2-4 run again.
 //    docs/benchmarks.md: +6 % / +4 % of the frontier covered for ~20 % time.
+// 6. Leftover claim (claim_leftovers, an extension; false = Alg. 1's
+//    coverage): after the last pass every cell still uncovered is offered to
+//    the emitted viewpoints whose FoV and range hold it (first the viewpoints
+//    that covered its neighbours, then the others nearest first) and the
+//    first with an unoccluded castRay claims it. These are cells outside the
+//    viewpoint's sphere, mostly next to obstacles where spheres are small, so
+//    the sphere argument does not cover them and a ray is cast.
 //
 // Yaw search: yaw_resolution_rad bins over [0, 2 pi). For every cell the set
 // of yaws that put it into the FoV is an interval around its azimuth whose
@@ -45,8 +53,9 @@
 // model, so a candidate costs one interval insertion per cell and a prefix sum
 // (O(cells + bins)), not cells x bins FoV tests. Candidates are ranked over
 // cells merged per ranking_voxel_m cube (weighted by count); the winner's
-// coverage is then counted cell by cell with the exact SensorModel::inView
-// test, so every reported covered cell satisfies it.
+// coverage is then counted cell by cell with a test that answers exactly as
+// SensorModel::inView (tabulated bounds decide the clear cases, the model
+// itself the rest), so every reported covered cell satisfies it.
 //
 // Threading: generate() is const and keeps no state; concurrent calls are
 // fine. Inputs are only read and must not change during the call.
@@ -104,7 +113,9 @@ struct SphereViewpointParams {
   double fallback_min_radius_m = 0.5;
   /// Outer / inner shell radius (the paper: 3). Range [1, 100].
   double fallback_shell_factor = 3.0;
-  /// Radial sample levels in the shell. Range [1, 100].
+  /// Radial sample levels in the shell, interleaved over the surface grid:
+  /// direction (i, j) is sampled at level (i + j) mod L, so the shell costs
+  /// azimuth_samples x elevation_samples candidates. Range [1, 100].
   int fallback_radial_samples = 2;
   /// Fallback: only this many shell candidates, the best by their occlusion-
   /// free FoV count, are ray-cast (FUEL checks occlusion only for the
