@@ -110,7 +110,11 @@ class YawBins {
   void reset() {
     std::fill(diff_.begin(), diff_.end(), 0);
     full_ = 0;
+    added_ = 0;
   }
+  /// Total weight added since reset() that some yaw sees: an upper bound of
+  /// best().second (callers skip best() when it cannot reach a threshold).
+  std::int64_t added() const { return added_ + full_; }
   /// Adds a cell (or a group of `weight` cells) at offset d = q - p, |d| =
   /// dist > 0. False when no yaw bin sees it.
   bool add(const Vec3d& d, double dist, std::int32_t weight = 1) {
@@ -134,6 +138,7 @@ class YawBins {
       full_ += weight;
       return true;
     }
+    added_ += weight;
     int lm = lo - n_;
     if (lm < 0) lm += n_;
     if (lm >= n_) lm -= n_;
@@ -167,7 +172,7 @@ class YawBins {
   int n_;
   double res_, inv_res_;
   std::vector<std::int32_t> diff_;
-  std::int64_t full_ = 0;
+  std::int64_t full_ = 0, added_ = 0;
 };
 
 /// SensorModel::inView(p, yaw, q) for many q at one (p, yaw), with the same

@@ -262,7 +262,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
     const int li = map::detail::localIndexOfKey(k.x, k.y, k.z);
     return ((last_chunk->free_bits[li >> 6] >> (li & 63)) & 1u) != 0;
   };
-  std::vector<std::uint32_t> inside, visible, best_visible, covered;
+  std::vector<std::uint32_t> inside, in_fov, visible, best_visible, covered;
   std::vector<detail::CellGroup> groups;
   std::vector<Candidate> cands;
   std::size_t pop = 0;
@@ -293,6 +293,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
       if (d2 < min_r2 || d2 > max_r2 || d2 <= 0.0) continue;
       bins.add(d, std::sqrt(d2), g.weight);
     }
+    if (bins.added() < static_cast<std::int64_t>(P.min_coverage)) return;
     const auto b = bins.best();
     if (b.second >= P.min_coverage) cands.push_back({p, bins.yawOf(b.first), b.second, order});
   };
@@ -501,14 +502,19 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
             // As FUEL: occlusion is checked for the cells in the FoV at the
             // candidate's yaw (here: the best occlusion-free yaw).
             visible.clear();
+            in_fov.clear();
             const detail::ViewTest in_view(sensor_, fov, c.p, c.yaw);
-            for (const std::uint32_t k : inside) {
-              const Vec3d& q = F.pos(k);
-              if (!in_view(q)) continue;
+            for (const std::uint32_t k : inside)
+              if (in_view(F.pos(k))) in_fov.push_back(k);
+            // The count only matters if it can reach min_coverage and beat the
+            // best so far: stop casting once it cannot (the same outcome).
+            const std::size_t need = std::max(P.min_coverage, have ? win.score + 1 : std::size_t{0});
+            for (std::size_t m = 0; m < in_fov.size(); ++m) {
+              if (visible.size() + (in_fov.size() - m) < need) break;
               ++st.rays_cast;
-              if (rayClear(c.p, q)) visible.push_back(k);
+              if (rayClear(c.p, F.pos(in_fov[m]))) visible.push_back(in_fov[m]);
             }
-            if (visible.size() >= P.min_coverage && (!have || visible.size() > win.score)) {
+            if (visible.size() >= need) {
               win = c;
               win.score = visible.size();
               have = true;
