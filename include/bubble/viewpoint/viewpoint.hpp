@@ -39,7 +39,9 @@ struct Viewpoint {
   double sphere_radius_m = 0.0;
   /// Centres of the frontier cells this viewpoint covers. Sphere generator:
   /// the cells it removed from the frontier set (disjoint between viewpoints
-  /// of one call). Sampling generator: the covered cells of its cluster (the
+  /// of one call): first the Alg. 1 removal set (inside the sphere, no ray
+  /// cast; fallback: within the shell's outer radius, ray-cast), then the
+  /// leftover_cells it claimed (ray-cast). Sampling generator: the covered cells of its cluster (the
   /// few viewpoints of one cluster may overlap).
   std::vector<Vec3d> covered_cells;
   /// covered_cells.size().
