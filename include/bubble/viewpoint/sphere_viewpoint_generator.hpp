@@ -38,7 +38,7 @@
 // 5. Refill passes (refill_passes, an extension; 0 = Alg. 1 as published):
 //    when the queue is empty, the cells left uncovered are down-sampled into
 //    new centres (never a cell that already was one) and steps 2-4 run again.
-//    docs/benchmarks.md: +6 % / +4 % of the frontier covered for ~20 % time.
+//    docs/benchmarks.md: +7 % / +3 % of the frontier covered.
 // 6. Leftover claim (claim_leftovers, an extension; false = Alg. 1's
 //    coverage): after the last pass every cell still uncovered is offered to
 //    the emitted viewpoints whose FoV and range hold it (first the viewpoints
