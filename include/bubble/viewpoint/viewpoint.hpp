@@ -39,11 +39,17 @@ struct Viewpoint {
   double sphere_radius_m = 0.0;
   /// Centres of the frontier cells this viewpoint covers. Sphere generator:
   /// the cells it removed from the frontier set (disjoint between viewpoints
-  /// of one call). Sampling generator: the covered cells of its cluster (the
+  /// of one call): first the Alg. 1 removal set (inside the sphere, no ray
+  /// cast; fallback: within the shell's outer radius, ray-cast), then the
+  /// leftover_cells it claimed (ray-cast). Sampling generator: the covered cells of its cluster (the
   /// few viewpoints of one cluster may overlap).
   std::vector<Vec3d> covered_cells;
   /// covered_cells.size().
   std::size_t coverage = 0;
+  /// Sphere generator: how many of covered_cells (the last ones) were claimed
+  /// by the leftover pass (SphereViewpointParams::claim_leftovers): cells
+  /// outside the sphere, seen by ray casting. 0 for the sampling generator.
+  std::size_t leftover_cells = 0;
   /// Sphere generator: true when the sphere was below small_sphere_threshold_m
   /// and the viewpoint came from the ray-cast shell sampling.
   bool from_fallback = false;
@@ -67,6 +73,7 @@ struct GeneratorStats {
   std::size_t spheres_skipped_covered = 0;  ///< popped with the centre already covered
   std::size_t spheres_without_viewpoint = 0;  ///< popped, processed, no candidate reached min_coverage
   std::size_t covered_cells = 0;          ///< sum of Viewpoint::coverage
+  std::size_t leftover_cells = 0;         ///< sum of Viewpoint::leftover_cells (sphere generator)
 };
 
 /// Expected outcomes of generate() (not errors).
