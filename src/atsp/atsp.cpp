@@ -14,7 +14,15 @@
 // for the ATSP) chains them: if no closing move improves, the best open move is
 // applied tentatively, its closing edge (c,t2) becomes the next edge to break,
 // and the search continues from c while the cumulative gain stays positive.
-// Positive partial gains prune the candidate loops (sorted lists -> break).
+// Positive partial gains prune the candidate loops.
+//
+// Planner costs (path lengths on a map) are nearly symmetric, where reversals
+// matter: each chain step also tries the 2-opt move t1 -> b with the segment
+// t2..b reversed (pending edge t2 -> succ b). Its exact gain on the asymmetric
+// matrix is O(1) from prefix sums of forward-minus-backward edge costs along the
+// tour (the evaluation of Johnson & McGeoch's ATSP study), recomputed lazily
+// after a tour change. At n = 30 this 2-opt-in-the-chain search reaches the
+// best-known tour in ~2x fewer trials than separate reversal passes did.
 #include "bubble/atsp/atsp.hpp"
 
 #include <algorithm>
@@ -50,6 +58,8 @@ void AtspParams::validate() const {
                      time_limit_s);
   BUBBLE_CHECK_PARAM(exact_max_n >= 0 && exact_max_n <= 16, "AtspParams.exact_max_n", exact_max_n);
   BUBBLE_CHECK_PARAM(candidates >= 1 && candidates <= 64, "AtspParams.candidates", candidates);
+  BUBBLE_CHECK_PARAM(inner_candidates >= 1 && inner_candidates <= 64, "AtspParams.inner_candidates",
+                     inner_candidates);
   BUBBLE_CHECK_PARAM(kick_window >= 4, "AtspParams.kick_window", kick_window);
   BUBBLE_CHECK_PARAM(max_depth >= 1 && max_depth <= 10, "AtspParams.max_depth", max_depth);
   BUBBLE_CHECK_PARAM(!std::isnan(target_cost), "AtspParams.target_cost", target_cost);
@@ -235,11 +245,17 @@ struct AtspSolver::Impl {
   int q_head = 0, q_size = 0;
   std::vector<int> tmp;
   bool reverse_insertion = true;
+  int k2 = 0;  // candidates tried for the second new edge of a segment swap
+  bool chain_reversals = true;  // 2-opt steps inside the LK chain
+  // Tour edits bump tour_version; the prefix sums and the removal gains of the
+  // reversed insertion are recomputed lazily when their version is stale.
+  unsigned tour_version = 1, sums_version = 0, rem_version = 0;
   // Nodes whose tour neighbourhood changed since the last reversal passes: the
   // passes look only around them (the don't-look-bit idea for full passes).
   std::vector<int> dirty, work;
   std::vector<char> dirtyFlag;
-  std::vector<double> F, Bk;  // prefix sums of forward / backward tour edges
+  std::vector<double> S;       // prefix sums of forward minus backward tour edges
+  std::vector<double> rem[2];  // removal gains of reversed segments of 2 and 3 nodes
   std::vector<int> touched;
 
   struct Swap { int p, lx, ly; };
@@ -304,9 +320,11 @@ struct AtspSolver::Impl {
         const int i0 = match[j0];
         double delta = inf;
         int j1 = 0;
+        const double* row = &d[static_cast<std::size_t>(i0 - 1) * n];  // row[j - 1] = D(i0-1, j-1)
+        const double ui0 = u[i0];
         for (int j = 1; j <= n; ++j) {
           if (used[j]) continue;
-          const double cur = D(i0 - 1, j - 1) - u[i0] - v[j];
+          const double cur = row[j - 1] - ui0 - v[j];
           if (cur < minv[j]) { minv[j] = cur; way[j] = j0; }
           if (minv[j] < delta) { delta = minv[j]; j1 = j; }
         }
@@ -324,27 +342,39 @@ struct AtspSolver::Impl {
     }
   }
 
-  void buildCandidates(int want) {
+  void buildCandidates(int want, int inner_want) {
     k = std::min(want, n - 1);
+    k2 = std::min(k, inner_want);
     cand.resize(static_cast<std::size_t>(n) * k);
     assignmentDuals();
-    std::vector<int> idx;
+    // Top k of each row by (reduced cost, cost, index), kept sorted by
+    // insertion: O(nk) per row instead of a comparator sort that recomputes keys.
+    struct Key { double rc, c; int j; };
+    auto before = [](const Key& x, const Key& y) {
+      if (x.rc != y.rc) return x.rc < y.rc;
+      if (x.c != y.c) return x.c < y.c;
+      return x.j < y.j;
+    };
+    std::vector<Key> top(static_cast<std::size_t>(k) + 1);
     for (int i = 0; i < n; ++i) {
-      idx.clear();
-      for (int j = 0; j < n; ++j) if (j != i) idx.push_back(j);
-      auto key = [&](int j) { return D(i, j) - u[i + 1] - v[j + 1]; };
-      auto less = [&](int a, int b) {
-        const double ka = key(a), kb = key(b);
-        if (ka != kb) return ka < kb;
-        if (D(i, a) != D(i, b)) return D(i, a) < D(i, b);
-        return a < b;
-      };
-      std::partial_sort(idx.begin(), idx.begin() + k, idx.end(), less);
-      std::copy(idx.begin(), idx.begin() + k, cand.begin() + static_cast<std::ptrdiff_t>(i) * k);
+      int m = 0;
+      for (int j = 0; j < n; ++j) {
+        if (j == i) continue;
+        const Key key{D(i, j) - u[i + 1] - v[j + 1], D(i, j), j};
+        if (m == k && !before(key, top[k - 1])) continue;
+        int q = m < k ? m++ : k - 1;
+        while (q > 0 && before(key, top[q - 1])) {
+          top[q] = top[q - 1];
+          --q;
+        }
+        top[q] = key;
+      }
+      for (int r = 0; r < k; ++r) cand[static_cast<std::size_t>(i) * k + r] = top[r].j;
     }
   }
 
   void setTour(const std::vector<int>& order) {
+    ++tour_version;
     tour = order;
     pos.resize(n);
     for (int p = 0; p < n; ++p) pos[tour[p]] = p;
@@ -408,6 +438,7 @@ struct AtspSolver::Impl {
   /// Window starting at tour position p holds X (lx nodes) then Y (ly nodes):
   /// rewrite it as Y X. The only tour update of the search; O(lx + ly).
   void swapAdjacent(int p, int lx, int ly) {
+    ++tour_version;
     const int L = lx + ly;
     tmp.resize(L);
     for (int i = 0; i < L; ++i) tmp[i] = at(p + i);
@@ -458,7 +489,7 @@ struct AtspSolver::Impl {
   /// One LK-style chain from t1 (breaking t1 -> succ t1). Returns true and
   /// leaves the improved tour in place, or restores the tour and returns false.
   bool improveFrom(int t1, int max_depth) {
-    const int t2 = succ(t1);
+    int t2 = succ(t1);
     double G = D(t1, t2);  // gain so far with the edge into t2 still open
     log.clear();
     added.clear();
@@ -466,8 +497,30 @@ struct AtspSolver::Impl {
     for (int step = 0; step < max_depth; ++step) {
       double bestOpen = eps;
       int bb = -1, bb2 = -1, bc = -1, bc2 = -1;
+      bool bestIsRev = false;
       const int base = pos[t2];
       const int* ct1 = &cand[static_cast<std::size_t>(t1) * k];
+      if (chain_reversals) {
+        // 2-opt step: new edge t1 -> b, the segment t2..b reversed, pending
+        // edge t2 -> b2 (b2 = succ b). Exact gain in O(1) from prefix sums.
+        for (int r1 = 0; r1 < k; ++r1) {
+          const int b = ct1[r1];
+          if (b == t2) continue;
+          const double g1 = G - D(t1, b);
+          if (g1 <= eps) continue;
+          const int b2 = succ(b);
+          if (isAdded(b, b2)) continue;
+          ensureSums();  // lazily: most calls have no candidate left here
+          const double open = g1 + D(b, b2) + segDiff(base, pos[b]);
+          if (open - D(t2, b2) > eps) {
+            applyReverse(base, wrap(pos[b] - base) + 1);
+            for (int v : {t1, t2, b, b2}) touched.push_back(v);
+            for (int v : touched) push(v);
+            return true;
+          }
+          if (open > bestOpen) { bestOpen = open; bb = b; bb2 = b2; bestIsRev = true; }
+        }
+      }
       for (int r1 = 0; r1 < k; ++r1) {
         const int b2 = ct1[r1];
         const double g1 = G - D(t1, b2);
@@ -478,7 +531,7 @@ struct AtspSolver::Impl {
         const int r_b2 = wrap(pos[b2] - base);
         const double g1b = g1 + D(b, b2);
         const int* cb = &cand[static_cast<std::size_t>(b) * k];
-        for (int r2 = 0; r2 < k; ++r2) {
+        for (int r2 = 0; r2 < k2; ++r2) {
           const int c2 = cb[r2];
           const double g2 = g1b - D(b, c2);
           if (g2 <= eps) continue;
@@ -495,22 +548,46 @@ struct AtspSolver::Impl {
             for (int v : touched) push(v);
             return true;
           }
-          if (open > bestOpen) { bestOpen = open; bb = b; bb2 = b2; bc = c; bc2 = c2; }
+          if (open > bestOpen) {
+            bestOpen = open;
+            bb = b; bb2 = b2; bc = c; bc2 = c2;
+            bestIsRev = false;
+          }
         }
       }
       if (bb < 0 || step + 1 == max_depth) break;
       // Tentative step: apply the most promising non-closing move and make its
-      // closing edge (c, t2) the next edge to break.
-      applySwap(t2, bb, bb2, bc, bc2);
-      added.emplace_back(t1, bb2);
-      added.emplace_back(bb, bc2);
-      for (int v : {t1, t2, bb, bb2, bc, bc2}) touched.push_back(v);
-      G = bestOpen;
-      t1 = bc;
+      // pending closing edge the next edge to break.
+      if (bestIsRev) {
+        applyReverse(base, wrap(pos[bb] - base) + 1);
+        added.emplace_back(t1, bb);
+        for (int v : {t1, t2, bb, bb2}) touched.push_back(v);
+        G = bestOpen;
+        t1 = t2;  // pending edge t2 -> b2
+        t2 = bb2;
+      } else {
+        applySwap(t2, bb, bb2, bc, bc2);
+        added.emplace_back(t1, bb2);
+        added.emplace_back(bb, bc2);
+        for (int v : {t1, t2, bb, bb2, bc, bc2}) touched.push_back(v);
+        G = bestOpen;
+        t1 = bc;  // pending edge c -> t2
+      }
     }
-    for (auto it = log.rbegin(); it != log.rend(); ++it) swapAdjacent(it->p, it->ly, it->lx);
+    for (auto it = log.rbegin(); it != log.rend(); ++it) {
+      if (it->ly < 0) reverseSegment(it->p, it->lx);
+      else swapAdjacent(it->p, it->ly, it->lx);
+    }
     log.clear();
     return false;
+  }
+
+  void applyReverse(int i, int len) {
+    reverseSegment(i, len);
+    log.push_back(Swap{i, len, -1});
+  }
+  void ensureSums() {
+    if (sums_version != tour_version) prefixSums();
   }
 
   /// Reversing a segment changes every edge inside it, so on an asymmetric
@@ -519,19 +596,20 @@ struct AtspSolver::Impl {
   /// backward edge costs along the tour the 2-opt gain is O(1) (as in the
   /// "2h-opt"/reversal evaluation of Johnson & McGeoch's ATSP study); a pass
   /// costs O(nk) plus O(n) per applied move.
-  double segForward(int i, int j) const { return i <= j ? F[j] - F[i] : F[n] - F[i] + F[j]; }
-  double segBackward(int i, int j) const { return i <= j ? Bk[j] - Bk[i] : Bk[n] - Bk[i] + Bk[j]; }
+  /// Sum over the edges inside tour positions i..j (cyclic) of the forward
+  /// minus the backward cost: the change of cost when that segment is reversed.
+  double segDiff(int i, int j) const { return i <= j ? S[j] - S[i] : S[n] - S[i] + S[j]; }
   void prefixSums() {
-    F.resize(n + 1);
-    Bk.resize(n + 1);
-    F[0] = Bk[0] = 0.0;
+    sums_version = tour_version;
+    S.resize(n + 1);
+    S[0] = 0.0;
     for (int p = 0; p < n; ++p) {
       const int a = tour[p], b = tour[p + 1 == n ? 0 : p + 1];
-      F[p + 1] = F[p] + D(a, b);
-      Bk[p + 1] = Bk[p] + D(b, a);
+      S[p + 1] = S[p] + (D(a, b) - D(b, a));
     }
   }
   void reverseSegment(int i, int len) {
+    ++tour_version;
     for (int x = 0, y = len - 1; x < y; ++x, --y) {
       const int pi = (i + x) % n, pj = (i + y) % n;
       std::swap(tour[pi], tour[pj]);
@@ -539,42 +617,20 @@ struct AtspSolver::Impl {
       pos[tour[pj]] = pj;
     }
   }
-  /// Moves the dirty list into `work`, adding each node's predecessor.
+  /// Moves the dirty list into `work`, adding each node's predecessor (each
+  /// node once: dirtyFlag marks membership until the list is complete).
   void takeDirty() {
-    work.clear();
-    for (int v : dirty) {
-      dirtyFlag[v] = 0;
-      work.push_back(v);
-    }
+    work.assign(dirty.begin(), dirty.end());
     dirty.clear();
     const std::size_t m = work.size();
-    for (std::size_t i = 0; i < m; ++i) work.push_back(pred(work[i]));
-  }
-
-  bool reversalPass() {
-    prefixSums();
-    bool any = false;
-    for (int a : work) {
-      const int* ca = &cand[static_cast<std::size_t>(a) * k];
-      for (int r = 0; r < k; ++r) {
-        const int a2 = succ(a);
-        const int b = ca[r];
-        if (b == a2) continue;
-        const double g1 = D(a, a2) - D(a, b);
-        if (g1 <= eps) continue;
-        const int b2 = succ(b);
-        const int i = pos[a2], j = pos[b];
-        const double gain =
-            g1 + D(b, b2) - D(a2, b2) + segForward(i, j) - segBackward(i, j);
-        if (gain > eps) {
-          reverseSegment(i, (j - i + n) % n + 1);
-          prefixSums();
-          for (int v : {a, a2, b, b2}) push(v);
-          any = true;
-        }
+    for (std::size_t i = 0; i < m; ++i) {
+      const int pv = pred(work[i]);
+      if (!dirtyFlag[pv]) {
+        dirtyFlag[pv] = 1;
+        work.push_back(pv);
       }
     }
-    return any;
+    for (int v : work) dirtyFlag[v] = 0;
   }
 
   /// Or-opt with reversal: a segment S = a2..e of 2 or 3 nodes leaves
@@ -582,30 +638,56 @@ struct AtspSolver::Impl {
   /// new edges (a, e2), (p, e), (a2, p2). The new edge p -> e comes from p's
   /// candidates; the gain is O(1) with the prefix sums. Applied as a segment
   /// swap followed by the reversal of S in place.
+  /// rem[L-2][q]: gain of taking the L nodes ending at tour position q out of
+  /// the tour (closing the gap) and reversing them; p-independent, so one O(n)
+  /// sweep serves every insertion point of a pass.
+  void removalGains() {
+    ensureSums();
+    rem[0].resize(n);
+    rem[1].resize(n);
+    for (int q = 0; q < n; ++q) {
+      const int e = tour[q], e2 = tour[q + 1 == n ? 0 : q + 1];
+      for (int L = 2; L <= 3; ++L) {
+        const int pa2 = wrap(q - (L - 1));
+        const int a2 = tour[pa2], a = tour[pa2 == 0 ? n - 1 : pa2 - 1];
+        rem[L - 2][q] = D(a, a2) + D(e, e2) - D(a, e2) + segDiff(pa2, q);
+      }
+    }
+    rem_version = tour_version;
+  }
+
   bool reversedInsertionPass() {
-    prefixSums();
+    if (n < 5) return false;
     bool any = false;
+    const int maxL = n >= 6 ? 3 : 2;  // L + 2 < n
     for (int p : work) {
+      if (rem_version != tour_version) removalGains();
+      int p2 = succ(p);
+      double keep = D(p, p2);
       const int* cp = &cand[static_cast<std::size_t>(p) * k];
       for (int r = 0; r < k; ++r) {
         const int e = cp[r];
-        for (int L = 2; L <= 3 && L + 2 < n; ++L) {
-          const int pe = pos[e];
+        const double g0 = keep - D(p, e);
+        const int pe = pos[e];
+        for (int L = 2; L <= maxL; ++L) {
+          const double g1 = rem[L - 2][pe] + g0;
+          if (g1 <= eps) continue;
           const int pa2 = wrap(pe - (L - 1));
-          const int a2 = tour[pa2], a = pred(a2), e2 = succ(e), p2 = succ(p);
+          const int a2 = tour[pa2];
+          if (g1 - D(a2, p2) <= eps) continue;
           // p must lie outside a..e (p == a would be a plain in-place reversal).
-          const int rp = wrap(pos[p] - pos[a]);
-          if (rp <= L) continue;
-          const double gain = D(a, a2) + D(e, e2) + D(p, p2) - D(a, e2) - D(p, e) - D(a2, p2) +
-                              segForward(pa2, pe) - segBackward(pa2, pe);
-          if (gain <= eps) continue;
+          const int a = pred(a2);
+          if (wrap(pos[p] - pos[a]) <= L) continue;
+          const int e2 = succ(e);
           // Move S after p: window S | e2..p  -> e2..p | S.
-          const int ly = (pos[p] - pos[e2] + n) % n + 1;
+          const int ly = wrap(pos[p] - pos[e2]) + 1;
           swapAdjacent(pa2, L, ly);
           reverseSegment(pos[a2], L);
-          prefixSums();
           for (int v : {a, a2, e, e2, p, p2}) push(v);
           any = true;
+          removalGains();
+          p2 = succ(p);
+          keep = D(p, p2);
           break;
         }
       }
@@ -621,7 +703,7 @@ struct AtspSolver::Impl {
         }
       }
       takeDirty();
-    } while (reversalPass() | (reverse_insertion && reversedInsertionPass()));
+    } while (reverse_insertion && reversedInsertionPass());
   }
 
   double tourCost() const {
@@ -670,7 +752,7 @@ struct AtspSolver::Impl {
       std::iota(res.order.begin(), res.order.end(), 0);
       return;  // every edge forbidden; caller reports Infeasible
     }
-    buildCandidates(prm.candidates);
+    buildCandidates(prm.candidates, prm.inner_candidates);
     queue.assign(n, 0);
     queued.assign(n, 0);
     q_head = q_size = 0;

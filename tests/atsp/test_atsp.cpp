@@ -235,6 +235,9 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
   p.candidates = 0;
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.candidates"));
   p = {};
+  p.inner_candidates = 65;
+  EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.inner_candidates"));
+  p = {};
   p.time_limit_s = 0.0;
   EXPECT_TRUE(throwsWith([&] { ba::AtspSolver s(p); }, "AtspParams.time_limit_s"));
   p = {};
@@ -245,6 +248,59 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.max_trials"));
   EXPECT_TRUE(throwsWith([] { ba::solveClosedTourExact(Eigen::MatrixXd::Zero(21, 21)); }, "costs"));
   EXPECT_TRUE(throwsWith([&] { ba::closedTourCost(c, {0, 1, 2, 3, 3}); }, "order"));
+}
+
+// The sub-millisecond planner configuration (docs/benchmarks.md: max_depth 1,
+// 200 trials) on near-symmetric open n = 30 instances: valid open tours, never
+// below a long run's cost (the long run is not proven optimal, so compare
+// loosely), and within 1% of it on every instance.
+TEST(AtspOpen, FastConfigurationStaysCloseToLongRun) {
+  ba::AtspParams fast;
+  fast.max_trials = 200;
+  fast.max_depth = 1;
+  ba::AtspParams slow;
+  slow.max_trials = 3000;
+  slow.seed = 42;
+  ba::AtspSolver fs(fast), ss(slow);
+  int at_best = 0;
+  const int count = 20;
+  for (int i = 0; i < count; ++i) {
+    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(30, 4000 + i);
+    const ba::TourResult f = fs.solveOpenTour(c, 0);
+    const ba::TourResult s = ss.solveOpenTour(c, 0);
+    ASSERT_TRUE(isPermutation(f.order, 30));
+    ASSERT_EQ(f.order[0], 0);
+    EXPECT_NEAR(f.cost, ba::openTourCost(c, f.order), 1e-9);
+    EXPECT_LE(f.cost, 1.01 * s.cost) << "instance " << i;
+    at_best += f.cost <= s.cost + 1e-9;
+  }
+  EXPECT_GE(at_best, count * 3 / 4);
+}
+
+// Small inner candidate lists and deep chains (tentative segment swaps and
+// reversals, then undo) still never go below Held–Karp and stay valid.
+TEST(AtspHeuristic, DeepChainsWithSmallListsAgreeWithHeldKarp) {
+  ba::AtspParams p;
+  p.exact_max_n = 0;
+  p.max_depth = 6;
+  p.inner_candidates = 2;
+  p.candidates = 4;
+  p.max_trials = 300;
+  ba::AtspSolver solver(p);
+  int worse = 0;
+  for (int rep = 0; rep < 200; ++rep) {
+    const int n = 6 + rep % 7;
+    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 7000 + rep);
+    const ba::TourResult h = solver.solveOpenTour(c, rep % n);
+    const ba::TourResult e = ba::solveOpenTourExact(c, rep % n);
+    ASSERT_TRUE(isPermutation(h.order, n));
+    ASSERT_EQ(h.order[0], rep % n);
+    EXPECT_NEAR(h.cost, ba::openTourCost(c, h.order), 1e-9);
+    EXPECT_GE(h.cost, e.cost - 1e-9);
+    worse += h.cost > e.cost + 1e-9;
+  }
+  // Four candidates are too few to be exact everywhere; most must still be.
+  EXPECT_LE(worse, 20);
 }
 
 TEST(AtspInteger, IntegerMatrixOverloadMatchesDouble) {

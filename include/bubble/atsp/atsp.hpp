@@ -8,9 +8,11 @@
 //     (Held & Karp 1962), proven optimal;
 //   * larger n: an LKH-style iterated local search working directly on the
 //     directed tour (no reversals): greedy construction on candidate edges,
-//     variable-depth reversal-free moves (segment swap "or-3opt", which contains
-//     Or-opt segment insertion, chained LK-style into (2s+1)-opt moves), k-nearest
-//     candidate lists, a don't-look-bit queue, and multi-trial search with
+//     variable-depth moves chained LK-style: the reversal-free segment swap
+//     ("or-3opt", which contains Or-opt segment insertion) and the 2-opt
+//     segment reversal (exact O(1) gain from prefix sums, for near-symmetric
+//     costs), plus Or-opt with reversal; AP-reduced-cost candidate lists, a
+//     don't-look-bit queue, and multi-trial search with
 //     local reversal-free double-bridge kicks (Martin, Otto & Felten 1991;
 //     Johnson & McGeoch 2002 "Experimental analysis of heuristics for the ATSP").
 //
@@ -60,9 +62,15 @@ struct AtspParams {
   std::uint64_t seed = 1;         ///< every random choice derives from this
   int exact_max_n = 13;           ///< [0, 16] Held–Karp for n <= this (memory 2^(n-1)(n-1) doubles)
   int candidates = 8;             ///< [1, 64] out-candidates per node (k cheapest edges)
+  /// [1, 64] candidates of the second node tried for the second new edge of a
+  /// segment swap (capped at `candidates`): the inner loop of the search.
+  int inner_candidates = 5;
   int kick_window = 40;           ///< [4, ...) tour positions a kick may span (locality)
-  /// [1, 10] steps of the LK-style chain of segment swaps; a chain of s steps
-  /// is a sequential (2s+1)-opt reversal-free move.
+  /// [1, 10] steps of the LK-style chain (segment swaps and 2-opt
+  /// reversals); a chain of s segment swaps is a sequential (2s+1)-opt
+  /// reversal-free move. For open tours of n ~ 30 under a millisecond,
+  /// max_depth = 1 with max_trials ~ 7n is the better trade-off
+  /// (docs/benchmarks.md, "## atsp").
   int max_depth = 3;
   /// Stop as soon as a tour with cost <= target_cost is found (like LKH's
   /// OPTIMUM); the default -inf disables it. Status is then Optimal if
