@@ -113,8 +113,8 @@ void BM_OpenRandom(benchmark::State& state) {
   state.counters["max_gap_pct"] = 100.0 * *std::max_element(gaps.begin(), gaps.end());
 }
 BENCHMARK(BM_OpenRandom)
-    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 120, 1})->Args({30, 200, 1})
-    ->Args({60, 0, 0})->Args({60, 300, 1})
+    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 120, 1})->Args({30, 150, 1})
+    ->Args({30, 180, 1})->Args({30, 200, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // Named baseline for speed: Held–Karp on the same n = 12 open instances; the

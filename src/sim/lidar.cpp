@@ -14,6 +14,42 @@ Vec3d dirFromAzEl(double az, double el) {
   const double ce = std::cos(el);
   return Vec3d(ce * std::cos(az), ce * std::sin(az), std::sin(el));
 }
+
+/// sin and cos for |x| <= kSmallAngle by their Taylor series (terms to x^17
+/// and x^18: truncation < 1e-17, within an ulp or two of libm). A scan needs
+/// two of these per beam; libm's general sincos (range reduction, special
+/// cases) was ~10% of a 24,000-ray scan.
+constexpr double kSmallAngle = 0.8;
+inline void sinCosSmall(double x, double& s, double& c) {
+  const double x2 = x * x;
+  double ps = 1.0 / 355687428096000.0;  // 1/17!
+  double pc = 1.0 / 6402373705728000.0;  // 1/18!
+  // Horner from the highest term: k = 15, 13, ..., 1 for sin; 16, ..., 0 for cos.
+  static constexpr double kInvFactSin[] = {-1.0 / 1307674368000.0, 1.0 / 6227020800.0,
+                                           -1.0 / 39916800.0,      1.0 / 362880.0,
+                                           -1.0 / 5040.0,          1.0 / 120.0,
+                                           -1.0 / 6.0,             1.0};
+  static constexpr double kInvFactCos[] = {-1.0 / 20922789888000.0, 1.0 / 87178291200.0,
+                                           -1.0 / 479001600.0,      1.0 / 3628800.0,
+                                           -1.0 / 40320.0,          1.0 / 720.0,
+                                           -1.0 / 24.0,             1.0 / 2.0,
+                                           -1.0};
+  // 1/17! enters with sign + (x^17 term), 1/18! with sign - (x^18 term).
+  pc = -pc;
+  for (double f : kInvFactSin) ps = ps * x2 + f;
+  for (double f : kInvFactCos) pc = pc * x2 + f;
+  s = x * ps;
+  c = -pc;
+}
+
+/// dirFromAzEl for the rosette's angles (|az|, |el| <= half the FoV < 0.8 rad).
+Vec3d dirFromSmallAzEl(double az, double el) {
+  if (!(std::abs(az) <= kSmallAngle && std::abs(el) <= kSmallAngle)) return dirFromAzEl(az, el);
+  double sa, ca, se, ce;
+  sinCosSmall(az, sa, ca);
+  sinCosSmall(el, se, ce);
+  return Vec3d(ce * ca, ce * sa, se);
+}
 }  // namespace
 
 const char* toString(LidarPattern p) {
@@ -143,11 +179,30 @@ void LidarModel::beamDirections(double t_start_s, std::vector<Vec3d>& dirs) cons
     const long double two_pi = 2.0L * 3.14159265358979323846264338L;
     const double p1 = static_cast<double>(std::fmod(static_cast<long double>(w1) * t_start_s, two_pi));
     const double p2 = static_cast<double>(std::fmod(static_cast<long double>(w2) * t_start_s, two_pi));
+    // The two prism phases advance by fixed angles per beam: rotate their
+    // (cos, sin) by those angles (two complex products per beam instead of
+    // four libm calls), re-anchored from the exact phases every kAnchor beams
+    // so the rounding drift stays ~1e-14 rad.
+    constexpr int kAnchor = 64;
+    const double c1d = std::cos(w1 * dt), s1d = std::sin(w1 * dt);
+    const double c2d = std::cos(w2 * dt), s2d = -std::sin(w2 * dt);  // a2 runs backwards
+    double c1 = 1.0, s1 = 0.0, c2 = 1.0, s2 = 0.0;
     for (int i = 0; i < n; ++i) {
-      const double t = i * dt;
-      const double a1 = p1 + w1 * t, a2 = -(p2 + w2 * t);
-      const double zx = 0.5 * (std::cos(a1) + std::cos(a2)), zy = 0.5 * (std::sin(a1) + std::sin(a2));
-      dirs[static_cast<std::size_t>(i)] = dirFromAzEl(hh * zx, hv * zy);
+      if (i % kAnchor == 0) {
+        const double t = i * dt;
+        const double a1 = p1 + w1 * t, a2 = -(p2 + w2 * t);
+        c1 = std::cos(a1);
+        s1 = std::sin(a1);
+        c2 = std::cos(a2);
+        s2 = std::sin(a2);
+      }
+      const double zx = 0.5 * (c1 + c2), zy = 0.5 * (s1 + s2);
+      dirs[static_cast<std::size_t>(i)] = dirFromSmallAzEl(hh * zx, hv * zy);
+      const double c1n = c1 * c1d - s1 * s1d, c2n = c2 * c2d - s2 * s2d;
+      s1 = s1 * c1d + c1 * s1d;
+      s2 = s2 * c2d + c2 * s2d;
+      c1 = c1n;
+      c2 = c2n;
     }
   } else {  // Mid360
     const double wa = 2.0 * kPi * params_.mid360_azimuth_hz;

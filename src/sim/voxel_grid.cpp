@@ -67,6 +67,7 @@ bool VoxelGrid::setOccupied(const Vec3i& key, bool occupied) {
     if (!occupied) return true;
     ci = static_cast<std::int32_t>(chunks_.size());
     chunks_.emplace_back();
+    chunk_masks_.push_back(0);
   }
   Chunk& ch = chunks_[static_cast<std::size_t>(ci)];
   const std::size_t b = brickOf(key);
@@ -78,6 +79,7 @@ bool VoxelGrid::setOccupied(const Vec3i& key, bool occupied) {
     ch.bricks[b] &= ~bit;
     if (ch.bricks[b] == 0) ch.mask &= ~(std::uint64_t{1} << b);
   }
+  chunk_masks_[static_cast<std::size_t>(ci)] = ch.mask;
   return true;
 }
 
@@ -140,34 +142,56 @@ void VoxelGrid::fillCylinderZ(double x, double y, double radius_m, double z0, do
 namespace {
 
 /// One level of the hierarchical traversal: steps through the level's cells
-/// (edge `size_m`, integer coordinates in [lo, hi]) along g(t) = g0 + dir *
-/// t / res (g in base cells, `scale` = base cells per level cell) from
-/// t_start to t_end, calling visit(v, t_enter, t_leave) for each cell until
-/// it returns true.
-template <typename Visit>
-inline bool traverseLevel(const double g0[3], const double dir_per_res[3], const double res_inv_dir[3],
-                          int scale, const int lo[3], const int hi[3], double t_start, double t_end,
+/// (kScale base cells per edge, integer coordinates in [lo, hi]) along
+/// g(t) = g0 + dpr * t (g in base cells, t in metres) from t_start to t_end,
+/// calling visit(v, t_enter, t_leave) for each cell until it returns true.
+/// `rid[a]` = res / dir[a] (metres per base cell along the ray, signed) and
+/// `t_delta[a]` = |rid[a]|; kScale is a template parameter so the per-level
+/// scaling folds into constants (no division on entering a level).
+template <int kScale, typename Visit>
+inline bool traverseLevel(const double g0[3], const double dpr[3], const double rid[3],
+                          const int lo[3], const int hi[3], double t_start, double t_end,
                           const int step[3], const double t_delta[3], Visit&& visit) {
-  // g0, dir_per_res in base cells; res_inv_dir = res / dir (metres per base cell along the ray).
-  const double inv_scale = 1.0 / static_cast<double>(scale);
+  constexpr double kInvScale = 1.0 / static_cast<double>(kScale);
   int v[3];
   double t_max[3];
   for (int a = 0; a < 3; ++a) {
-    const double p = (g0[a] + dir_per_res[a] * t_start) * inv_scale;
+    const double p = (g0[a] + dpr[a] * t_start) * kInvScale;
     v[a] = std::min(std::max(static_cast<int>(std::floor(p)), lo[a]), hi[a]);
     t_max[a] = step[a] == 0 ? kInf
-                            : t_start + (static_cast<double>(v[a] + (step[a] > 0 ? 1 : 0)) - p) * scale * res_inv_dir[a];
+                            : t_start + (static_cast<double>(v[a] + (step[a] > 0 ? 1 : 0)) - p) *
+                                            (kScale * rid[a]);
   }
+  // The boundary times live in three scalars (registers), not an array
+  // indexed by the stepped axis: the indexed store/load pair was the
+  // critical path of every step. The axis choice is branch-free (it is
+  // unpredictable along a ray) with the tie rule of the ternary chain
+  // t0 < t1 ? (t0 < t2 ? 0 : 2) : (t1 < t2 ? 1 : 2), so ties at edges and
+  // corners step the same axis as before.
+  double t0 = t_max[0], t1 = t_max[1], t2 = t_max[2];
+  const double d0 = step[0] != 0 ? t_delta[0] * kScale : 0.0;
+  const double d1 = step[1] != 0 ? t_delta[1] * kScale : 0.0;
+  const double d2 = step[2] != 0 ? t_delta[2] * kScale : 0.0;
   double t = t_start;
   for (;;) {
-    const int axis = (t_max[0] < t_max[1]) ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
-    const double t_leave = std::min(t_max[axis], t_end);
+    const bool lt01 = t0 < t1;
+    const bool c0 = lt01 & (t0 < t2);
+    const bool c1 = !lt01 & (t1 < t2);
+    const bool c2 = !(c0 | c1);
+    const double tm = std::min(std::min(t0, t1), t2);  // == t_max of the chosen axis
+    const double t_leave = std::min(tm, t_end);
     if (visit(v, t, t_leave)) return true;
-    if (t_max[axis] > t_end) return false;
-    t = t_max[axis];
-    v[axis] += step[axis];
-    if (v[axis] < lo[axis] || v[axis] > hi[axis]) return false;
-    t_max[axis] += t_delta[axis] * scale;
+    if (tm > t_end) return false;
+    t = tm;
+    v[0] += c0 ? step[0] : 0;
+    v[1] += c1 ? step[1] : 0;
+    v[2] += c2 ? step[2] : 0;
+    if (v[0] < lo[0] || v[0] > hi[0] || v[1] < lo[1] || v[1] > hi[1] || v[2] < lo[2] ||
+        v[2] > hi[2])
+      return false;
+    t0 += c0 ? d0 : 0.0;
+    t1 += c1 ? d1 : 0.0;
+    t2 += c2 ? d2 : 0.0;
   }
 }
 
@@ -180,32 +204,33 @@ RayHit VoxelGrid::castRay(const Vec3d& origin, const Vec3d& dir, double max_rang
     return out;
   BUBBLE_ASSERT(std::abs(dir.norm() - 1.0) < 1e-6);
 
-  // Work in cell units: g(t) = g0 + dir * t / res, t in metres.
+  // Work in cell units: g(t) = g0 + dir * t / res, t in metres. The
+  // per-level scalings below are powers of two, so the arithmetic (and every
+  // hit) is bit-identical to a division per level.
   const Vec3d g0 = (origin - origin_) / res_;
   const Vec3d extent = dims_.cast<double>();
+  int step[3];
+  double t_delta[3], g[3], dpr[3], rid[3];  // per base cell
+  for (int a = 0; a < 3; ++a) {
+    step[a] = dir[a] > 0.0 ? 1 : (dir[a] < 0.0 ? -1 : 0);
+    rid[a] = dir[a] != 0.0 ? res_ / dir[a] : kInf;
+    t_delta[a] = std::abs(rid[a]);
+    g[a] = g0[a];
+    dpr[a] = dir[a] / res_;
+  }
   double t_enter = 0.0, t_exit = max_range_m;
   for (int a = 0; a < 3; ++a) {  // clip to the grid box (slab test)
     if (dir[a] == 0.0) {
       if (g0[a] < 0.0 || g0[a] >= extent[a]) return out;
       continue;
     }
-    const double inv = res_ / dir[a];
-    double t0 = (0.0 - g0[a]) * inv, t1 = (extent[a] - g0[a]) * inv;
+    double t0 = (0.0 - g0[a]) * rid[a], t1 = (extent[a] - g0[a]) * rid[a];
     if (t0 > t1) std::swap(t0, t1);
     t_enter = std::max(t_enter, t0);
     t_exit = std::min(t_exit, t1);
   }
   if (t_enter > t_exit) return out;
 
-  int step[3];
-  double t_delta[3], g[3], dpr[3], rid[3];  // per base cell
-  for (int a = 0; a < 3; ++a) {
-    step[a] = dir[a] > 0.0 ? 1 : (dir[a] < 0.0 ? -1 : 0);
-    t_delta[a] = dir[a] != 0.0 ? res_ / std::abs(dir[a]) : kInf;
-    rid[a] = dir[a] != 0.0 ? res_ / dir[a] : kInf;
-    g[a] = g0[a];
-    dpr[a] = dir[a] / res_;
-  }
   const int clo[3] = {0, 0, 0};
   const int chi[3] = {chunk_dims_.x() - 1, chunk_dims_.y() - 1, chunk_dims_.z() - 1};
   const int bmax[3] = {((dims_.x() + kBrickSize - 1) >> kBrickShift) - 1,
@@ -213,27 +238,31 @@ RayHit VoxelGrid::castRay(const Vec3d& origin, const Vec3d& dir, double max_rang
                        ((dims_.z() + kBrickSize - 1) >> kBrickShift) - 1};
   const int vmax[3] = {dims_.x() - 1, dims_.y() - 1, dims_.z() - 1};
 
-  traverseLevel(g, dpr, rid, kChunkSize, clo, chi, t_enter, t_exit, step, t_delta,
+  traverseLevel<kChunkSize>(g, dpr, rid, clo, chi, t_enter, t_exit, step, t_delta,
                 [&](const int* c, double tc0, double tc1) {
     const std::int32_t ci = chunkAt(c[0], c[1], c[2]);
     if (ci < 0) return false;
+    // Empty bricks are rejected from the dense mask array (8 bytes a chunk,
+    // cache resident); only non-empty bricks touch the chunk's 512-byte
+    // payload, which for a forest does not fit in L2.
+    const std::uint64_t mask = chunk_masks_[static_cast<std::size_t>(ci)];
     const Chunk& ch = chunks_[static_cast<std::size_t>(ci)];
     int blo[3], bhi[3];
     for (int a = 0; a < 3; ++a) {
       blo[a] = c[a] << (kChunkShift - kBrickShift);
       bhi[a] = std::min(blo[a] + (kChunkSize / kBrickSize) - 1, bmax[a]);
     }
-    return traverseLevel(g, dpr, rid, kBrickSize, blo, bhi, tc0, tc1, step, t_delta,
+    return traverseLevel<kBrickSize>(g, dpr, rid, blo, bhi, tc0, tc1, step, t_delta,
                          [&](const int* b, double tb0, double tb1) {
       const int bi = (b[0] & 3) | ((b[1] & 3) << 2) | ((b[2] & 3) << 4);
+      if (!((mask >> bi) & 1u)) return false;
       const std::uint64_t word = ch.bricks[static_cast<std::size_t>(bi)];
-      if (word == 0) return false;
       int vlo[3], vhi[3];
       for (int a = 0; a < 3; ++a) {
         vlo[a] = b[a] << kBrickShift;
         vhi[a] = std::min(vlo[a] + kBrickSize - 1, vmax[a]);
       }
-      return traverseLevel(g, dpr, rid, 1, vlo, vhi, tb0, tb1, step, t_delta,
+      return traverseLevel<1>(g, dpr, rid, vlo, vhi, tb0, tb1, step, t_delta,
                            [&](const int* v, double tv0, double) {
         const unsigned bit = static_cast<unsigned>((v[0] & 3) | ((v[1] & 3) << 2) | ((v[2] & 3) << 4));
         if (!((word >> bit) & 1u)) return false;

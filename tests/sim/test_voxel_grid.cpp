@@ -105,6 +105,60 @@ TEST(VoxelGrid, CastRayMatchesBruteForce) {
   }
 }
 
+// The hierarchical traversal against a plain cell-by-cell Amanatides & Woo
+// walk: the same first cell (not only the same distance) on generic rays.
+// (Rays exactly along lattice diagonals pass through cell edges, where the
+// first cell depends on rounding and on how a tie is broken; they are left
+// out on purpose.)
+TEST(VoxelGrid, CastRayFirstCellMatchesCellByCellWalk) {
+  VoxelGrid g(Aabb(Vec3d(0.0, 0.0, 0.0), Vec3d(6.4, 4.8, 3.2)), 0.1);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int i = 0; i < 1500; ++i) g.setOccupied(Vec3d(6.4 * u(rng), 4.8 * u(rng), 3.2 * u(rng)));
+  auto walk = [&g](const Vec3d& o, const Vec3d& d, double range, Vec3i& cell) {
+    const double res = g.resolution();
+    const Vec3d g0 = (o - g.origin()) / res;
+    Vec3i v = g0.array().floor().cast<int>();
+    int step[3];
+    double tmax[3], tdelta[3];
+    for (int a = 0; a < 3; ++a) {
+      step[a] = d[a] > 0 ? 1 : (d[a] < 0 ? -1 : 0);
+      tdelta[a] = d[a] != 0 ? res / std::abs(d[a]) : std::numeric_limits<double>::infinity();
+      tmax[a] = d[a] != 0 ? ((v[a] + (step[a] > 0 ? 1 : 0)) - g0[a]) * (res / d[a])
+                          : std::numeric_limits<double>::infinity();
+    }
+    for (double t = 0.0; t <= range;) {
+      if (g.isOccupied(v)) { cell = v; return true; }
+      const int a = tmax[0] < tmax[1] ? (tmax[0] < tmax[2] ? 0 : 2) : (tmax[1] < tmax[2] ? 1 : 2);
+      t = tmax[a];
+      v[a] += step[a];
+      tmax[a] += tdelta[a];
+    }
+    return false;
+  };
+  int hits = 0, rays = 0;
+  for (int i = 0; i < 3000; ++i) {
+    Vec3d o, d;
+    o = Vec3d(0.2 + 6.0 * u(rng), 0.2 + 4.4 * u(rng), 0.2 + 2.8 * u(rng));
+    d = Vec3d(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
+    d.normalize();
+    if (g.isOccupied(o)) continue;
+    const double range = 3.0;
+    Vec3i cell;
+    const bool ref = walk(o, d, range, cell);
+    const bubble::sim::RayHit h = g.castRay(o, d, range);
+    ++rays;
+    // The walk tests the cell it enters at t <= range, castRay clips at the
+    // range: they agree except for a cell entered within rounding of it.
+    ASSERT_EQ(h.hit, ref) << "ray " << i;
+    if (h.hit) {
+      EXPECT_EQ(h.cell, cell) << "ray " << i;
+      ++hits;
+    }
+  }
+  EXPECT_GT(hits, rays / 4);
+}
+
 TEST(VoxelGrid, CastRayEdgeCases) {
   VoxelGrid g(Aabb(Vec3d(0, 0, 0), Vec3d(4, 4, 4)), 0.1);
   g.fillBox(Aabb(Vec3d(2.0, 0.0, 0.0), Vec3d(2.2, 4.0, 4.0)));

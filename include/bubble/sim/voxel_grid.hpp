@@ -165,6 +165,9 @@ class VoxelGrid {
   Vec3i chunk_dims_ = Vec3i::Zero();
   std::vector<std::int32_t> chunk_index_;
   std::vector<Chunk> chunks_;
+  /// chunk_masks_[i] == chunks_[i].mask: the brick masks packed densely for
+  /// the ray caster's empty-brick test.
+  std::vector<std::uint64_t> chunk_masks_;
 };
 
 template <typename F>
