@@ -26,6 +26,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <optional>
 #include <type_traits>
@@ -222,8 +223,9 @@ class CubeMap {
 };
 }  // namespace detail
 
-/// Incremental k-d tree over points of type `Point` (stored by value, one node
-/// per point). Queries take double-precision points whatever `Point` is.
+/// Incremental k-d tree over points of type `Point` (stored by value in leaf
+/// buckets of up to 16 points). Queries take double-precision points whatever
+/// `Point` is.
 ///
 /// Semantics:
 /// - A point is "in" a box when its coordinates (as double) lie in the closed Aabb.
@@ -232,9 +234,11 @@ class CubeMap {
 ///   the given points exactly (duplicates in the tree all go).
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
-/// - State per point: one node of nodeBytes() bytes (56 B for Vec3f, 96 B for
-///   Vec3d), plus one cube-map entry (about 64 B for Vec3f) when
-///   downsample_m > 0; tombstones are reclaimed by rebuilds.
+/// - State: nodes of nodeBytes() bytes (48 B for Vec3f, 72 B for Vec3d; about
+///   one node per 3-5 points) and leaf chunks of 16 point slots, about 30-40 B
+///   per live Vec3f point in all (memoryBytes()), plus one cube-map entry
+///   (about 32-64 B for Vec3f) when downsample_m > 0; points deleted by whole
+///   subtrees are reclaimed by rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
 template <typename Point, typename Traits = PointTraits<Point>>
 class IkdTree {
@@ -257,6 +261,8 @@ class IkdTree {
   void build(const std::vector<Point>& points) {
     nodes_.clear();
     free_.clear();
+    slots_.clear();
+    free_chunks_.clear();
     cubes_.clear();
     root_ = kNil;
     std::vector<Point> live;
@@ -290,8 +296,7 @@ class IkdTree {
       }
     }
     if (live.empty()) return;
-    nodes_.reserve(live.size());
-    root_ = buildRange(live, 0, live.size(), nullptr);
+    root_ = buildRange(live, 0, live.size());
   }
 
   /// Inserts points (Sec. III-C). With downsample_m > 0 each cube keeps the
@@ -426,7 +431,7 @@ class IkdTree {
     NearestSet s{std::numeric_limits<double>::infinity()};
     search(q, s);
     if (s.best == kNil) return std::nullopt;
-    return Neighbor{nodes_[s.best].point, s.best_d2};
+    return Neighbor{slots_[s.best], s.best_d2};
   }
 
   /// Euclidean distance to the nearest live point (the sphere radius of
@@ -453,7 +458,7 @@ class IkdTree {
       s.bound = strictBound(max_distance);
       search(q, s);
       out.reserve(s.n);
-      for (std::size_t j = 0; j < s.n; ++j) out.push_back(Neighbor{nodes_[s.items[j].second].point, s.items[j].first});
+      for (std::size_t j = 0; j < s.n; ++j) out.push_back(Neighbor{slots_[s.items[j].second], s.items[j].first});
     } else {
       HeapSet s;
       s.k = k;
@@ -462,7 +467,7 @@ class IkdTree {
       search(q, s);
       std::sort_heap(s.items.begin(), s.items.end());
       out.reserve(s.items.size());
-      for (const auto& it : s.items) out.push_back(Neighbor{nodes_[it.second].point, it.first});
+      for (const auto& it : s.items) out.push_back(Neighbor{slots_[it.second], it.first});
     }
     return out;
   }
@@ -502,8 +507,16 @@ class IkdTree {
   /// Points dropped because their down-sampling cube index overflows 32 bits.
   std::size_t rejectedOutOfRange() const { return rejected_out_of_range_; }
 
-  /// Nodes held, tombstones included (memory diagnostics).
+  /// Tree nodes held (internal nodes and leaf buckets, dead ones included;
+  /// memory diagnostics).
   std::size_t nodeCount() const { return nodes_.size() - free_.size(); }
+  /// Bytes held by the tree's state (nodes, leaf chunks, free lists, cube map,
+  /// the removed list), capacities counted.
+  std::size_t memoryBytes() const {
+    return nodes_.capacity() * sizeof(Node) + slots_.capacity() * sizeof(Point) +
+           (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) + cubes_.bytes() +
+           removed_.capacity() * sizeof(Point);
+  }
   /// Height of the tree (0 when empty); O(n).
   std::size_t height() const { return heightRec(root_); }
   /// Recomputes every subtree's counts and live box and compares them with
@@ -524,6 +537,10 @@ class IkdTree {
     nodes_.shrink_to_fit();
     free_.clear();
     free_.shrink_to_fit();
+    slots_.clear();
+    slots_.shrink_to_fit();
+    free_chunks_.clear();
+    free_chunks_.shrink_to_fit();
     cubes_.clear();
     removed_.clear();
     root_ = kNil;
@@ -533,24 +550,35 @@ class IkdTree {
 
  private:
   static constexpr std::uint32_t kNil = std::numeric_limits<std::uint32_t>::max();
-  static constexpr std::uint8_t kDeleted = 1;   // this node's point is a tombstone
+  static constexpr std::uint8_t kLeaf = 1;      // a bucket of points (no split, no children)
   static constexpr std::uint8_t kTreeDead = 2;  // whole subtree deleted, not yet pushed down
-  // The split plane of this node may not separate its children's live points
-  // (an in-place replacement moved this node's point, or moved a point below
-  // it across the plane): queries must not prune by the plane here. Cleared
-  // by a rebuild of the subtree.
+  // The split plane of this internal node may not separate its children's
+  // live points (an in-place replacement moved a point below it across the
+  // plane): queries must not prune by the plane here. Cleared by a rebuild.
   static constexpr std::uint8_t kNoPlane = 4;
 
+  /// Point slots of one leaf bucket. The paper stores one point per node;
+  /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
+  /// pointer chasing by a scan of one contiguous array, which is what the
+  /// queries and the down-sampling replacements pay for on large maps.
+  static constexpr std::uint32_t kLeafCapacity = 16;
+  /// Builds split down to leaves of at most this many points, so that a new
+  /// leaf has room for as many inserts before it must be split again.
+  static constexpr std::uint32_t kLeafBuild = 8;
+
+  // One node of the tree: internal (split plane, two children) or leaf (a
+  // chunk of kLeafCapacity slots in slots_; `left` holds the chunk index).
   struct Node {
-    Point point;
     Scalar lo[3];  // bounding box of the LIVE points of the subtree (empty: lo=+inf, hi=-inf)
     Scalar hi[3];
-    std::uint32_t left = kNil;
+    Scalar split = 0;           // internal: left live points <= split <= right live points
+    std::uint32_t left = kNil;  // internal: left child; leaf: chunk index
     std::uint32_t right = kNil;
-    std::uint32_t size = 1;     // nodes in the subtree, tombstones included (paper's TreeSize)
-    std::uint32_t invalid = 0;  // tombstones in the subtree (paper's InvalidNum)
+    std::uint32_t size = 0;     // point slots in the subtree, dead ones included (paper's TreeSize)
+    std::uint32_t invalid = 0;  // dead slots (paper's InvalidNum): those under a TreeDead flag
     std::uint8_t axis = 0;
     std::uint8_t flags = 0;
+    std::uint8_t count = 0;  // leaf: points in its chunk
   };
 
   using KnnItem = std::pair<double, std::uint32_t>;
@@ -656,8 +684,6 @@ class IkdTree {
       ::bubble::detail::throwInvalidArgumentMessage(std::string(what) + " must not contain NaN");
   }
   static bool alive(const Node& n) { return n.invalid < n.size; }
-  static bool pointLive(const Node& n) { return (n.flags & kDeleted) == 0; }
-
   static void setEmptyBox(Node& n) {
     for (int a = 0; a < 3; ++a) {
       n.lo[a] = std::numeric_limits<Scalar>::infinity();
@@ -720,10 +746,21 @@ class IkdTree {
     return dx * dx + dy * dy + dz * dz;
   }
 
+  static bool isLeaf(const Node& n) { return (n.flags & kLeaf) != 0; }
+  static bool deadFlag(const Node& n) { return (n.flags & kTreeDead) != 0; }
+  Point* leafPts(const Node& n) { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
+  const Point* leafPts(const Node& n) const { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
+  std::uint32_t slotOf(const Node& n, std::uint32_t j) const { return n.left * kLeafCapacity + j; }
+
+  // ---- node and chunk pools ---------------------------------------------------
+  // Both live in contiguous vectors indexed by 32-bit ids; freed ids are
+  // reused (rebuilds push them sorted so that a rebuilt subtree takes them
+  // back in ascending order, pre-order: parents before children in memory).
   std::uint32_t allocNode() {
     if (!free_.empty()) {
       const std::uint32_t i = free_.back();
       free_.pop_back();
+      nodes_[i] = Node{};
       return i;
     }
     if (nodes_.size() >= static_cast<std::size_t>(kNil) - 1)
@@ -731,15 +768,42 @@ class IkdTree {
     nodes_.emplace_back();
     return static_cast<std::uint32_t>(nodes_.size() - 1);
   }
+  std::uint32_t allocChunk() {
+    if (!free_chunks_.empty()) {
+      const std::uint32_t c = free_chunks_.back();
+      free_chunks_.pop_back();
+      return c;
+    }
+    const std::size_t chunks = slots_.size() / kLeafCapacity;
+    if (chunks >= (static_cast<std::size_t>(kNil) - 1) / kLeafCapacity)
+      ::bubble::detail::throwInvalidArgumentMessage("IkdTree: more than 2^32-2 point slots");
+    slots_.resize(slots_.size() + kLeafCapacity);
+    return static_cast<std::uint32_t>(chunks);
+  }
+  // Frees node i alone (a leaf's chunk too).
+  void freeNode(std::uint32_t i) {
+    if (isLeaf(nodes_[i])) free_chunks_.push_back(nodes_[i].left);
+    free_.push_back(i);
+  }
 
-  // Recomputes size, invalid and live box of n from its children (the
-  // paper's Update / PullUp).
+  // Recomputes size, invalid and live box of node i (the paper's Update /
+  // PullUp): from its points for a leaf, from its children otherwise.
   void pullUp(std::uint32_t i) {
     Node& n = nodes_[i];
-    n.size = 1;
-    n.invalid = pointLive(n) ? 0 : 1;
     setEmptyBox(n);
-    if (pointLive(n)) expandBox(n, n.point);
+    if (isLeaf(n)) {
+      n.size = n.count;
+      if (deadFlag(n)) {
+        n.invalid = n.count;
+        return;
+      }
+      n.invalid = 0;
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j) expandBox(n, p[j]);
+      return;
+    }
+    n.size = 0;
+    n.invalid = 0;
     if (n.left != kNil) {
       const Node& l = nodes_[n.left];
       n.size += l.size;
@@ -757,22 +821,31 @@ class IkdTree {
   // Marks the subtree of i dead in O(1) (the paper's TreeDeleted flag).
   void killSubtree(std::uint32_t i) {
     Node& n = nodes_[i];
-    n.flags |= kDeleted | kTreeDead;
+    n.flags |= kTreeDead;
     n.invalid = n.size;
     setEmptyBox(n);
   }
-  // Pushes a TreeDead flag one level down before a mutation descends below i.
+  // Before a mutation descends below internal node i: pushes a TreeDead flag
+  // one level down.
   void pushDown(std::uint32_t i) {
     Node& n = nodes_[i];
-    if ((n.flags & kTreeDead) == 0) return;
+    if (!deadFlag(n)) return;
     if (n.left != kNil) killSubtree(n.left);
     if (n.right != kNil) killSubtree(n.right);
     n.flags = static_cast<std::uint8_t>(n.flags & ~kTreeDead);
   }
+  // Before a mutation touches leaf i: a dead leaf drops its points.
+  void materialize(std::uint32_t i) {
+    Node& n = nodes_[i];
+    if (!deadFlag(n)) return;
+    n.count = 0;
+    n.flags = static_cast<std::uint8_t>(n.flags & ~kTreeDead);
+    pullUp(i);
+  }
 
   bool violates(const Node& n) const {
-    if (n.size < params_.min_rebuild_size) return false;
-    const double lim = params_.alpha_balance * static_cast<double>(n.size - 1);
+    if (isLeaf(n) || n.size < params_.min_rebuild_size) return false;
+    const double lim = params_.alpha_balance * static_cast<double>(n.size);
     const std::uint32_t ls = n.left == kNil ? 0 : nodes_[n.left].size;
     const std::uint32_t rs = n.right == kNil ? 0 : nodes_[n.right].size;
     if (static_cast<double>(ls) > lim || static_cast<double>(rs) > lim) return true;
@@ -780,14 +853,13 @@ class IkdTree {
   }
 
   // Builds a balanced subtree over pts[b, e) (the paper's Build: median on the
-  // axis of largest extent). Node indices come from `reuse` (sorted, handed
-  // out in pre-order for locality) and then from allocNode(). Rebuilds
-  // dominate the insert time of a growing map, so the extent is measured once
-  // per call and then narrowed at each median (the children's boxes are the
-  // parent's cut at the split), instead of a bounding-box pass per level; the
-  // stored live boxes are exact all the same (pullUp).
-  std::uint32_t buildRange(std::vector<Point>& pts, std::size_t b, std::size_t e,
-                           std::vector<std::uint32_t>* reuse) {
+  // axis of largest extent, down to leaves of at most kLeafBuild points);
+  // kNil for an empty range. Rebuilds dominate the insert time of a growing
+  // map, so the extent is measured once per call and then narrowed at each
+  // median (the children's boxes are the parent's cut at the split), instead
+  // of a bounding-box pass per level; the stored live boxes are exact all the
+  // same (pullUp).
+  std::uint32_t buildRange(std::vector<Point>& pts, std::size_t b, std::size_t e) {
     if (b >= e) return kNil;
     double lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
@@ -801,7 +873,7 @@ class IkdTree {
         hi[a] = std::max(hi[a], v);
       }
     }
-    return buildRec(pts, b, e, reuse, lo, hi);
+    return buildRec(pts, b, e, lo, hi);
   }
 
   template <int A>
@@ -811,45 +883,47 @@ class IkdTree {
                      [](const Point& x, const Point& y) { return Traits::coord(x, A) < Traits::coord(y, A); });
   }
 
-  std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, std::vector<std::uint32_t>* reuse,
-                         const double* lo, const double* hi) {
-    if (b >= e) return kNil;
+  std::uint32_t makeLeaf(const Point* p, std::size_t n) {
+    const std::uint32_t idx = allocNode();
+    const std::uint32_t chunk = allocChunk();
+    Node& nd = nodes_[idx];
+    nd.flags = kLeaf;
+    nd.left = chunk;
+    nd.count = static_cast<std::uint8_t>(n);
+    std::copy(p, p + n, leafPts(nd));
+    pullUp(idx);
+    return idx;
+  }
+
+  std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
+                         const double* hi) {
+    if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
     int axis = 0;
     for (int a = 1; a < 3; ++a)
       if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
     const std::size_t mid = b + (e - b) / 2;
-    if (e - b > 1) {
-      if (axis == 0) {
-        medianOn<0>(pts, b, mid, e);
-      } else if (axis == 1) {
-        medianOn<1>(pts, b, mid, e);
-      } else {
-        medianOn<2>(pts, b, mid, e);
-      }
-    }
-    std::uint32_t idx;
-    if (reuse != nullptr && reuse_pos_ < reuse->size()) {
-      idx = (*reuse)[reuse_pos_++];
+    if (axis == 0) {
+      medianOn<0>(pts, b, mid, e);
+    } else if (axis == 1) {
+      medianOn<1>(pts, b, mid, e);
     } else {
-      idx = allocNode();
+      medianOn<2>(pts, b, mid, e);
     }
-    {
-      Node& n = nodes_[idx];
-      n.point = pts[mid];
-      n.axis = static_cast<std::uint8_t>(axis);
-      n.flags = 0;
-    }
-    const double split = c(pts[mid], axis);
+    // [b, mid) <= split <= [mid, e) on the axis; both halves are non-empty.
+    const Scalar split = Traits::coord(pts[mid], axis);
+    const std::uint32_t idx = allocNode();
+    nodes_[idx].axis = static_cast<std::uint8_t>(axis);
+    nodes_[idx].split = split;
     double clo[3], chi[3];
     for (int a = 0; a < 3; ++a) {
       clo[a] = lo[a];
       chi[a] = hi[a];
     }
-    chi[axis] = split;
-    const std::uint32_t l = buildRec(pts, b, mid, reuse, clo, chi);
+    chi[axis] = static_cast<double>(split);
+    const std::uint32_t l = buildRec(pts, b, mid, clo, chi);
     chi[axis] = hi[axis];
-    clo[axis] = split;
-    const std::uint32_t r = buildRec(pts, mid + 1, e, reuse, clo, chi);
+    clo[axis] = static_cast<double>(split);
+    const std::uint32_t r = buildRec(pts, mid, e, clo, chi);
     nodes_[idx].left = l;
     nodes_[idx].right = r;
     pullUp(idx);
@@ -862,8 +936,11 @@ class IkdTree {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     scratch_idx_.push_back(i);
-    dead = dead || (n.flags & kTreeDead) != 0;
-    if (!dead && pointLive(n)) scratch_pts_.push_back(n.point);
+    dead = dead || deadFlag(n);
+    if (isLeaf(n)) {
+      if (!dead) scratch_pts_.insert(scratch_pts_.end(), leafPts(n), leafPts(n) + n.count);
+      return;
+    }
     const std::uint32_t l = n.left, r = n.right;
     flatten(l, dead);
     flatten(r, dead);
@@ -877,22 +954,21 @@ class IkdTree {
     flatten(i, false);
     scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
                         batch_.begin() + static_cast<std::ptrdiff_t>(e));
-    std::sort(scratch_idx_.begin(), scratch_idx_.end());
-    const std::size_t keep = std::min(scratch_idx_.size(), scratch_pts_.size());
-    for (std::size_t k = keep; k < scratch_idx_.size(); ++k) free_.push_back(scratch_idx_[k]);
-    scratch_idx_.resize(keep);
-    reuse_pos_ = 0;
-    // buildRange may grow nodes_ only through allocNode (extra points), after
-    // the reuse list is exhausted, so indices stay valid.
+    std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
+    scratch_chunks_.clear();
+    for (const std::uint32_t k : scratch_idx_) {
+      if (isLeaf(nodes_[k])) scratch_chunks_.push_back(nodes_[k].left);
+      free_.push_back(k);
+    }
+    std::sort(scratch_chunks_.begin(), scratch_chunks_.end(), std::greater<std::uint32_t>());
+    free_chunks_.insert(free_chunks_.end(), scratch_chunks_.begin(), scratch_chunks_.end());
+    // buildRange permutes its input: hand it the scratch vector, then give
+    // the storage back for the next rebuild.
     std::vector<Point> pts;
     pts.swap(scratch_pts_);
-    std::vector<std::uint32_t> idx;
-    idx.swap(scratch_idx_);
-    const std::uint32_t root = buildRange(pts, 0, pts.size(), &idx);
+    const std::uint32_t root = buildRange(pts, 0, pts.size());
     pts.clear();
-    idx.clear();
     scratch_pts_.swap(pts);
-    scratch_idx_.swap(idx);
     return root;
   }
 
@@ -904,8 +980,12 @@ class IkdTree {
   void recordSubtree(std::uint32_t i) {
     if (i == kNil || (!params_.record_removed && params_.downsample_m == 0.0)) return;
     const Node& n = nodes_[i];
-    if (!alive(n) || (n.flags & kTreeDead) != 0) return;
-    if (pointLive(n)) recordRemoved(n.point, true);
+    if (!alive(n) || deadFlag(n)) return;
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j) recordRemoved(p[j], true);
+      return;
+    }
     recordSubtree(n.left);
     recordSubtree(n.right);
   }
@@ -918,16 +998,30 @@ class IkdTree {
   }
 
   // Inserts batch_[b, e) into subtree i; returns the subtree's new root.
-  // Each visited node partitions its share of the batch by its split once.
-  // The balance criterion (eq. 1) is checked top-down with the child sizes
-  // the insertion will produce, so the first violation met is the topmost
-  // one (Sec. III-E) and that subtree is rebuilt together with its share.
+  // Each visited node partitions its share of the batch by its split once; a
+  // leaf takes its share while it has room, else it is rebuilt with it
+  // (split into new leaves). The balance criterion (eq. 1) is checked
+  // top-down with the child sizes the insertion will produce, so the first
+  // violation met is the topmost one (Sec. III-E) and that subtree is
+  // rebuilt together with its share.
   std::uint32_t insertRec(std::uint32_t i, std::size_t b, std::size_t e) {
     if (b >= e) return i;
-    if (i == kNil) return buildRange(batch_, b, e, nullptr);
+    if (i == kNil) return buildRange(batch_, b, e);
+    if (isLeaf(nodes_[i])) {
+      materialize(i);
+      Node& n = nodes_[i];
+      if (n.count + (e - b) > kLeafCapacity) return rebuild(i, b, e);
+      Point* p = leafPts(n);
+      for (std::size_t k = b; k < e; ++k) {
+        p[n.count++] = batch_[k];
+        expandBox(n, batch_[k]);
+      }
+      n.size = n.count;
+      return i;
+    }
     pushDown(i);
     const int a = nodes_[i].axis;
-    const Scalar split = Traits::coord(nodes_[i].point, a);
+    const Scalar split = nodes_[i].split;
     const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
                                        batch_.begin() + static_cast<std::ptrdiff_t>(e),
                                        [a, split](const Point& p) { return Traits::coord(p, a) < split; });
@@ -938,7 +1032,7 @@ class IkdTree {
       if (size >= params_.min_rebuild_size) {
         const std::size_t ls = (n.left == kNil ? 0 : nodes_[n.left].size) + (mid - b);
         const std::size_t rs = (n.right == kNil ? 0 : nodes_[n.right].size) + (e - mid);
-        const double lim = params_.alpha_balance * static_cast<double>(size - 1);
+        const double lim = params_.alpha_balance * static_cast<double>(size);
         if (static_cast<double>(ls) > lim || static_cast<double>(rs) > lim) return rebuild(i, b, e);
       }
     }
@@ -950,12 +1044,13 @@ class IkdTree {
     return i;
   }
 
-  // Down-sampling replacement in one walk: finds the live node holding `old`
-  // (pruned by the live boxes, which are exact), overwrites its point with
-  // `p` and recomputes the live boxes on the way back up. Counts do not
-  // change and no tombstone is left. The node's split moves with its point;
-  // that is safe because descents only use splits to choose a side and every
-  // pruning decision of the queries uses the live boxes (see searchRec).
+  // Down-sampling replacement in one walk: finds the live slot holding `old`
+  // (pruned by the live boxes, which are exact), overwrites it with `p` and
+  // recomputes the live boxes on the way back up. Counts do not change and
+  // no slot is added. Where `p` lands on the other side of an ancestor's
+  // split than `old`, that ancestor is flagged kNoPlane: descents only use
+  // splits to choose a side, every other pruning decision of the queries
+  // uses the live boxes (see searchRec).
   bool replaceRec(std::uint32_t i, const Point& old, const Point& p) {
     Node& n = nodes_[i];
     if (!alive(n)) return false;
@@ -963,30 +1058,31 @@ class IkdTree {
       const Scalar v = Traits::coord(old, a);
       if (v < n.lo[a] || v > n.hi[a]) return false;
     }
-    bool found = false;
-    if (pointLive(n) && Traits::equal(n.point, old)) {
-      // The children were split at the old coordinate.
-      if (Traits::coord(p, n.axis) != Traits::coord(old, n.axis) && (n.left != kNil || n.right != kNil))
-        n.flags |= kNoPlane;
-      n.point = p;
-      found = true;
-    } else {
-      // Nearer side first: usually the only one whose box holds `old`.
-      const int a = n.axis;
-      const bool left_first = Traits::coord(old, a) < Traits::coord(n.point, a);
-      const std::uint32_t first = left_first ? n.left : n.right;
-      const std::uint32_t second = left_first ? n.right : n.left;
-      // Inserts keep left <= split <= right on the split axis, which lets
-      // queries prune by the plane; note where this replacement breaks it.
-      const Scalar split = Traits::coord(n.point, a);
-      const Scalar v = Traits::coord(p, a);
-      if (first != kNil && replaceRec(first, old, p)) {
-        found = true;
-        if (left_first ? v > split : v < split) nodes_[i].flags |= kNoPlane;
-      } else if (second != kNil && replaceRec(second, old, p)) {
-        found = true;
-        if (left_first ? v < split : v > split) nodes_[i].flags |= kNoPlane;
+    if (isLeaf(n)) {
+      Point* q = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j) {
+        if (Traits::equal(q[j], old)) {
+          q[j] = p;
+          pullUp(i);
+          return true;
+        }
       }
+      return false;
+    }
+    // Nearer side first: usually the only one whose box holds `old`.
+    const int a = n.axis;
+    const Scalar split = n.split;
+    const bool left_first = Traits::coord(old, a) < split;
+    const std::uint32_t first = left_first ? n.left : n.right;
+    const std::uint32_t second = left_first ? n.right : n.left;
+    const Scalar v = Traits::coord(p, a);
+    bool found = false;
+    if (first != kNil && replaceRec(first, old, p)) {
+      found = true;
+      if (left_first ? v > split : v < split) nodes_[i].flags |= kNoPlane;
+    } else if (second != kNil && replaceRec(second, old, p)) {
+      found = true;
+      if (left_first ? v < split : v > split) nodes_[i].flags |= kNoPlane;
     }
     if (found) pullUp(i);
     return found;
@@ -994,6 +1090,33 @@ class IkdTree {
 
   std::uint32_t maybeRebuild(std::uint32_t i) {
     if (i != kNil && violates(nodes_[i])) return rebuild(i);
+    return i;
+  }
+
+  // After a removal below internal node i: frees it when both children are
+  // gone, else recomputes it and applies the rebuild criteria.
+  std::uint32_t afterRemoval(std::uint32_t i) {
+    if (nodes_[i].left == kNil && nodes_[i].right == kNil) {
+      freeNode(i);
+      return kNil;
+    }
+    pullUp(i);
+    return maybeRebuild(i);
+  }
+  // Removes slot j of leaf i by moving the last point into it (order inside
+  // a leaf carries no meaning).
+  void eraseSlot(Node& n, std::uint32_t j) {
+    Point* q = leafPts(n);
+    q[j] = q[n.count - 1];
+    --n.count;
+  }
+  // A leaf emptied by a removal is freed (its parent may then be freed too).
+  std::uint32_t afterLeafRemoval(std::uint32_t i) {
+    if (nodes_[i].count == 0) {
+      freeNode(i);
+      return kNil;
+    }
+    pullUp(i);
     return i;
   }
 
@@ -1007,18 +1130,25 @@ class IkdTree {
     }
     // A live subtree carries no TreeDead flag, so no push-down is needed here.
     const std::size_t before = removed_count_;
-    if (pointLive(n) && Traits::equal(n.point, p)) {
-      n.flags |= kDeleted;
-      ++removed_count_;
-      recordRemoved(n.point, update_cubes);
+    if (isLeaf(n)) {
+      const Point* q = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count;) {
+        if (Traits::equal(q[j], p)) {
+          ++removed_count_;
+          recordRemoved(q[j], update_cubes);
+          eraseSlot(n, j);
+        } else {
+          ++j;
+        }
+      }
+      return removed_count_ == before ? i : afterLeafRemoval(i);
     }
     const std::uint32_t l = removeExactRec(nodes_[i].left, p, update_cubes);
     nodes_[i].left = l;
     const std::uint32_t r = removeExactRec(nodes_[i].right, p, update_cubes);
     nodes_[i].right = r;
     if (removed_count_ == before) return i;
-    pullUp(i);
-    return maybeRebuild(i);
+    return afterRemoval(i);
   }
 
   std::uint32_t removeBoxRec(std::uint32_t i, const Aabb& b, bool inside) {
@@ -1028,25 +1158,32 @@ class IkdTree {
     const bool disjoint = b.isEmpty() || boxDisjoint(n, b);
     const bool contained = !b.isEmpty() && boxInside(n, b);
     if (inside ? disjoint : contained) return i;
+    const std::size_t before = removed_count_;
+    if (isLeaf(n)) {
+      const Point* q = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count;) {
+        if (pointIn(q[j], b) == inside) {
+          ++removed_count_;
+          recordRemoved(q[j], true);
+          eraseSlot(n, j);
+        } else {
+          ++j;
+        }
+      }
+      return removed_count_ == before ? i : afterLeafRemoval(i);
+    }
     if (inside ? contained : disjoint) {
       removed_count_ += n.size - n.invalid;
       recordSubtree(i);
       killSubtree(i);
       return maybeRebuild(i);
     }
-    const std::size_t before = removed_count_;
-    if (pointLive(n) && pointIn(n.point, b) == inside) {
-      n.flags |= kDeleted;
-      ++removed_count_;
-      recordRemoved(n.point, true);
-    }
     const std::uint32_t l = removeBoxRec(nodes_[i].left, b, inside);
     nodes_[i].left = l;
     const std::uint32_t r = removeBoxRec(nodes_[i].right, b, inside);
     nodes_[i].right = r;
     if (removed_count_ == before) return i;
-    pullUp(i);
-    return maybeRebuild(i);
+    return afterRemoval(i);
   }
 
   // ---- queries (const, no shared state) -------------------------------------
@@ -1064,9 +1201,10 @@ class IkdTree {
     return d2;
   }
 
-  // Result sets of the k-NN search. worst() is a strict bound: a candidate
-  // is taken when d2 < worst(). Before the set is full the bound is
-  // nextafter(max_distance^2), so "d2 <= max_distance^2" stays inclusive.
+  // Result sets of the k-NN search, holding slot indices. worst() is a
+  // strict bound: a candidate is taken when d2 < worst(). Before the set is
+  // full the bound is nextafter(max_distance^2), so "d2 <= max_distance^2"
+  // stays inclusive.
   struct NearestSet {
     double best_d2;
     std::uint32_t best = kNil;
@@ -1116,25 +1254,27 @@ class IkdTree {
   // far side only when the split plane (unless flagged kNoPlane) and then its
   // live box are closer than the current k-th distance, so most far children
   // are never loaded. Missing/dead children have NaN box distance and fail
-  // every test.
+  // every test. Leaves are scanned.
   template <typename Set>
   void searchRec(std::uint32_t i, const Vec3d& q, Set& s) const {
     const Node& n = nodes_[i];
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      const std::uint32_t base = slotOf(n, 0);
+      for (std::uint32_t j = 0; j < n.count; ++j) {
+        const double d2 = dist2(p[j], q);
+        if (d2 < s.worst()) s.add(d2, base + j);
+      }
+      return;
+    }
     // Both children are read next; start their loads now so the pointer
-    // chase overlaps with this node's distance computation.
+    // chase overlaps with this node's work.
 #if defined(__GNUC__)
     if (n.left != kNil) __builtin_prefetch(&nodes_[n.left]);
     if (n.right != kNil) __builtin_prefetch(&nodes_[n.right]);
 #endif
-    if (pointLive(n)) {
-      const double d2 = dist2(n.point, q);
-      if (d2 < s.worst()) s.add(d2, i);
-    }
-    // The split only picks the side to try first (no memory access); the
-    // far child's box is read after the near side returns, by when its
-    // prefetched line has arrived.
     const int a = n.axis;
-    const double diff = q[a] - c(n.point, a);
+    const double diff = q[a] - static_cast<double>(n.split);
     const std::uint32_t near = diff < 0.0 ? n.left : n.right;
     const std::uint32_t far = diff < 0.0 ? n.right : n.left;
     if (near != kNil && boxDist2(nodes_[near], q) < s.worst()) searchRec(near, q, s);
@@ -1154,7 +1294,10 @@ class IkdTree {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     if (!alive(n)) return;
-    if (pointLive(n)) out.push_back(n.point);
+    if (isLeaf(n)) {
+      out.insert(out.end(), leafPts(n), leafPts(n) + n.count);
+      return;
+    }
     collectLive(n.left, out);
     collectLive(n.right, out);
   }
@@ -1163,7 +1306,12 @@ class IkdTree {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     if (!(boxDist2(n, q) <= r2)) return;  // NaN (no live point) fails too
-    if (pointLive(n) && dist2(n.point, q) <= r2) out.push_back(n.point);
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j)
+        if (dist2(p[j], q) <= r2) out.push_back(p[j]);
+      return;
+    }
     radiusRec(n.left, q, r2, out);
     radiusRec(n.right, q, r2, out);
   }
@@ -1176,7 +1324,12 @@ class IkdTree {
       collectLive(i, out);
       return;
     }
-    if (pointLive(n) && pointIn(n.point, b)) out.push_back(n.point);
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j)
+        if (pointIn(p[j], b)) out.push_back(p[j]);
+      return;
+    }
     boxRec(n.left, b, out);
     boxRec(n.right, b, out);
   }
@@ -1184,31 +1337,42 @@ class IkdTree {
   bool checkRec(std::uint32_t i, bool dead, std::uint32_t& size, std::uint32_t& invalid, double* lo,
                 double* hi) const {
     const Node& n = nodes_[i];
-    const bool this_dead = dead || (n.flags & kTreeDead) != 0;
-    size = 1;
-    invalid = (this_dead || !pointLive(n)) ? 1 : 0;
+    const bool this_dead = dead || deadFlag(n);
     for (int a = 0; a < 3; ++a) {
       lo[a] = std::numeric_limits<double>::infinity();
       hi[a] = -lo[a];
     }
-    if (invalid == 0) {
-      for (int a = 0; a < 3; ++a) lo[a] = hi[a] = c(n.point, a);
-    }
-    for (const std::uint32_t ch : {n.left, n.right}) {
-      if (ch == kNil) continue;
-      std::uint32_t s2 = 0, i2 = 0;
-      double l2[3], h2[3];
-      if (!checkRec(ch, this_dead, s2, i2, l2, h2)) return false;
-      // Plane pruning needs left live points <= split <= right live points.
-      const double split = c(n.point, n.axis);
-      if (!this_dead && (n.flags & kNoPlane) == 0 && i2 < s2 &&
-          (ch == n.left ? h2[n.axis] > split : l2[n.axis] < split))
-        return false;
-      size += s2;
-      invalid += i2;
-      for (int a = 0; a < 3; ++a) {
-        lo[a] = std::min(lo[a], l2[a]);
-        hi[a] = std::max(hi[a], h2[a]);
+    if (isLeaf(n)) {
+      if (n.count > kLeafCapacity || n.left >= slots_.size() / kLeafCapacity) return false;
+      size = n.count;
+      invalid = this_dead ? n.count : 0;
+      if (!this_dead) {
+        const Point* p = leafPts(n);
+        for (std::uint32_t j = 0; j < n.count; ++j)
+          for (int a = 0; a < 3; ++a) {
+            lo[a] = std::min(lo[a], c(p[j], a));
+            hi[a] = std::max(hi[a], c(p[j], a));
+          }
+      }
+    } else {
+      size = 0;
+      invalid = 0;
+      for (const std::uint32_t ch : {n.left, n.right}) {
+        if (ch == kNil) continue;
+        std::uint32_t s2 = 0, i2 = 0;
+        double l2[3], h2[3];
+        if (!checkRec(ch, this_dead, s2, i2, l2, h2)) return false;
+        // Plane pruning needs left live points <= split <= right live points.
+        const double split = static_cast<double>(n.split);
+        if (!this_dead && (n.flags & kNoPlane) == 0 && i2 < s2 &&
+            (ch == n.left ? h2[n.axis] > split : l2[n.axis] < split))
+          return false;
+        size += s2;
+        invalid += i2;
+        for (int a = 0; a < 3; ++a) {
+          lo[a] = std::min(lo[a], l2[a]);
+          hi[a] = std::max(hi[a], h2[a]);
+        }
       }
     }
     if (dead) return true;  // stats below a TreeDead flag are stale by design
@@ -1223,12 +1387,16 @@ class IkdTree {
 
   std::size_t heightRec(std::uint32_t i) const {
     if (i == kNil) return 0;
-    return 1 + std::max(heightRec(nodes_[i].left), heightRec(nodes_[i].right));
+    const Node& n = nodes_[i];
+    if (isLeaf(n)) return 1;
+    return 1 + std::max(heightRec(n.left), heightRec(n.right));
   }
 
   IkdTreeParams params_;
   std::vector<Node> nodes_;
-  std::vector<std::uint32_t> free_;
+  std::vector<std::uint32_t> free_;     // free node ids
+  std::vector<Point> slots_;            // leaf chunks of kLeafCapacity points
+  std::vector<std::uint32_t> free_chunks_;
   std::uint32_t root_ = kNil;
   detail::CubeMap<Point> cubes_;  // down-sampling: the live point of each cube
   std::vector<Point> removed_;
@@ -1241,7 +1409,7 @@ class IkdTree {
   std::vector<Keyed> radix_tmp_;
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
-  std::size_t reuse_pos_ = 0;
+  std::vector<std::uint32_t> scratch_chunks_;
 };
 
 }  // namespace kdtree
