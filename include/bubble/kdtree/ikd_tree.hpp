@@ -26,12 +26,19 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
 #include <functional>
+#include <memory>
+#include <new>
 #include <limits>
 #include <optional>
 #include <type_traits>
 #include <utility>
 #include <vector>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "bubble/core/error.hpp"
 #include "bubble/core/types.hpp"
@@ -112,6 +119,56 @@ struct InsertStats {
 };
 
 namespace detail {
+/// std::allocator, except that blocks of 4 MiB and more are 2 MiB aligned and
+/// marked for transparent huge pages (Linux madvise; a no-op elsewhere or
+/// when the system disables them). The node pool, the point chunks and the
+/// cube map of a 2-million-point tree span ~10^8 bytes that every query,
+/// insert and replacement touches at random: with 4 KiB pages nearly each of
+/// those accesses is also a TLB miss, which in a virtual machine is a
+/// two-level page walk (LiDAR benchmark: insert median -8 %, same run;
+/// docs/benchmarks.md).
+template <typename T>
+struct LargePageAllocator {
+  using value_type = T;
+  LargePageAllocator() noexcept = default;
+  template <typename U>
+  LargePageAllocator(const LargePageAllocator<U>&) noexcept {}  // NOLINT: allocator rebinding
+  static constexpr std::size_t kHuge = std::size_t{2} << 20;
+  static bool large(std::size_t n) { return n * sizeof(T) >= 2 * kHuge; }
+  T* allocate(std::size_t n) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (large(n)) {
+      if (n > std::numeric_limits<std::size_t>::max() / sizeof(T) - kHuge) throw std::bad_alloc();
+      const std::size_t bytes = (n * sizeof(T) + kHuge - 1) / kHuge * kHuge;
+      void* p = std::aligned_alloc(kHuge, bytes);
+      if (p == nullptr) throw std::bad_alloc();
+      (void)::madvise(p, bytes, MADV_HUGEPAGE);  // advice only: failure is harmless
+      return static_cast<T*>(p);
+    }
+#endif
+    return std::allocator<T>().allocate(n);
+  }
+  void deallocate(T* p, std::size_t n) noexcept {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (large(n)) {
+      std::free(p);
+      return;
+    }
+#endif
+    std::allocator<T>().deallocate(p, n);
+  }
+  template <typename U>
+  bool operator==(const LargePageAllocator<U>&) const noexcept {
+    return true;
+  }
+  template <typename U>
+  bool operator!=(const LargePageAllocator<U>&) const noexcept {
+    return false;
+  }
+};
+template <typename T>
+using LargeVector = std::vector<T, LargePageAllocator<T>>;
+
 /// Integer cube index of the down-sampling grid.
 struct CubeKey {
   std::int32_t x, y, z;
@@ -122,6 +179,15 @@ struct CubeKey {
 /// probing, backward-shift deletion, load <= 1/2). One probe sequence is
 /// usually one cache line, where std::unordered_map costs two misses per
 /// lookup; it dominated the insert time of the LiDAR benchmark.
+///
+/// The home slot keeps 4x4x4 "bricks" of cubes together: the brick is
+/// hashed, the cube's place in its brick gives the low 6 bits. insert()
+/// probes cubes in Morton order, so lookups of neighbouring cubes (dense
+/// returns near the sensor) share cache lines and pages of a table of ~10^8
+/// bytes; sparse far returns gain nothing. Any home function is correct for
+/// linear probing; this one only changes which slots collide. An empty slot
+/// is marked by key.x == INT32_MIN, which no cube index takes (cubeOf()
+/// rejects |index| >= 2^31 - 1); keys passed in must not use it.
 template <typename Point>
 class CubeMap {
  public:
@@ -129,7 +195,7 @@ class CubeMap {
     if (slots_.empty()) return nullptr;
     for (std::size_t i = home(k);; i = (i + 1) & mask_) {
       Slot& s = slots_[i];
-      if (!s.used) return nullptr;
+      if (!used(s)) return nullptr;
       if (s.key == k) return &s.point;
     }
   }
@@ -138,8 +204,7 @@ class CubeMap {
     if (2 * (size_ + 1) > slots_.size()) grow();
     for (std::size_t i = home(k);; i = (i + 1) & mask_) {
       Slot& s = slots_[i];
-      if (!s.used) {
-        s.used = true;
+      if (!used(s)) {
         s.key = k;
         s.point = p;
         ++size_;
@@ -155,13 +220,13 @@ class CubeMap {
     if (slots_.empty()) return;
     std::size_t i = home(k);
     for (;; i = (i + 1) & mask_) {
-      if (!slots_[i].used) return;
+      if (!used(slots_[i])) return;
       if (slots_[i].key == k) break;
     }
     // Backward-shift: move later entries of the run into the hole when their
     // home position allows it, so lookups never need tombstones.
     std::size_t hole = i;
-    for (std::size_t j = (i + 1) & mask_; slots_[j].used; j = (j + 1) & mask_) {
+    for (std::size_t j = (i + 1) & mask_; used(slots_[j]); j = (j + 1) & mask_) {
       const std::size_t h = home(slots_[j].key);
       const bool movable = hole <= j ? (h <= hole || h > j) : (h <= hole && h > j);
       if (movable) {
@@ -169,7 +234,7 @@ class CubeMap {
         hole = j;
       }
     }
-    slots_[hole].used = false;
+    slots_[hole].key.x = kEmpty;
     --size_;
   }
   void clear() {
@@ -191,33 +256,37 @@ class CubeMap {
   template <typename F>
   void forEach(F&& f) const {
     for (const Slot& s : slots_)
-      if (s.used) f(s.key, s.point);
+      if (used(s)) f(s.key, s.point);
   }
 
  private:
+  static constexpr std::int32_t kEmpty = std::numeric_limits<std::int32_t>::min();
   struct Slot {
-    CubeKey key;
+    CubeKey key{kEmpty, 0, 0};
     Point point;
-    bool used = false;
   };
+  static bool used(const Slot& s) { return s.key.x != kEmpty; }
   std::size_t home(const CubeKey& k) const {
-    std::uint64_t h = static_cast<std::uint32_t>(k.x);
-    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.y);
-    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.z);
+    // Arithmetic shifts: floor division by 4 for negative indices too.
+    std::uint64_t h = static_cast<std::uint32_t>(k.x >> 2);
+    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.y >> 2);
+    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.z >> 2);
     h *= 0xff51afd7ed558ccdULL;
-    return static_cast<std::size_t>(h ^ (h >> 29)) & mask_;
+    h ^= h >> 29;
+    const std::uint64_t local = static_cast<std::uint64_t>((k.x & 3) | ((k.y & 3) << 2) | ((k.z & 3) << 4));
+    return static_cast<std::size_t>((h << 6) | local) & mask_;
   }
   void grow() {
-    std::vector<Slot> old;
+    LargeVector<Slot> old;
     old.swap(slots_);
     const std::size_t cap = old.empty() ? 64 : 2 * old.size();
     slots_.resize(cap);
     mask_ = cap - 1;
     size_ = 0;
     for (const Slot& s : old)
-      if (s.used) put(s.key, s.point);
+      if (used(s)) put(s.key, s.point);
   }
-  std::vector<Slot> slots_;
+  LargeVector<Slot> slots_;
   std::size_t size_ = 0;
   std::size_t mask_ = 0;
 };
@@ -1393,9 +1462,9 @@ class IkdTree {
   }
 
   IkdTreeParams params_;
-  std::vector<Node> nodes_;
+  detail::LargeVector<Node> nodes_;
   std::vector<std::uint32_t> free_;     // free node ids
-  std::vector<Point> slots_;            // leaf chunks of kLeafCapacity points
+  detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
   std::vector<std::uint32_t> free_chunks_;
   std::uint32_t root_ = kNil;
   detail::CubeMap<Point> cubes_;  // down-sampling: the live point of each cube
