@@ -417,6 +417,10 @@ class IkdTree {
     // Grouped by cube; the space-filling-curve order also makes consecutive
     // in-place replacements share their walk down the tree (cache).
     sortBatch();
+    // Gathered once in cube order: independent loads that overlap, where
+    // reading points[order_[j].index] inside the loop below stalled on each.
+    sorted_.resize(order_.size());
+    for (std::size_t j = 0; j < order_.size(); ++j) sorted_[j] = points[order_[j].index];
     // Cube-map probes are cache misses on a large map: start the probe of
     // the group a few positions ahead.
     constexpr std::size_t kAhead = 8;
@@ -427,16 +431,16 @@ class IkdTree {
       while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
       const detail::CubeKey key = order_[g].cube;
       std::size_t best = g;
-      double best_d2 = cubeCentreDist2(points[order_[g].index], key);
+      double best_d2 = cubeCentreDist2(sorted_[g], key);
       for (std::size_t j = g + 1; j < e; ++j) {
-        const double d2 = cubeCentreDist2(points[order_[j].index], key);
+        const double d2 = cubeCentreDist2(sorted_[j], key);
         if (d2 < best_d2) {
           best_d2 = d2;
           best = j;
         }
       }
       st.downsample_dropped += (e - g) - 1;
-      const Point& p = points[order_[best].index];
+      const Point& p = sorted_[best];
       Point* cur = cubes_.find(key);
       if (cur == nullptr) {
         cubes_.put(key, p);
@@ -1476,6 +1480,7 @@ class IkdTree {
   std::vector<Point> batch_;  // points insert() adds to the tree
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
+  std::vector<Point> sorted_;  // insert(): the points in order_'s order
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
