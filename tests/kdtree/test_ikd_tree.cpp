@@ -596,37 +596,6 @@ TEST(IkdTree, ConcurrentConstQueriesAgreeWithSerial) {
 }  // namespace
 
 namespace {
-TEST(CubeMap, MatchesStdMapUnderRandomPutErase) {
-  using bubble::kdtree::detail::CubeKey;
-  bubble::kdtree::detail::CubeMap<Vec3f> m;
-  std::map<std::tuple<int, int, int>, Vec3f> ref;
-  std::mt19937 rng(42);
-  std::uniform_int_distribution<int> u(-20, 20), op(0, 2);
-  for (int i = 0; i < 20000; ++i) {
-    const CubeKey k{u(rng), u(rng), u(rng) / 4};
-    const auto rk = std::make_tuple(k.x, k.y, k.z);
-    if (op(rng) == 0) {
-      m.erase(k);
-      ref.erase(rk);
-    } else {
-      const Vec3f p(static_cast<float>(i), 0.f, 0.f);
-      m.put(k, p);
-      ref[rk] = p;
-    }
-    ASSERT_EQ(m.size(), ref.size());
-    if (i % 97 == 0) {
-      for (const auto& kv : ref) {
-        const Vec3f* got = m.find(CubeKey{std::get<0>(kv.first), std::get<1>(kv.first), std::get<2>(kv.first)});
-        ASSERT_NE(got, nullptr);
-        EXPECT_EQ(*got, kv.second);
-      }
-    }
-  }
-  std::size_t n = 0;
-  m.forEach([&](const CubeKey& k, const Vec3f&) { n += ref.count(std::make_tuple(k.x, k.y, k.z)); });
-  EXPECT_EQ(n, ref.size());
-}
-
 TEST(IkdTree, DownsamplingRejectsCubeIndexOverflow) {
   IkdTreeParams p;
   p.downsample_m = 1e-6;

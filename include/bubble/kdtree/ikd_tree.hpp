@@ -175,121 +175,6 @@ struct CubeKey {
   bool operator==(const CubeKey& o) const { return x == o.x && y == o.y && z == o.z; }
 };
 
-/// Open-addressing hash map CubeKey -> the live point of that cube (linear
-/// probing, backward-shift deletion, load <= 1/2). One probe sequence is
-/// usually one cache line, where std::unordered_map costs two misses per
-/// lookup; it dominated the insert time of the LiDAR benchmark.
-///
-/// The home slot keeps 4x4x4 "bricks" of cubes together: the brick is
-/// hashed, the cube's place in its brick gives the low 6 bits. insert()
-/// probes cubes in Morton order, so lookups of neighbouring cubes (dense
-/// returns near the sensor) share cache lines and pages of a table of ~10^8
-/// bytes; sparse far returns gain nothing. Any home function is correct for
-/// linear probing; this one only changes which slots collide. An empty slot
-/// is marked by key.x == INT32_MIN, which no cube index takes (cubeOf()
-/// rejects |index| >= 2^31 - 1); keys passed in must not use it.
-template <typename Point>
-class CubeMap {
- public:
-  Point* find(const CubeKey& k) {
-    if (slots_.empty()) return nullptr;
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (!used(s)) return nullptr;
-      if (s.key == k) return &s.point;
-    }
-  }
-  /// Inserts or overwrites.
-  void put(const CubeKey& k, const Point& p) {
-    if (2 * (size_ + 1) > slots_.size()) grow();
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (!used(s)) {
-        s.key = k;
-        s.point = p;
-        ++size_;
-        return;
-      }
-      if (s.key == k) {
-        s.point = p;
-        return;
-      }
-    }
-  }
-  void erase(const CubeKey& k) {
-    if (slots_.empty()) return;
-    std::size_t i = home(k);
-    for (;; i = (i + 1) & mask_) {
-      if (!used(slots_[i])) return;
-      if (slots_[i].key == k) break;
-    }
-    // Backward-shift: move later entries of the run into the hole when their
-    // home position allows it, so lookups never need tombstones.
-    std::size_t hole = i;
-    for (std::size_t j = (i + 1) & mask_; used(slots_[j]); j = (j + 1) & mask_) {
-      const std::size_t h = home(slots_[j].key);
-      const bool movable = hole <= j ? (h <= hole || h > j) : (h <= hole && h > j);
-      if (movable) {
-        slots_[hole] = slots_[j];
-        hole = j;
-      }
-    }
-    slots_[hole].key.x = kEmpty;
-    --size_;
-  }
-  void clear() {
-    slots_.clear();
-    slots_.shrink_to_fit();
-    size_ = 0;
-    mask_ = 0;
-  }
-  /// Hints the cache to load the first slot k's probe reads.
-  void prefetch(const CubeKey& k) const {
-#if defined(__GNUC__)
-    if (!slots_.empty()) __builtin_prefetch(&slots_[home(k)]);
-#else
-    (void)k;
-#endif
-  }
-  std::size_t size() const { return size_; }
-  std::size_t bytes() const { return slots_.size() * sizeof(Slot); }
-  template <typename F>
-  void forEach(F&& f) const {
-    for (const Slot& s : slots_)
-      if (used(s)) f(s.key, s.point);
-  }
-
- private:
-  static constexpr std::int32_t kEmpty = std::numeric_limits<std::int32_t>::min();
-  struct Slot {
-    CubeKey key{kEmpty, 0, 0};
-    Point point;
-  };
-  static bool used(const Slot& s) { return s.key.x != kEmpty; }
-  std::size_t home(const CubeKey& k) const {
-    // Arithmetic shifts: floor division by 4 for negative indices too.
-    std::uint64_t h = static_cast<std::uint32_t>(k.x >> 2);
-    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.y >> 2);
-    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.z >> 2);
-    h *= 0xff51afd7ed558ccdULL;
-    h ^= h >> 29;
-    const std::uint64_t local = static_cast<std::uint64_t>((k.x & 3) | ((k.y & 3) << 2) | ((k.z & 3) << 4));
-    return static_cast<std::size_t>((h << 6) | local) & mask_;
-  }
-  void grow() {
-    LargeVector<Slot> old;
-    old.swap(slots_);
-    const std::size_t cap = old.empty() ? 64 : 2 * old.size();
-    slots_.resize(cap);
-    mask_ = cap - 1;
-    size_ = 0;
-    for (const Slot& s : old)
-      if (used(s)) put(s.key, s.point);
-  }
-  LargeVector<Slot> slots_;
-  std::size_t size_ = 0;
-  std::size_t mask_ = 0;
-};
 }  // namespace detail
 
 /// Incremental k-d tree over points of type `Point` (stored by value in leaf
@@ -332,40 +217,23 @@ class IkdTree {
     free_.clear();
     slots_.clear();
     free_chunks_.clear();
-    cubes_.clear();
     root_ = kNil;
-    std::vector<Point> live;
-    live.reserve(points.size());
+    batch_.clear();
     if (params_.downsample_m > 0.0) {
-      for (const Point& p : points) {
-        if (!finite(p)) {
-          ++rejected_nonfinite_;
-          continue;
-        }
-        detail::CubeKey key;
-        if (!cubeOf(p, key)) {
-          ++rejected_out_of_range_;
-          continue;
-        }
-        Point* cur = cubes_.find(key);
-        if (cur == nullptr) {
-          cubes_.put(key, p);
-        } else if (cubeCentreDist2(p, key) < cubeCentreDist2(*cur, key)) {
-          *cur = p;
-        }
-      }
-      cubes_.forEach([&live](const detail::CubeKey&, const Point& p) { live.push_back(p); });
+      InsertStats st;
+      selectPerCube(points, st);
     } else {
+      batch_.reserve(points.size());
       for (const Point& p : points) {
         if (finite(p)) {
-          live.push_back(p);
+          batch_.push_back(p);
         } else {
           ++rejected_nonfinite_;
         }
       }
     }
-    if (live.empty()) return;
-    root_ = buildRange(live, 0, live.size());
+    root_ = buildRange(batch_, 0, batch_.size());
+    batch_.clear();
   }
 
   /// Inserts points (Sec. III-C). With downsample_m > 0 each cube keeps the
@@ -373,19 +241,21 @@ class IkdTree {
   /// III-D): new points that lose are dropped, a live point that loses is
   /// removed ("replaced").
   ///
-  /// How (docs/kdtree.md, "insert"): the cube map decides every point before
-  /// the tree is touched, so dropped points cost one hash lookup. A
-  /// replacement overwrites the evicted point's node in place (one walk, no
-  /// tombstone; the live boxes are recomputed on the way up). The points of
-  /// new cubes are then inserted as one batch that is split down the tree (one
-  /// partition per visited node instead of one walk per point); a batch that
-  /// reaches an empty child becomes a balanced subtree, and a node that the
-  /// batch would unbalance (eq. 1, checked top-down) is rebuilt with it.
+  /// How (docs/kdtree.md, "insert"): the batch is grouped by cube (radix
+  /// sort of Morton codes) and keeps its best point per cube. With
+  /// down-sampling every split of the tree lies on a cube boundary, so all
+  /// the points of a cube lie in one leaf: the batch is split down the tree
+  /// once and each leaf decides its share (replace in place, drop, or new);
+  /// no cube map, no walk per replacement. The points of new cubes are then
+  /// inserted as one batch split down the tree (one partition per visited
+  /// node instead of one walk per point); a leaf takes them while it has
+  /// room, a batch that reaches an empty child becomes a balanced subtree,
+  /// and a node that the batch would unbalance (eq. 1, checked top-down) is
+  /// rebuilt with it.
   InsertStats insert(const std::vector<Point>& points) {
     InsertStats st;
-    const bool ds = params_.downsample_m > 0.0;
     batch_.clear();
-    if (!ds) {
+    if (params_.downsample_m <= 0.0) {
       batch_.reserve(points.size());
       for (const Point& p : points) {
         if (finite(p)) {
@@ -399,70 +269,15 @@ class IkdTree {
       insertBatch();
       return st;
     }
-    order_.clear();
-    order_.reserve(points.size());
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i)};
-      if (!finite(points[i])) {
-        ++st.rejected_nonfinite;
-      } else if (!cubeOf(points[i], k.cube)) {
-        ++st.rejected_out_of_range;
-      } else {
-        order_.push_back(k);
-      }
+    selectPerCube(points, st);
+    if (batch_.empty()) return st;
+    if (root_ != kNil) {
+      // Decide the cubes that already hold a live point; the others go on.
+      fresh_.clear();
+      resolveRec(root_, 0, batch_.size(), st);
+      batch_.swap(fresh_);
     }
-    rejected_nonfinite_ += st.rejected_nonfinite;
-    rejected_out_of_range_ += st.rejected_out_of_range;
-    if (order_.empty()) return st;
-    // Grouped by cube; the space-filling-curve order also makes consecutive
-    // in-place replacements share their walk down the tree (cache).
-    sortBatch();
-    // Gathered once in cube order: independent loads that overlap, where
-    // reading points[order_[j].index] inside the loop below stalled on each.
-    sorted_.resize(order_.size());
-    for (std::size_t j = 0; j < order_.size(); ++j) sorted_[j] = points[order_[j].index];
-    // Cube-map probes are cache misses on a large map: start the probe of
-    // the group a few positions ahead.
-    constexpr std::size_t kAhead = 8;
-    for (std::size_t j = 0; j < std::min(kAhead, order_.size()); ++j) cubes_.prefetch(order_[j].cube);
-    for (std::size_t g = 0; g < order_.size();) {
-      if (g + kAhead < order_.size()) cubes_.prefetch(order_[g + kAhead].cube);
-      std::size_t e = g + 1;
-      while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
-      const detail::CubeKey key = order_[g].cube;
-      std::size_t best = g;
-      double best_d2 = cubeCentreDist2(sorted_[g], key);
-      for (std::size_t j = g + 1; j < e; ++j) {
-        const double d2 = cubeCentreDist2(sorted_[j], key);
-        if (d2 < best_d2) {
-          best_d2 = d2;
-          best = j;
-        }
-      }
-      st.downsample_dropped += (e - g) - 1;
-      const Point& p = sorted_[best];
-      Point* cur = cubes_.find(key);
-      if (cur == nullptr) {
-        cubes_.put(key, p);
-        batch_.push_back(p);
-        ++st.inserted;
-      } else if (best_d2 < cubeCentreDist2(*cur, key)) {
-        const Point old = *cur;
-        *cur = p;
-        if (root_ != kNil && replaceRec(root_, old, p)) {
-          if (params_.record_removed) removed_.push_back(old);
-          ++st.replaced;
-        } else {
-          // Unreachable while the cube map mirrors the live points; kept so
-          // that a broken mirror can never lose the new point.
-          batch_.push_back(p);
-        }
-        ++st.inserted;
-      } else {
-        ++st.downsample_dropped;
-      }
-      g = e;
-    }
+    st.inserted = st.replaced + batch_.size();
     insertBatch();
     return st;
   }
@@ -473,7 +288,7 @@ class IkdTree {
     for (const Point& p : points) {
       if (!finite(p) || root_ == kNil) continue;
       removed_count_ = 0;
-      root_ = removeExactRec(root_, p, /*update_cubes=*/true);
+      root_ = removeExactRec(root_, p);
       total += removed_count_;
     }
     return total;
@@ -587,7 +402,7 @@ class IkdTree {
   /// the removed list), capacities counted.
   std::size_t memoryBytes() const {
     return nodes_.capacity() * sizeof(Node) + slots_.capacity() * sizeof(Point) +
-           (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) + cubes_.bytes() +
+           (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) +
            removed_.capacity() * sizeof(Point);
   }
   /// Height of the tree (0 when empty); O(n).
@@ -614,7 +429,6 @@ class IkdTree {
     slots_.shrink_to_fit();
     free_chunks_.clear();
     free_chunks_.shrink_to_fit();
-    cubes_.clear();
     removed_.clear();
     root_ = kNil;
     rejected_nonfinite_ = 0;
@@ -625,10 +439,6 @@ class IkdTree {
   static constexpr std::uint32_t kNil = std::numeric_limits<std::uint32_t>::max();
   static constexpr std::uint8_t kLeaf = 1;      // a bucket of points (no split, no children)
   static constexpr std::uint8_t kTreeDead = 2;  // whole subtree deleted, not yet pushed down
-  // The split plane of this internal node may not separate its children's
-  // live points (an in-place replacement moved a point below it across the
-  // plane): queries must not prune by the plane here. Cleared by a rebuild.
-  static constexpr std::uint8_t kNoPlane = 4;
 
   /// Point slots of one leaf bucket. The paper stores one point per node;
   /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
@@ -968,22 +778,109 @@ class IkdTree {
     return idx;
   }
 
+  // Down-sampling: the smallest Scalar x whose cube index on its axis,
+  // floor(x / downsample_m) as cubeOf() computes it, is >= k. Splitting at
+  // x ("left iff coordinate < x", the rule of every descent) puts the cubes
+  // below k left and the others right, whatever the rounding.
+  Scalar cubeBoundary(std::int64_t k) const {
+    const double m = params_.downsample_m;
+    const double kd = static_cast<double>(k);
+    Scalar x = static_cast<Scalar>(kd * m);
+    const Scalar inf = std::numeric_limits<Scalar>::infinity();
+    while (std::floor(static_cast<double>(x) / m) >= kd) x = std::nextafter(x, -inf);
+    while (std::floor(static_cast<double>(x) / m) < kd) x = std::nextafter(x, inf);
+    return x;
+  }
+  std::int64_t cubeIndex(const Point& p, int axis) const {
+    return static_cast<std::int64_t>(std::floor(c(p, axis) / params_.downsample_m));
+  }
+  // Down-sampling: moves the split of pts[b, e) (after the median pass,
+  // pts[mid] is the median on `axis`) to the face of the median's cube that
+  // splits more evenly. Returns false when every point lies in the same
+  // cube slab on this axis; else sets new_mid and split.
+  bool cubeSplit(std::vector<Point>& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
+                 std::size_t& new_mid, Scalar& split) const {
+    const auto at = [&pts](std::size_t i) { return pts.begin() + static_cast<std::ptrdiff_t>(i); };
+    const std::int64_t km = cubeIndex(pts[mid], axis);
+    // [b, mid) <= median <= (mid, e): only [b, mid) can hold points below the
+    // lower face, only (mid, e) points at or above the upper face.
+    const Scalar x_lo = cubeBoundary(km);
+    const Scalar x_hi = cubeBoundary(km + 1);
+    const std::size_t m_lo = static_cast<std::size_t>(
+        std::partition(at(b), at(mid), [axis, x_lo](const Point& p) { return Traits::coord(p, axis) < x_lo; }) -
+        pts.begin());
+    const std::size_t m_hi = static_cast<std::size_t>(
+        std::partition(at(mid + 1), at(e), [axis, x_hi](const Point& p) { return Traits::coord(p, axis) < x_hi; }) -
+        pts.begin());
+    const bool lo_ok = m_lo > b, hi_ok = m_hi < e;
+    if (!lo_ok && !hi_ok) return false;
+    const std::size_t half = b + (e - b) / 2;
+    const std::size_t d_lo = half - m_lo, d_hi = m_hi - half;
+    if (lo_ok && (!hi_ok || d_lo <= d_hi)) {
+      new_mid = m_lo;
+      split = x_lo;
+    } else {
+      new_mid = m_hi;
+      split = x_hi;
+    }
+    return true;
+  }
+
   std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
                          const double* hi) {
     if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
-    int axis = 0;
-    for (int a = 1; a < 3; ++a)
-      if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
-    const std::size_t mid = b + (e - b) / 2;
-    if (axis == 0) {
-      medianOn<0>(pts, b, mid, e);
-    } else if (axis == 1) {
-      medianOn<1>(pts, b, mid, e);
+    // Axes by decreasing extent; down-sampling may have to skip an axis.
+    int axes[3] = {0, 1, 2};
+    std::sort(axes, axes + 3, [lo, hi](int x, int y) { return hi[x] - lo[x] > hi[y] - lo[y]; });
+    std::size_t mid = 0;
+    int axis = axes[0];
+    Scalar split = 0;
+    const auto medianSplit = [&](int ax) {
+      mid = b + (e - b) / 2;
+      if (ax == 0) {
+        medianOn<0>(pts, b, mid, e);
+      } else if (ax == 1) {
+        medianOn<1>(pts, b, mid, e);
+      } else {
+        medianOn<2>(pts, b, mid, e);
+      }
+      // [b, mid) <= split <= [mid, e) on the axis; both halves non-empty.
+      split = Traits::coord(pts[mid], ax);
+    };
+    if (params_.downsample_m <= 0.0) {
+      medianSplit(axis);
     } else {
-      medianOn<2>(pts, b, mid, e);
+      // A cube slab can unbalance a small split beyond alpha_balance, and a
+      // rebuild would then be retried on every insert below it: take the
+      // first axis (by extent) whose cube split is within alpha_balance,
+      // else the most even one.
+      const double lim = params_.alpha_balance * static_cast<double>(e - b);
+      int best_axis = -1, cur_axis = -1;
+      std::size_t best_big = e - b + 1;
+      for (int t = 0; t < 3; ++t) {
+        medianSplit(axes[t]);
+        cur_axis = axes[t];
+        if (!cubeSplit(pts, b, mid, e, axes[t], mid, split)) continue;
+        const std::size_t big = std::max(mid - b, e - mid);
+        if (big < best_big) {
+          best_big = big;
+          best_axis = axes[t];
+        }
+        if (static_cast<double>(big) <= lim) break;
+      }
+      if (best_axis < 0) {
+        // Unreachable while the tree holds one point per cube (more than
+        // kLeafBuild points span several cubes); a plain median split keeps
+        // the tree valid for queries.
+        medianSplit(axes[0]);
+        cur_axis = best_axis = axes[0];
+      } else if (best_axis != cur_axis) {
+        medianSplit(best_axis);
+        cubeSplit(pts, b, mid, e, best_axis, mid, split);  // the same outcome as before
+        cur_axis = best_axis;
+      }
+      axis = cur_axis;
     }
-    // [b, mid) <= split <= [mid, e) on the axis; both halves are non-empty.
-    const Scalar split = Traits::coord(pts[mid], axis);
     const std::uint32_t idx = allocNode();
     nodes_[idx].axis = static_cast<std::uint8_t>(axis);
     nodes_[idx].split = split;
@@ -992,10 +889,10 @@ class IkdTree {
       clo[a] = lo[a];
       chi[a] = hi[a];
     }
-    chi[axis] = static_cast<double>(split);
+    chi[axis] = std::min(hi[axis], static_cast<double>(split));
     const std::uint32_t l = buildRec(pts, b, mid, clo, chi);
     chi[axis] = hi[axis];
-    clo[axis] = static_cast<double>(split);
+    clo[axis] = std::max(lo[axis], static_cast<double>(split));
     const std::uint32_t r = buildRec(pts, mid, e, clo, chi);
     nodes_[idx].left = l;
     nodes_[idx].right = r;
@@ -1045,18 +942,17 @@ class IkdTree {
     return root;
   }
 
-  void recordRemoved(const Point& p, bool update_cubes) {
-    if (update_cubes && params_.downsample_m > 0.0) cubes_.erase(cubeOf(p));
+  void recordRemoved(const Point& p) {
     if (params_.record_removed) removed_.push_back(p);
   }
   // Records the live points of subtree i as removed (before it is killed).
   void recordSubtree(std::uint32_t i) {
-    if (i == kNil || (!params_.record_removed && params_.downsample_m == 0.0)) return;
+    if (i == kNil || !params_.record_removed) return;
     const Node& n = nodes_[i];
     if (!alive(n) || deadFlag(n)) return;
     if (isLeaf(n)) {
       const Point* p = leafPts(n);
-      for (std::uint32_t j = 0; j < n.count; ++j) recordRemoved(p[j], true);
+      for (std::uint32_t j = 0; j < n.count; ++j) recordRemoved(p[j]);
       return;
     }
     recordSubtree(n.left);
@@ -1117,48 +1013,107 @@ class IkdTree {
     return i;
   }
 
-  // Down-sampling replacement in one walk: finds the live slot holding `old`
-  // (pruned by the live boxes, which are exact), overwrites it with `p` and
-  // recomputes the live boxes on the way back up. Counts do not change and
-  // no slot is added. Where `p` lands on the other side of an ancestor's
-  // split than `old`, that ancestor is flagged kNoPlane: descents only use
-  // splits to choose a side, every other pruning decision of the queries
-  // uses the live boxes (see searchRec).
-  bool replaceRec(std::uint32_t i, const Point& old, const Point& p) {
-    Node& n = nodes_[i];
-    if (!alive(n)) return false;
-    for (int a = 0; a < 3; ++a) {
-      const Scalar v = Traits::coord(old, a);
-      if (v < n.lo[a] || v > n.hi[a]) return false;
-    }
-    if (isLeaf(n)) {
-      Point* q = leafPts(n);
-      for (std::uint32_t j = 0; j < n.count; ++j) {
-        if (Traits::equal(q[j], old)) {
-          q[j] = p;
-          pullUp(i);
-          return true;
-        }
-      }
+  // Down-sampling, first pass of insert(): splits batch_[b, e) (one point
+  // per cube) down the tree by the splits, which all lie on cube boundaries,
+  // so that a cube's live point, if any, is in the leaf its batch point
+  // reaches. The leaf replaces it in place when the batch point is nearer
+  // the cube centre (no count changes; a point in the same cube is on the
+  // same side of every split, so the planes stay valid) or drops the batch
+  // point; points of cubes without a live point go to fresh_. Returns
+  // whether a live box may have changed (the boxes are recomputed on the way
+  // up). No structural change, hence no rebuild.
+  bool resolveRec(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    if (b >= e) return false;
+    if (i == kNil || !alive(nodes_[i])) {
+      fresh_.insert(fresh_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
+                    batch_.begin() + static_cast<std::ptrdiff_t>(e));
       return false;
     }
-    // Nearer side first: usually the only one whose box holds `old`.
+    Node& n = nodes_[i];
+    if (isLeaf(n)) {
+      const double m = params_.downsample_m;
+      Point* q = leafPts(n);
+      bool changed = false;
+      for (std::size_t k = b; k < e; ++k) {
+        const Point& p = batch_[k];
+        const detail::CubeKey kp = cubeOf(p);
+        std::uint32_t j = 0;
+        for (; j < n.count; ++j) {
+          // Cheap rejection before the divisions of cubeOf().
+          if (std::abs(c(q[j], 0) - c(p, 0)) < m && std::abs(c(q[j], 1) - c(p, 1)) < m &&
+              std::abs(c(q[j], 2) - c(p, 2)) < m && cubeOf(q[j]) == kp)
+            break;
+        }
+        if (j == n.count) {
+          fresh_.push_back(p);
+        } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
+          recordRemoved(q[j]);
+          q[j] = p;
+          ++st.replaced;
+          changed = true;
+        } else {
+          ++st.downsample_dropped;
+        }
+      }
+      if (changed) pullUp(i);
+      return changed;
+    }
     const int a = n.axis;
     const Scalar split = n.split;
-    const bool left_first = Traits::coord(old, a) < split;
-    const std::uint32_t first = left_first ? n.left : n.right;
-    const std::uint32_t second = left_first ? n.right : n.left;
-    const Scalar v = Traits::coord(p, a);
-    bool found = false;
-    if (first != kNil && replaceRec(first, old, p)) {
-      found = true;
-      if (left_first ? v > split : v < split) nodes_[i].flags |= kNoPlane;
-    } else if (second != kNil && replaceRec(second, old, p)) {
-      found = true;
-      if (left_first ? v < split : v > split) nodes_[i].flags |= kNoPlane;
+    const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
+                                       batch_.begin() + static_cast<std::ptrdiff_t>(e),
+                                       [a, split](const Point& p) { return Traits::coord(p, a) < split; });
+    const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
+    const std::uint32_t l = n.left, r = n.right;
+    const bool cl = resolveRec(l, b, mid, st);
+    const bool cr = resolveRec(r, mid, e, st);
+    if (cl || cr) pullUp(i);
+    return cl || cr;
+  }
+
+  // Fills batch_ with the finite, in-range points of `points`, one per cube:
+  // the one nearest the cube centre (ties: the first). Counts the rejected
+  // points (in st and in the totals) and the points dropped within the batch.
+  void selectPerCube(const std::vector<Point>& points, InsertStats& st) {
+    order_.clear();
+    order_.reserve(points.size());
+    std::size_t nonfinite = 0, out_of_range = 0;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i)};
+      if (!finite(points[i])) {
+        ++nonfinite;
+      } else if (!cubeOf(points[i], k.cube)) {
+        ++out_of_range;
+      } else {
+        order_.push_back(k);
+      }
     }
-    if (found) pullUp(i);
-    return found;
+    st.rejected_nonfinite += nonfinite;
+    st.rejected_out_of_range += out_of_range;
+    rejected_nonfinite_ += nonfinite;
+    rejected_out_of_range_ += out_of_range;
+    if (order_.empty()) return;
+    // Grouped by cube; the space-filling-curve order also keeps the batch
+    // spatially coherent for the descents that follow.
+    sortBatch();
+    batch_.reserve(order_.size());
+    for (std::size_t g = 0; g < order_.size();) {
+      std::size_t e = g + 1;
+      while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
+      const detail::CubeKey key = order_[g].cube;
+      std::size_t best = g;
+      double best_d2 = cubeCentreDist2(points[order_[g].index], key);
+      for (std::size_t j = g + 1; j < e; ++j) {
+        const double d2 = cubeCentreDist2(points[order_[j].index], key);
+        if (d2 < best_d2) {
+          best_d2 = d2;
+          best = j;
+        }
+      }
+      st.downsample_dropped += (e - g) - 1;
+      batch_.push_back(points[order_[best].index]);
+      g = e;
+    }
   }
 
   std::uint32_t maybeRebuild(std::uint32_t i) {
@@ -1193,7 +1148,7 @@ class IkdTree {
     return i;
   }
 
-  std::uint32_t removeExactRec(std::uint32_t i, const Point& p, bool update_cubes) {
+  std::uint32_t removeExactRec(std::uint32_t i, const Point& p) {
     if (i == kNil) return i;
     Node& n = nodes_[i];
     if (!alive(n)) return i;
@@ -1208,7 +1163,7 @@ class IkdTree {
       for (std::uint32_t j = 0; j < n.count;) {
         if (Traits::equal(q[j], p)) {
           ++removed_count_;
-          recordRemoved(q[j], update_cubes);
+          recordRemoved(q[j]);
           eraseSlot(n, j);
         } else {
           ++j;
@@ -1216,9 +1171,9 @@ class IkdTree {
       }
       return removed_count_ == before ? i : afterLeafRemoval(i);
     }
-    const std::uint32_t l = removeExactRec(nodes_[i].left, p, update_cubes);
+    const std::uint32_t l = removeExactRec(nodes_[i].left, p);
     nodes_[i].left = l;
-    const std::uint32_t r = removeExactRec(nodes_[i].right, p, update_cubes);
+    const std::uint32_t r = removeExactRec(nodes_[i].right, p);
     nodes_[i].right = r;
     if (removed_count_ == before) return i;
     return afterRemoval(i);
@@ -1237,7 +1192,7 @@ class IkdTree {
       for (std::uint32_t j = 0; j < n.count;) {
         if (pointIn(q[j], b) == inside) {
           ++removed_count_;
-          recordRemoved(q[j], true);
+          recordRemoved(q[j]);
           eraseSlot(n, j);
         } else {
           ++j;
@@ -1324,7 +1279,7 @@ class IkdTree {
   }
 
   // Depth-first k-NN search (Sec. III-F): near side of the split first; the
-  // far side only when the split plane (unless flagged kNoPlane) and then its
+  // far side only when the split plane and then its
   // live box are closer than the current k-th distance, so most far children
   // are never loaded. Missing/dead children have NaN box distance and fail
   // every test. Leaves are scanned.
@@ -1352,8 +1307,8 @@ class IkdTree {
     const std::uint32_t far = diff < 0.0 ? n.right : n.left;
     if (near != kNil && boxDist2(nodes_[near], q) < s.worst()) searchRec(near, q, s);
     // The plane test needs no memory access and rejects most far children
-    // before their box is read; it is skipped where a replacement broke it.
-    if (far != kNil && ((n.flags & kNoPlane) != 0 || diff * diff < s.worst()) &&
+    // before their box is read.
+    if (far != kNil && diff * diff < s.worst() &&
         boxDist2(nodes_[far], q) < s.worst())
       searchRec(far, q, s);
   }
@@ -1437,7 +1392,7 @@ class IkdTree {
         if (!checkRec(ch, this_dead, s2, i2, l2, h2)) return false;
         // Plane pruning needs left live points <= split <= right live points.
         const double split = static_cast<double>(n.split);
-        if (!this_dead && (n.flags & kNoPlane) == 0 && i2 < s2 &&
+        if (!this_dead && i2 < s2 &&
             (ch == n.left ? h2[n.axis] > split : l2[n.axis] < split))
           return false;
         size += s2;
@@ -1471,7 +1426,6 @@ class IkdTree {
   detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
   std::vector<std::uint32_t> free_chunks_;
   std::uint32_t root_ = kNil;
-  detail::CubeMap<Point> cubes_;  // down-sampling: the live point of each cube
   std::vector<Point> removed_;
   std::size_t rejected_nonfinite_ = 0;
   std::size_t rejected_out_of_range_ = 0;
@@ -1480,7 +1434,7 @@ class IkdTree {
   std::vector<Point> batch_;  // points insert() adds to the tree
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
-  std::vector<Point> sorted_;  // insert(): the points in order_'s order
+  std::vector<Point> fresh_;  // insert(): batch points of cubes without a live point
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
