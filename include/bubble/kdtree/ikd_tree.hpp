@@ -991,6 +991,8 @@ class IkdTree {
     pushDown(i);
     const int a = nodes_[i].axis;
     const Scalar split = nodes_[i].split;
+    prefetchNode(nodes_[i].left);
+    prefetchNode(nodes_[i].right);
     const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
                                        batch_.begin() + static_cast<std::ptrdiff_t>(e),
                                        [a, split](const Point& p) { return Traits::coord(p, a) < split; });
@@ -1060,15 +1062,38 @@ class IkdTree {
     }
     const int a = n.axis;
     const Scalar split = n.split;
+    const std::uint32_t l = n.left, r = n.right;
+    prefetchNode(l);  // the loads overlap with the partition
+    prefetchNode(r);
     const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
                                        batch_.begin() + static_cast<std::ptrdiff_t>(e),
                                        [a, split](const Point& p) { return Traits::coord(p, a) < split; });
     const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
-    const std::uint32_t l = n.left, r = n.right;
+    if (mid > b) prefetchChunk(l);
+    if (e > mid) prefetchChunk(r);
     const bool cl = resolveRec(l, b, mid, st);
     const bool cr = resolveRec(r, mid, e, st);
     if (cl || cr) pullUp(i);
     return cl || cr;
+  }
+
+  void prefetchNode(std::uint32_t i) const {
+#if defined(__GNUC__)
+    if (i != kNil) __builtin_prefetch(&nodes_[i]);
+#else
+    (void)i;
+#endif
+  }
+  // The points of child i when it is a leaf (reads the node: call it once
+  // the node has had time to arrive).
+  void prefetchChunk(std::uint32_t i) const {
+#if defined(__GNUC__)
+    if (i == kNil || !isLeaf(nodes_[i])) return;
+    const char* p = reinterpret_cast<const char*>(leafPts(nodes_[i]));
+    for (std::size_t off = 0; off < kLeafCapacity * sizeof(Point); off += 64) __builtin_prefetch(p + off);
+#else
+    (void)i;
+#endif
   }
 
   // Fills batch_ with the finite, in-range points of `points`, one per cube:
