@@ -47,8 +47,9 @@ int main() {
   const Vec3d centre(3.0, 5.0, 1.5);
   if (const auto r = tree.nearestDistance(centre)) std::printf("free radius at (3, 5, 1.5): %.3f m\n", *r);
 
-  // Clear the box (the obstacle left); lazy deletion marks the points and
-  // subtrees, and the tree rebuilds the parts that became mostly tombstones.
+  // Clear the box (the obstacle left); whole subtrees inside it are marked
+  // deleted in O(1) (lazy), and the tree rebuilds the parts that became
+  // mostly deleted.
   const std::size_t gone = tree.removeBox(Aabb(Vec3d(1.9, 1.9, -0.1), Vec3d(3.6, 3.6, 3.1)));
   std::printf("removeBox:    %zu points removed, %zu live\n", gone, tree.size());
   std::printf("takeRemoved:  %zu points handed back (including replaced ones)\n", tree.takeRemoved().size());

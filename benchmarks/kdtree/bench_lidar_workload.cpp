@@ -329,6 +329,7 @@ void BM_LidarGrowTo2M(benchmark::State& state) {
     c["node_bytes"] = static_cast<double>(tree.nodeBytes());
     c["nodes_per_point"] = static_cast<double>(tree.nodeCount()) / static_cast<double>(tree.size());
     c["height"] = static_cast<double>(tree.height());
+    c["state_bytes_per_point"] = static_cast<double>(tree.memoryBytes()) / static_cast<double>(tree.size());
     if (!agree) state.SkipWithError("nearestDistance differs from nanoflann's static index");
   }
 }

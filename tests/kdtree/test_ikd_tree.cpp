@@ -476,6 +476,60 @@ TEST(IkdTree, DownsamplingInvariantUnderRemovals) {
   EXPECT_EQ(tree.size(), 1u);
 }
 
+// Splits of a down-sampling tree lie on cube faces, and the per-cube
+// decision is made in one leaf; points placed on and next to the faces of
+// the grid (0.1 m is not a binary fraction, so float rounding sits right at
+// the faces), negative coordinates included, must still leave exactly the
+// nearest-to-centre point of every cube, batch after batch.
+TEST(IkdTree, DownsamplingOnCubeFacesMatchesPerCubeOracle) {
+  const double m = 0.1;
+  IkdTreeParams params;
+  params.downsample_m = m;
+  params.min_rebuild_size = 8;
+  IkdTree<Vec3f> tree(params);
+  std::map<std::array<long long, 3>, std::pair<double, Vec3f>> best;
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> cell(-12, 12);
+  std::uniform_int_distribution<int> nudge(-2, 2);
+  std::uniform_real_distribution<double> inside(0.0, m);
+  for (int round = 0; round < 40; ++round) {
+    std::vector<Vec3f> in;
+    for (int j = 0; j < 300; ++j) {
+      float v[3];
+      for (float& x : v) {
+        // A face k*m moved by a few float ulps, or a point inside a cube.
+        x = static_cast<float>(cell(rng) * m);
+        if (j % 3 == 0) {
+          x = static_cast<float>(cell(rng) * m + inside(rng));
+        } else {
+          for (int s = nudge(rng); s != 0; s += s > 0 ? -1 : 1)
+            x = std::nextafter(x, s > 0 ? 1e9f : -1e9f);
+        }
+      }
+      in.emplace_back(v[0], v[1], v[2]);
+    }
+    tree.insert(in);
+    for (const auto& p : in) {
+      const Vec3d d = p.cast<double>();
+      const auto k = cubeOf(d, m);
+      const double c2 = centreDist2(d, k, m);
+      auto it = best.find(k);
+      if (it == best.end() || c2 < it->second.first) best[k] = {c2, p};
+    }
+    if (round % 10 == 9) {
+      const Aabb b = randomBox(rng, -1.2, 0.8, 0.9);
+      tree.removeBox(b);
+      for (auto it = best.begin(); it != best.end();) {
+        it = b.contains(it->second.second.cast<double>()) ? best.erase(it) : std::next(it);
+      }
+    }
+    ASSERT_TRUE(tree.checkInvariants()) << "round " << round;
+    BruteForce<Vec3f> want;
+    for (const auto& kv : best) want.pts.push_back(kv.second.second);
+    ASSERT_EQ(keys(tree.box(Aabb(Vec3d::Constant(-2), Vec3d::Constant(2)))), keys(want.pts)) << "round " << round;
+  }
+}
+
 TEST(IkdTree, SizeAccountingAndTakeRemoved) {
   IkdTree<Vec3f> tree;
   std::mt19937 rng(3);

@@ -2,11 +2,17 @@
 //
 // Implements the ikd-Tree of Cai, Xu & Zhang, "ikd-Tree: An Incremental K-D
 // Tree for Robotic Applications" (arXiv:2102.10808, 2021) from the paper:
-// point-wise insertion with optional voxel down-sampling (Sec. III-C/D),
-// lazy deletion with tombstones and whole-subtree flags (Sec. III-C), partial
-// re-building of the topmost subtree that breaks the alpha-balance or
-// alpha-deletion criterion (Sec. III-E, eq. 1-2), and k-NN / radius / box
-// queries pruned by per-subtree bounding boxes of the live points (Sec. III-F).
+// insertion with optional voxel down-sampling (Sec. III-C/D), lazy deletion
+// of whole subtrees by flags (Sec. III-C), partial re-building of the
+// topmost subtree that breaks the alpha-balance or alpha-deletion criterion
+// (Sec. III-E, eq. 1-2), and k-NN / radius / box queries pruned by
+// per-subtree bounding boxes of the live points (Sec. III-F).
+//
+// Departures from the paper, for speed on large maps (docs/kdtree.md): the
+// points sit in leaf buckets of up to 16 (as in nanoflann) instead of one per
+// node; inserts are batches split down the tree; with down-sampling every
+// split lies on a cube boundary, so a cube's points share one leaf and the
+// leaf does the one-point-per-cube test (no search per point, no hash map).
 //
 //   bubble::kdtree::IkdTree<bubble::Vec3f> tree;          // default params
 //   tree.build(first_scan_points);
@@ -76,17 +82,18 @@ struct PointTraits<Eigen::Matrix<S, 3, 1>> {
 /// Settings of the tree. Defaults follow the paper's experiments.
 struct IkdTreeParams {
   /// alpha_bal of eq. (1): a subtree is rebuilt when one child holds more than
-  /// alpha_balance * (size - 1) nodes. Range (0.5, 1); typical [0.6, 0.8]. Lower
+  /// alpha_balance of its point slots. Range (0.5, 1); typical [0.6, 0.8]. Lower
   /// keeps the tree shallower (faster queries) at the cost of more rebuilds.
   double alpha_balance = 0.7;
   /// alpha_del of eq. (2): a subtree is rebuilt when more than alpha_delete of
-  /// its nodes are tombstones. Range (0, 1); typical [0.3, 0.7].
+  /// its point slots are dead (deleted with a whole subtree, not yet
+  /// reclaimed). Range (0, 1); typical [0.3, 0.7].
   double alpha_delete = 0.5;
   /// Down-sampling cube side [m] (Sec. III-D): insert() keeps at most one live
   /// point per cube of this side (grid aligned at the origin), the one nearest
   /// the cube centre. 0 = off. Range 0 or [1e-6, 1e6].
   double downsample_m = 0.0;
-  /// Subtrees with fewer nodes than this are never checked against the
+  /// Subtrees of fewer points than this are never checked against the
   /// criteria (rebuilding tiny subtrees costs more than it saves). Range [2, 2^20].
   std::size_t min_rebuild_size = 16;
   /// Keep every removed point (remove*, down-sampling replacements) until
@@ -121,12 +128,11 @@ struct InsertStats {
 namespace detail {
 /// std::allocator, except that blocks of 4 MiB and more are 2 MiB aligned and
 /// marked for transparent huge pages (Linux madvise; a no-op elsewhere or
-/// when the system disables them). The node pool, the point chunks and the
-/// cube map of a 2-million-point tree span ~10^8 bytes that every query,
-/// insert and replacement touches at random: with 4 KiB pages nearly each of
-/// those accesses is also a TLB miss, which in a virtual machine is a
-/// two-level page walk (LiDAR benchmark: insert median -8 %, same run;
-/// docs/benchmarks.md).
+/// when the system disables them). The node pool and the point chunks
+/// of a 2-million-point tree span ~10^8 bytes that every query and insert
+/// touches at random: with 4 KiB pages nearly each of those accesses is
+/// also a TLB miss, which in a virtual machine is a two-level page walk
+/// (when added: LiDAR benchmark insert median 8 % lower in the same run).
 template <typename T>
 struct LargePageAllocator {
   using value_type = T;
@@ -188,11 +194,11 @@ struct CubeKey {
 ///   the given points exactly (duplicates in the tree all go).
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
-/// - State: nodes of nodeBytes() bytes (48 B for Vec3f, 72 B for Vec3d; about
-///   one node per 3-5 points) and leaf chunks of 16 point slots, about 30-40 B
-///   per live Vec3f point in all (memoryBytes()), plus one cube-map entry
-///   (about 32-64 B for Vec3f) when downsample_m > 0; points deleted by whole
-///   subtrees are reclaimed by rebuilds, single deletions at once.
+/// - State: nodes of nodeBytes() bytes (48 B for Vec3f; about one node per
+///   3 points) and leaf chunks of 16 point slots; memoryBytes() reports the
+///   total (about 50 B per live Vec3f point on the LiDAR benchmark, capacity
+///   slack included). Points deleted with whole subtrees are reclaimed by
+///   rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
 template <typename Point, typename Traits = PointTraits<Point>>
 class IkdTree {
@@ -398,8 +404,8 @@ class IkdTree {
   /// Tree nodes held (internal nodes and leaf buckets, dead ones included;
   /// memory diagnostics).
   std::size_t nodeCount() const { return nodes_.size() - free_.size(); }
-  /// Bytes held by the tree's state (nodes, leaf chunks, free lists, cube map,
-  /// the removed list), capacities counted.
+  /// Bytes held by the tree's state (nodes, leaf chunks, free lists, the
+  /// removed list), capacities counted.
   std::size_t memoryBytes() const {
     return nodes_.capacity() * sizeof(Node) + slots_.capacity() * sizeof(Point) +
            (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) +
