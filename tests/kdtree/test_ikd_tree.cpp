@@ -530,6 +530,30 @@ TEST(IkdTree, DownsamplingOnCubeFacesMatchesPerCubeOracle) {
   }
 }
 
+// Pools of 4 MiB and more take the huge-page allocation path
+// (detail::LargePageAllocator): a tree of 400 k points crosses it for the
+// point chunks and the nodes, and must still answer like brute force.
+TEST(IkdTree, LargeTreeOnLargeBlocks) {
+  std::mt19937 rng(17);
+  IkdTree<Vec3f> tree;
+  const auto pts = randomPoints<Vec3f>(rng, 400000, 0.0, 50.0);
+  tree.build(pts);
+  ASSERT_EQ(tree.size(), pts.size());
+  EXPECT_GE(tree.memoryBytes(), std::size_t{4} << 20);
+  tree.insert(randomPoints<Vec3f>(rng, 20000, 0.0, 50.0));
+  EXPECT_EQ(tree.removeBox(Aabb(Vec3d(0, 0, 0), Vec3d(10, 10, 10))) > 0, true);
+  const auto live = tree.box(Aabb(Vec3d::Constant(-1), Vec3d::Constant(51)));
+  ASSERT_EQ(live.size(), tree.size());
+  std::uniform_real_distribution<double> u(0.0, 50.0);
+  for (int t = 0; t < 10; ++t) {
+    const Vec3d q(u(rng), u(rng), u(rng));
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : live) best = std::min(best, (p.cast<double>() - q).squaredNorm());
+    ASSERT_TRUE(tree.nearestDistance(q).has_value());
+    EXPECT_DOUBLE_EQ(*tree.nearestDistance(q), std::sqrt(best));
+  }
+}
+
 TEST(IkdTree, SizeAccountingAndTakeRemoved) {
   IkdTree<Vec3f> tree;
   std::mt19937 rng(3);
