@@ -476,6 +476,84 @@ TEST(IkdTree, DownsamplingInvariantUnderRemovals) {
   EXPECT_EQ(tree.size(), 1u);
 }
 
+// Splits of a down-sampling tree lie on cube faces, and the per-cube
+// decision is made in one leaf; points placed on and next to the faces of
+// the grid (0.1 m is not a binary fraction, so float rounding sits right at
+// the faces), negative coordinates included, must still leave exactly the
+// nearest-to-centre point of every cube, batch after batch.
+TEST(IkdTree, DownsamplingOnCubeFacesMatchesPerCubeOracle) {
+  const double m = 0.1;
+  IkdTreeParams params;
+  params.downsample_m = m;
+  params.min_rebuild_size = 8;
+  IkdTree<Vec3f> tree(params);
+  std::map<std::array<long long, 3>, std::pair<double, Vec3f>> best;
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> cell(-12, 12);
+  std::uniform_int_distribution<int> nudge(-2, 2);
+  std::uniform_real_distribution<double> inside(0.0, m);
+  for (int round = 0; round < 40; ++round) {
+    std::vector<Vec3f> in;
+    for (int j = 0; j < 300; ++j) {
+      float v[3];
+      for (float& x : v) {
+        // A face k*m moved by a few float ulps, or a point inside a cube.
+        x = static_cast<float>(cell(rng) * m);
+        if (j % 3 == 0) {
+          x = static_cast<float>(cell(rng) * m + inside(rng));
+        } else {
+          for (int s = nudge(rng); s != 0; s += s > 0 ? -1 : 1)
+            x = std::nextafter(x, s > 0 ? 1e9f : -1e9f);
+        }
+      }
+      in.emplace_back(v[0], v[1], v[2]);
+    }
+    tree.insert(in);
+    for (const auto& p : in) {
+      const Vec3d d = p.cast<double>();
+      const auto k = cubeOf(d, m);
+      const double c2 = centreDist2(d, k, m);
+      auto it = best.find(k);
+      if (it == best.end() || c2 < it->second.first) best[k] = {c2, p};
+    }
+    if (round % 10 == 9) {
+      const Aabb b = randomBox(rng, -1.2, 0.8, 0.9);
+      tree.removeBox(b);
+      for (auto it = best.begin(); it != best.end();) {
+        it = b.contains(it->second.second.cast<double>()) ? best.erase(it) : std::next(it);
+      }
+    }
+    ASSERT_TRUE(tree.checkInvariants()) << "round " << round;
+    BruteForce<Vec3f> want;
+    for (const auto& kv : best) want.pts.push_back(kv.second.second);
+    ASSERT_EQ(keys(tree.box(Aabb(Vec3d::Constant(-2), Vec3d::Constant(2)))), keys(want.pts)) << "round " << round;
+  }
+}
+
+// Pools of 4 MiB and more take the huge-page allocation path
+// (detail::LargePageAllocator): a tree of 400 k points crosses it for the
+// point chunks and the nodes, and must still answer like brute force.
+TEST(IkdTree, LargeTreeOnLargeBlocks) {
+  std::mt19937 rng(17);
+  IkdTree<Vec3f> tree;
+  const auto pts = randomPoints<Vec3f>(rng, 400000, 0.0, 50.0);
+  tree.build(pts);
+  ASSERT_EQ(tree.size(), pts.size());
+  EXPECT_GE(tree.memoryBytes(), std::size_t{4} << 20);
+  tree.insert(randomPoints<Vec3f>(rng, 20000, 0.0, 50.0));
+  EXPECT_EQ(tree.removeBox(Aabb(Vec3d(0, 0, 0), Vec3d(10, 10, 10))) > 0, true);
+  const auto live = tree.box(Aabb(Vec3d::Constant(-1), Vec3d::Constant(51)));
+  ASSERT_EQ(live.size(), tree.size());
+  std::uniform_real_distribution<double> u(0.0, 50.0);
+  for (int t = 0; t < 10; ++t) {
+    const Vec3d q(u(rng), u(rng), u(rng));
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : live) best = std::min(best, (p.cast<double>() - q).squaredNorm());
+    ASSERT_TRUE(tree.nearestDistance(q).has_value());
+    EXPECT_DOUBLE_EQ(*tree.nearestDistance(q), std::sqrt(best));
+  }
+}
+
 TEST(IkdTree, SizeAccountingAndTakeRemoved) {
   IkdTree<Vec3f> tree;
   std::mt19937 rng(3);
@@ -596,37 +674,6 @@ TEST(IkdTree, ConcurrentConstQueriesAgreeWithSerial) {
 }  // namespace
 
 namespace {
-TEST(CubeMap, MatchesStdMapUnderRandomPutErase) {
-  using bubble::kdtree::detail::CubeKey;
-  bubble::kdtree::detail::CubeMap<Vec3f> m;
-  std::map<std::tuple<int, int, int>, Vec3f> ref;
-  std::mt19937 rng(42);
-  std::uniform_int_distribution<int> u(-20, 20), op(0, 2);
-  for (int i = 0; i < 20000; ++i) {
-    const CubeKey k{u(rng), u(rng), u(rng) / 4};
-    const auto rk = std::make_tuple(k.x, k.y, k.z);
-    if (op(rng) == 0) {
-      m.erase(k);
-      ref.erase(rk);
-    } else {
-      const Vec3f p(static_cast<float>(i), 0.f, 0.f);
-      m.put(k, p);
-      ref[rk] = p;
-    }
-    ASSERT_EQ(m.size(), ref.size());
-    if (i % 97 == 0) {
-      for (const auto& kv : ref) {
-        const Vec3f* got = m.find(CubeKey{std::get<0>(kv.first), std::get<1>(kv.first), std::get<2>(kv.first)});
-        ASSERT_NE(got, nullptr);
-        EXPECT_EQ(*got, kv.second);
-      }
-    }
-  }
-  std::size_t n = 0;
-  m.forEach([&](const CubeKey& k, const Vec3f&) { n += ref.count(std::make_tuple(k.x, k.y, k.z)); });
-  EXPECT_EQ(n, ref.size());
-}
-
 TEST(IkdTree, DownsamplingRejectsCubeIndexOverflow) {
   IkdTreeParams p;
   p.downsample_m = 1e-6;

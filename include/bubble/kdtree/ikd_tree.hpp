@@ -2,11 +2,17 @@
 //
 // Implements the ikd-Tree of Cai, Xu & Zhang, "ikd-Tree: An Incremental K-D
 // Tree for Robotic Applications" (arXiv:2102.10808, 2021) from the paper:
-// point-wise insertion with optional voxel down-sampling (Sec. III-C/D),
-// lazy deletion with tombstones and whole-subtree flags (Sec. III-C), partial
-// re-building of the topmost subtree that breaks the alpha-balance or
-// alpha-deletion criterion (Sec. III-E, eq. 1-2), and k-NN / radius / box
-// queries pruned by per-subtree bounding boxes of the live points (Sec. III-F).
+// insertion with optional voxel down-sampling (Sec. III-C/D), lazy deletion
+// of whole subtrees by flags (Sec. III-C), partial re-building of the
+// topmost subtree that breaks the alpha-balance or alpha-deletion criterion
+// (Sec. III-E, eq. 1-2), and k-NN / radius / box queries pruned by
+// per-subtree bounding boxes of the live points (Sec. III-F).
+//
+// Departures from the paper, for speed on large maps (docs/kdtree.md): the
+// points sit in leaf buckets of up to 16 (as in nanoflann) instead of one per
+// node; inserts are batches split down the tree; with down-sampling every
+// split lies on a cube boundary, so a cube's points share one leaf and the
+// leaf does the one-point-per-cube test (no search per point, no hash map).
 //
 //   bubble::kdtree::IkdTree<bubble::Vec3f> tree;          // default params
 //   tree.build(first_scan_points);
@@ -26,11 +32,19 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
+#include <functional>
+#include <memory>
+#include <new>
 #include <limits>
 #include <optional>
 #include <type_traits>
 #include <utility>
 #include <vector>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "bubble/core/error.hpp"
 #include "bubble/core/types.hpp"
@@ -68,17 +82,18 @@ struct PointTraits<Eigen::Matrix<S, 3, 1>> {
 /// Settings of the tree. Defaults follow the paper's experiments.
 struct IkdTreeParams {
   /// alpha_bal of eq. (1): a subtree is rebuilt when one child holds more than
-  /// alpha_balance * (size - 1) nodes. Range (0.5, 1); typical [0.6, 0.8]. Lower
+  /// alpha_balance of its point slots. Range (0.5, 1); typical [0.6, 0.8]. Lower
   /// keeps the tree shallower (faster queries) at the cost of more rebuilds.
   double alpha_balance = 0.7;
   /// alpha_del of eq. (2): a subtree is rebuilt when more than alpha_delete of
-  /// its nodes are tombstones. Range (0, 1); typical [0.3, 0.7].
+  /// its point slots are dead (deleted with a whole subtree, not yet
+  /// reclaimed). Range (0, 1); typical [0.3, 0.7].
   double alpha_delete = 0.5;
   /// Down-sampling cube side [m] (Sec. III-D): insert() keeps at most one live
   /// point per cube of this side (grid aligned at the origin), the one nearest
   /// the cube centre. 0 = off. Range 0 or [1e-6, 1e6].
   double downsample_m = 0.0;
-  /// Subtrees with fewer nodes than this are never checked against the
+  /// Subtrees of fewer points than this are never checked against the
   /// criteria (rebuilding tiny subtrees costs more than it saves). Range [2, 2^20].
   std::size_t min_rebuild_size = 16;
   /// Keep every removed point (remove*, down-sampling replacements) until
@@ -111,119 +126,66 @@ struct InsertStats {
 };
 
 namespace detail {
+/// std::allocator, except that blocks of 4 MiB and more are 2 MiB aligned and
+/// marked for transparent huge pages (Linux madvise; a no-op elsewhere or
+/// when the system disables them). The node pool and the point chunks
+/// of a 2-million-point tree span ~10^8 bytes that every query and insert
+/// touches at random: with 4 KiB pages nearly each of those accesses is
+/// also a TLB miss, which in a virtual machine is a two-level page walk
+/// (when added: LiDAR benchmark insert median 8 % lower in the same run).
+template <typename T>
+struct LargePageAllocator {
+  using value_type = T;
+  LargePageAllocator() noexcept = default;
+  template <typename U>
+  LargePageAllocator(const LargePageAllocator<U>&) noexcept {}  // NOLINT: allocator rebinding
+  static constexpr std::size_t kHuge = std::size_t{2} << 20;
+  static bool large(std::size_t n) { return n * sizeof(T) >= 2 * kHuge; }
+  T* allocate(std::size_t n) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (large(n)) {
+      if (n > std::numeric_limits<std::size_t>::max() / sizeof(T) - kHuge) throw std::bad_alloc();
+      const std::size_t bytes = (n * sizeof(T) + kHuge - 1) / kHuge * kHuge;
+      void* p = std::aligned_alloc(kHuge, bytes);
+      if (p == nullptr) throw std::bad_alloc();
+      (void)::madvise(p, bytes, MADV_HUGEPAGE);  // advice only: failure is harmless
+      return static_cast<T*>(p);
+    }
+#endif
+    return std::allocator<T>().allocate(n);
+  }
+  void deallocate(T* p, std::size_t n) noexcept {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (large(n)) {
+      std::free(p);
+      return;
+    }
+#endif
+    std::allocator<T>().deallocate(p, n);
+  }
+  template <typename U>
+  bool operator==(const LargePageAllocator<U>&) const noexcept {
+    return true;
+  }
+  template <typename U>
+  bool operator!=(const LargePageAllocator<U>&) const noexcept {
+    return false;
+  }
+};
+template <typename T>
+using LargeVector = std::vector<T, LargePageAllocator<T>>;
+
 /// Integer cube index of the down-sampling grid.
 struct CubeKey {
   std::int32_t x, y, z;
   bool operator==(const CubeKey& o) const { return x == o.x && y == o.y && z == o.z; }
 };
 
-/// Open-addressing hash map CubeKey -> the live point of that cube (linear
-/// probing, backward-shift deletion, load <= 1/2). One probe sequence is
-/// usually one cache line, where std::unordered_map costs two misses per
-/// lookup; it dominated the insert time of the LiDAR benchmark.
-template <typename Point>
-class CubeMap {
- public:
-  Point* find(const CubeKey& k) {
-    if (slots_.empty()) return nullptr;
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (!s.used) return nullptr;
-      if (s.key == k) return &s.point;
-    }
-  }
-  /// Inserts or overwrites.
-  void put(const CubeKey& k, const Point& p) {
-    if (2 * (size_ + 1) > slots_.size()) grow();
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (!s.used) {
-        s.used = true;
-        s.key = k;
-        s.point = p;
-        ++size_;
-        return;
-      }
-      if (s.key == k) {
-        s.point = p;
-        return;
-      }
-    }
-  }
-  void erase(const CubeKey& k) {
-    if (slots_.empty()) return;
-    std::size_t i = home(k);
-    for (;; i = (i + 1) & mask_) {
-      if (!slots_[i].used) return;
-      if (slots_[i].key == k) break;
-    }
-    // Backward-shift: move later entries of the run into the hole when their
-    // home position allows it, so lookups never need tombstones.
-    std::size_t hole = i;
-    for (std::size_t j = (i + 1) & mask_; slots_[j].used; j = (j + 1) & mask_) {
-      const std::size_t h = home(slots_[j].key);
-      const bool movable = hole <= j ? (h <= hole || h > j) : (h <= hole && h > j);
-      if (movable) {
-        slots_[hole] = slots_[j];
-        hole = j;
-      }
-    }
-    slots_[hole].used = false;
-    --size_;
-  }
-  void clear() {
-    slots_.clear();
-    slots_.shrink_to_fit();
-    size_ = 0;
-    mask_ = 0;
-  }
-  /// Hints the cache to load the first slot k's probe reads.
-  void prefetch(const CubeKey& k) const {
-#if defined(__GNUC__)
-    if (!slots_.empty()) __builtin_prefetch(&slots_[home(k)]);
-#else
-    (void)k;
-#endif
-  }
-  std::size_t size() const { return size_; }
-  std::size_t bytes() const { return slots_.size() * sizeof(Slot); }
-  template <typename F>
-  void forEach(F&& f) const {
-    for (const Slot& s : slots_)
-      if (s.used) f(s.key, s.point);
-  }
-
- private:
-  struct Slot {
-    CubeKey key;
-    Point point;
-    bool used = false;
-  };
-  std::size_t home(const CubeKey& k) const {
-    std::uint64_t h = static_cast<std::uint32_t>(k.x);
-    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.y);
-    h = h * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint32_t>(k.z);
-    h *= 0xff51afd7ed558ccdULL;
-    return static_cast<std::size_t>(h ^ (h >> 29)) & mask_;
-  }
-  void grow() {
-    std::vector<Slot> old;
-    old.swap(slots_);
-    const std::size_t cap = old.empty() ? 64 : 2 * old.size();
-    slots_.resize(cap);
-    mask_ = cap - 1;
-    size_ = 0;
-    for (const Slot& s : old)
-      if (s.used) put(s.key, s.point);
-  }
-  std::vector<Slot> slots_;
-  std::size_t size_ = 0;
-  std::size_t mask_ = 0;
-};
 }  // namespace detail
 
-/// Incremental k-d tree over points of type `Point` (stored by value, one node
-/// per point). Queries take double-precision points whatever `Point` is.
+/// Incremental k-d tree over points of type `Point` (stored by value in leaf
+/// buckets of up to 16 points). Queries take double-precision points whatever
+/// `Point` is.
 ///
 /// Semantics:
 /// - A point is "in" a box when its coordinates (as double) lie in the closed Aabb.
@@ -232,9 +194,11 @@ class CubeMap {
 ///   the given points exactly (duplicates in the tree all go).
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
-/// - State per point: one node of nodeBytes() bytes (56 B for Vec3f, 96 B for
-///   Vec3d), plus one cube-map entry (about 64 B for Vec3f) when
-///   downsample_m > 0; tombstones are reclaimed by rebuilds.
+/// - State: nodes of nodeBytes() bytes (48 B for Vec3f; about one node per
+///   3 points) and leaf chunks of 16 point slots; memoryBytes() reports the
+///   total (about 50 B per live Vec3f point on the LiDAR benchmark, capacity
+///   slack included). Points deleted with whole subtrees are reclaimed by
+///   rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
 template <typename Point, typename Traits = PointTraits<Point>>
 class IkdTree {
@@ -257,41 +221,25 @@ class IkdTree {
   void build(const std::vector<Point>& points) {
     nodes_.clear();
     free_.clear();
-    cubes_.clear();
+    slots_.clear();
+    free_chunks_.clear();
     root_ = kNil;
-    std::vector<Point> live;
-    live.reserve(points.size());
+    batch_.clear();
     if (params_.downsample_m > 0.0) {
-      for (const Point& p : points) {
-        if (!finite(p)) {
-          ++rejected_nonfinite_;
-          continue;
-        }
-        detail::CubeKey key;
-        if (!cubeOf(p, key)) {
-          ++rejected_out_of_range_;
-          continue;
-        }
-        Point* cur = cubes_.find(key);
-        if (cur == nullptr) {
-          cubes_.put(key, p);
-        } else if (cubeCentreDist2(p, key) < cubeCentreDist2(*cur, key)) {
-          *cur = p;
-        }
-      }
-      cubes_.forEach([&live](const detail::CubeKey&, const Point& p) { live.push_back(p); });
+      InsertStats st;
+      selectPerCube(points, st);
     } else {
+      batch_.reserve(points.size());
       for (const Point& p : points) {
         if (finite(p)) {
-          live.push_back(p);
+          batch_.push_back(p);
         } else {
           ++rejected_nonfinite_;
         }
       }
     }
-    if (live.empty()) return;
-    nodes_.reserve(live.size());
-    root_ = buildRange(live, 0, live.size(), nullptr);
+    root_ = buildRange(batch_, 0, batch_.size());
+    batch_.clear();
   }
 
   /// Inserts points (Sec. III-C). With downsample_m > 0 each cube keeps the
@@ -299,19 +247,21 @@ class IkdTree {
   /// III-D): new points that lose are dropped, a live point that loses is
   /// removed ("replaced").
   ///
-  /// How (docs/kdtree.md, "insert"): the cube map decides every point before
-  /// the tree is touched, so dropped points cost one hash lookup. A
-  /// replacement overwrites the evicted point's node in place (one walk, no
-  /// tombstone; the live boxes are recomputed on the way up). The points of
-  /// new cubes are then inserted as one batch that is split down the tree (one
-  /// partition per visited node instead of one walk per point); a batch that
-  /// reaches an empty child becomes a balanced subtree, and a node that the
-  /// batch would unbalance (eq. 1, checked top-down) is rebuilt with it.
+  /// How (docs/kdtree.md, "insert"): the batch is grouped by cube (radix
+  /// sort of Morton codes) and keeps its best point per cube. With
+  /// down-sampling every split of the tree lies on a cube boundary, so all
+  /// the points of a cube lie in one leaf: the batch is split down the tree
+  /// once and each leaf decides its share (replace in place, drop, or new);
+  /// no cube map, no walk per replacement. The points of new cubes are then
+  /// inserted as one batch split down the tree (one partition per visited
+  /// node instead of one walk per point); a leaf takes them while it has
+  /// room, a batch that reaches an empty child becomes a balanced subtree,
+  /// and a node that the batch would unbalance (eq. 1, checked top-down) is
+  /// rebuilt with it.
   InsertStats insert(const std::vector<Point>& points) {
     InsertStats st;
-    const bool ds = params_.downsample_m > 0.0;
     batch_.clear();
-    if (!ds) {
+    if (params_.downsample_m <= 0.0) {
       batch_.reserve(points.size());
       for (const Point& p : points) {
         if (finite(p)) {
@@ -325,66 +275,15 @@ class IkdTree {
       insertBatch();
       return st;
     }
-    order_.clear();
-    order_.reserve(points.size());
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i)};
-      if (!finite(points[i])) {
-        ++st.rejected_nonfinite;
-      } else if (!cubeOf(points[i], k.cube)) {
-        ++st.rejected_out_of_range;
-      } else {
-        order_.push_back(k);
-      }
+    selectPerCube(points, st);
+    if (batch_.empty()) return st;
+    if (root_ != kNil) {
+      // Decide the cubes that already hold a live point; the others go on.
+      fresh_.clear();
+      resolveRec(root_, 0, batch_.size(), st);
+      batch_.swap(fresh_);
     }
-    rejected_nonfinite_ += st.rejected_nonfinite;
-    rejected_out_of_range_ += st.rejected_out_of_range;
-    if (order_.empty()) return st;
-    // Grouped by cube; the space-filling-curve order also makes consecutive
-    // in-place replacements share their walk down the tree (cache).
-    sortBatch();
-    // Cube-map probes are cache misses on a large map: start the probe of
-    // the group a few positions ahead.
-    constexpr std::size_t kAhead = 8;
-    for (std::size_t j = 0; j < std::min(kAhead, order_.size()); ++j) cubes_.prefetch(order_[j].cube);
-    for (std::size_t g = 0; g < order_.size();) {
-      if (g + kAhead < order_.size()) cubes_.prefetch(order_[g + kAhead].cube);
-      std::size_t e = g + 1;
-      while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
-      const detail::CubeKey key = order_[g].cube;
-      std::size_t best = g;
-      double best_d2 = cubeCentreDist2(points[order_[g].index], key);
-      for (std::size_t j = g + 1; j < e; ++j) {
-        const double d2 = cubeCentreDist2(points[order_[j].index], key);
-        if (d2 < best_d2) {
-          best_d2 = d2;
-          best = j;
-        }
-      }
-      st.downsample_dropped += (e - g) - 1;
-      const Point& p = points[order_[best].index];
-      Point* cur = cubes_.find(key);
-      if (cur == nullptr) {
-        cubes_.put(key, p);
-        batch_.push_back(p);
-        ++st.inserted;
-      } else if (best_d2 < cubeCentreDist2(*cur, key)) {
-        const Point old = *cur;
-        *cur = p;
-        if (root_ != kNil && replaceRec(root_, old, p)) {
-          if (params_.record_removed) removed_.push_back(old);
-          ++st.replaced;
-        } else {
-          // Unreachable while the cube map mirrors the live points; kept so
-          // that a broken mirror can never lose the new point.
-          batch_.push_back(p);
-        }
-        ++st.inserted;
-      } else {
-        ++st.downsample_dropped;
-      }
-      g = e;
-    }
+    st.inserted = st.replaced + batch_.size();
     insertBatch();
     return st;
   }
@@ -395,7 +294,7 @@ class IkdTree {
     for (const Point& p : points) {
       if (!finite(p) || root_ == kNil) continue;
       removed_count_ = 0;
-      root_ = removeExactRec(root_, p, /*update_cubes=*/true);
+      root_ = removeExactRec(root_, p);
       total += removed_count_;
     }
     return total;
@@ -426,7 +325,7 @@ class IkdTree {
     NearestSet s{std::numeric_limits<double>::infinity()};
     search(q, s);
     if (s.best == kNil) return std::nullopt;
-    return Neighbor{nodes_[s.best].point, s.best_d2};
+    return Neighbor{slots_[s.best], s.best_d2};
   }
 
   /// Euclidean distance to the nearest live point (the sphere radius of
@@ -453,7 +352,7 @@ class IkdTree {
       s.bound = strictBound(max_distance);
       search(q, s);
       out.reserve(s.n);
-      for (std::size_t j = 0; j < s.n; ++j) out.push_back(Neighbor{nodes_[s.items[j].second].point, s.items[j].first});
+      for (std::size_t j = 0; j < s.n; ++j) out.push_back(Neighbor{slots_[s.items[j].second], s.items[j].first});
     } else {
       HeapSet s;
       s.k = k;
@@ -462,7 +361,7 @@ class IkdTree {
       search(q, s);
       std::sort_heap(s.items.begin(), s.items.end());
       out.reserve(s.items.size());
-      for (const auto& it : s.items) out.push_back(Neighbor{nodes_[it.second].point, it.first});
+      for (const auto& it : s.items) out.push_back(Neighbor{slots_[it.second], it.first});
     }
     return out;
   }
@@ -502,8 +401,16 @@ class IkdTree {
   /// Points dropped because their down-sampling cube index overflows 32 bits.
   std::size_t rejectedOutOfRange() const { return rejected_out_of_range_; }
 
-  /// Nodes held, tombstones included (memory diagnostics).
+  /// Tree nodes held (internal nodes and leaf buckets, dead ones included;
+  /// memory diagnostics).
   std::size_t nodeCount() const { return nodes_.size() - free_.size(); }
+  /// Bytes held by the tree's state (nodes, leaf chunks, free lists, the
+  /// removed list), capacities counted.
+  std::size_t memoryBytes() const {
+    return nodes_.capacity() * sizeof(Node) + slots_.capacity() * sizeof(Point) +
+           (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) +
+           removed_.capacity() * sizeof(Point);
+  }
   /// Height of the tree (0 when empty); O(n).
   std::size_t height() const { return heightRec(root_); }
   /// Recomputes every subtree's counts and live box and compares them with
@@ -524,7 +431,10 @@ class IkdTree {
     nodes_.shrink_to_fit();
     free_.clear();
     free_.shrink_to_fit();
-    cubes_.clear();
+    slots_.clear();
+    slots_.shrink_to_fit();
+    free_chunks_.clear();
+    free_chunks_.shrink_to_fit();
     removed_.clear();
     root_ = kNil;
     rejected_nonfinite_ = 0;
@@ -533,24 +443,31 @@ class IkdTree {
 
  private:
   static constexpr std::uint32_t kNil = std::numeric_limits<std::uint32_t>::max();
-  static constexpr std::uint8_t kDeleted = 1;   // this node's point is a tombstone
+  static constexpr std::uint8_t kLeaf = 1;      // a bucket of points (no split, no children)
   static constexpr std::uint8_t kTreeDead = 2;  // whole subtree deleted, not yet pushed down
-  // The split plane of this node may not separate its children's live points
-  // (an in-place replacement moved this node's point, or moved a point below
-  // it across the plane): queries must not prune by the plane here. Cleared
-  // by a rebuild of the subtree.
-  static constexpr std::uint8_t kNoPlane = 4;
 
+  /// Point slots of one leaf bucket. The paper stores one point per node;
+  /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
+  /// pointer chasing by a scan of one contiguous array, which is what the
+  /// queries and the down-sampling replacements pay for on large maps.
+  static constexpr std::uint32_t kLeafCapacity = 16;
+  /// Builds split down to leaves of at most this many points, so that a new
+  /// leaf has room for as many inserts before it must be split again.
+  static constexpr std::uint32_t kLeafBuild = 8;
+
+  // One node of the tree: internal (split plane, two children) or leaf (a
+  // chunk of kLeafCapacity slots in slots_; `left` holds the chunk index).
   struct Node {
-    Point point;
     Scalar lo[3];  // bounding box of the LIVE points of the subtree (empty: lo=+inf, hi=-inf)
     Scalar hi[3];
-    std::uint32_t left = kNil;
+    Scalar split = 0;           // internal: left live points <= split <= right live points
+    std::uint32_t left = kNil;  // internal: left child; leaf: chunk index
     std::uint32_t right = kNil;
-    std::uint32_t size = 1;     // nodes in the subtree, tombstones included (paper's TreeSize)
-    std::uint32_t invalid = 0;  // tombstones in the subtree (paper's InvalidNum)
+    std::uint32_t size = 0;     // point slots in the subtree, dead ones included (paper's TreeSize)
+    std::uint32_t invalid = 0;  // dead slots (paper's InvalidNum): those under a TreeDead flag
     std::uint8_t axis = 0;
     std::uint8_t flags = 0;
+    std::uint8_t count = 0;  // leaf: points in its chunk
   };
 
   using KnnItem = std::pair<double, std::uint32_t>;
@@ -656,8 +573,6 @@ class IkdTree {
       ::bubble::detail::throwInvalidArgumentMessage(std::string(what) + " must not contain NaN");
   }
   static bool alive(const Node& n) { return n.invalid < n.size; }
-  static bool pointLive(const Node& n) { return (n.flags & kDeleted) == 0; }
-
   static void setEmptyBox(Node& n) {
     for (int a = 0; a < 3; ++a) {
       n.lo[a] = std::numeric_limits<Scalar>::infinity();
@@ -720,10 +635,21 @@ class IkdTree {
     return dx * dx + dy * dy + dz * dz;
   }
 
+  static bool isLeaf(const Node& n) { return (n.flags & kLeaf) != 0; }
+  static bool deadFlag(const Node& n) { return (n.flags & kTreeDead) != 0; }
+  Point* leafPts(const Node& n) { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
+  const Point* leafPts(const Node& n) const { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
+  std::uint32_t slotOf(const Node& n, std::uint32_t j) const { return n.left * kLeafCapacity + j; }
+
+  // ---- node and chunk pools ---------------------------------------------------
+  // Both live in contiguous vectors indexed by 32-bit ids; freed ids are
+  // reused (rebuilds push them sorted so that a rebuilt subtree takes them
+  // back in ascending order, pre-order: parents before children in memory).
   std::uint32_t allocNode() {
     if (!free_.empty()) {
       const std::uint32_t i = free_.back();
       free_.pop_back();
+      nodes_[i] = Node{};
       return i;
     }
     if (nodes_.size() >= static_cast<std::size_t>(kNil) - 1)
@@ -731,15 +657,42 @@ class IkdTree {
     nodes_.emplace_back();
     return static_cast<std::uint32_t>(nodes_.size() - 1);
   }
+  std::uint32_t allocChunk() {
+    if (!free_chunks_.empty()) {
+      const std::uint32_t c = free_chunks_.back();
+      free_chunks_.pop_back();
+      return c;
+    }
+    const std::size_t chunks = slots_.size() / kLeafCapacity;
+    if (chunks >= (static_cast<std::size_t>(kNil) - 1) / kLeafCapacity)
+      ::bubble::detail::throwInvalidArgumentMessage("IkdTree: more than 2^32-2 point slots");
+    slots_.resize(slots_.size() + kLeafCapacity);
+    return static_cast<std::uint32_t>(chunks);
+  }
+  // Frees node i alone (a leaf's chunk too).
+  void freeNode(std::uint32_t i) {
+    if (isLeaf(nodes_[i])) free_chunks_.push_back(nodes_[i].left);
+    free_.push_back(i);
+  }
 
-  // Recomputes size, invalid and live box of n from its children (the
-  // paper's Update / PullUp).
+  // Recomputes size, invalid and live box of node i (the paper's Update /
+  // PullUp): from its points for a leaf, from its children otherwise.
   void pullUp(std::uint32_t i) {
     Node& n = nodes_[i];
-    n.size = 1;
-    n.invalid = pointLive(n) ? 0 : 1;
     setEmptyBox(n);
-    if (pointLive(n)) expandBox(n, n.point);
+    if (isLeaf(n)) {
+      n.size = n.count;
+      if (deadFlag(n)) {
+        n.invalid = n.count;
+        return;
+      }
+      n.invalid = 0;
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j) expandBox(n, p[j]);
+      return;
+    }
+    n.size = 0;
+    n.invalid = 0;
     if (n.left != kNil) {
       const Node& l = nodes_[n.left];
       n.size += l.size;
@@ -757,22 +710,31 @@ class IkdTree {
   // Marks the subtree of i dead in O(1) (the paper's TreeDeleted flag).
   void killSubtree(std::uint32_t i) {
     Node& n = nodes_[i];
-    n.flags |= kDeleted | kTreeDead;
+    n.flags |= kTreeDead;
     n.invalid = n.size;
     setEmptyBox(n);
   }
-  // Pushes a TreeDead flag one level down before a mutation descends below i.
+  // Before a mutation descends below internal node i: pushes a TreeDead flag
+  // one level down.
   void pushDown(std::uint32_t i) {
     Node& n = nodes_[i];
-    if ((n.flags & kTreeDead) == 0) return;
+    if (!deadFlag(n)) return;
     if (n.left != kNil) killSubtree(n.left);
     if (n.right != kNil) killSubtree(n.right);
     n.flags = static_cast<std::uint8_t>(n.flags & ~kTreeDead);
   }
+  // Before a mutation touches leaf i: a dead leaf drops its points.
+  void materialize(std::uint32_t i) {
+    Node& n = nodes_[i];
+    if (!deadFlag(n)) return;
+    n.count = 0;
+    n.flags = static_cast<std::uint8_t>(n.flags & ~kTreeDead);
+    pullUp(i);
+  }
 
   bool violates(const Node& n) const {
-    if (n.size < params_.min_rebuild_size) return false;
-    const double lim = params_.alpha_balance * static_cast<double>(n.size - 1);
+    if (isLeaf(n) || n.size < params_.min_rebuild_size) return false;
+    const double lim = params_.alpha_balance * static_cast<double>(n.size);
     const std::uint32_t ls = n.left == kNil ? 0 : nodes_[n.left].size;
     const std::uint32_t rs = n.right == kNil ? 0 : nodes_[n.right].size;
     if (static_cast<double>(ls) > lim || static_cast<double>(rs) > lim) return true;
@@ -780,14 +742,13 @@ class IkdTree {
   }
 
   // Builds a balanced subtree over pts[b, e) (the paper's Build: median on the
-  // axis of largest extent). Node indices come from `reuse` (sorted, handed
-  // out in pre-order for locality) and then from allocNode(). Rebuilds
-  // dominate the insert time of a growing map, so the extent is measured once
-  // per call and then narrowed at each median (the children's boxes are the
-  // parent's cut at the split), instead of a bounding-box pass per level; the
-  // stored live boxes are exact all the same (pullUp).
-  std::uint32_t buildRange(std::vector<Point>& pts, std::size_t b, std::size_t e,
-                           std::vector<std::uint32_t>* reuse) {
+  // axis of largest extent, down to leaves of at most kLeafBuild points);
+  // kNil for an empty range. Rebuilds dominate the insert time of a growing
+  // map, so the extent is measured once per call and then narrowed at each
+  // median (the children's boxes are the parent's cut at the split), instead
+  // of a bounding-box pass per level; the stored live boxes are exact all the
+  // same (pullUp).
+  std::uint32_t buildRange(std::vector<Point>& pts, std::size_t b, std::size_t e) {
     if (b >= e) return kNil;
     double lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
@@ -801,7 +762,7 @@ class IkdTree {
         hi[a] = std::max(hi[a], v);
       }
     }
-    return buildRec(pts, b, e, reuse, lo, hi);
+    return buildRec(pts, b, e, lo, hi);
   }
 
   template <int A>
@@ -811,45 +772,134 @@ class IkdTree {
                      [](const Point& x, const Point& y) { return Traits::coord(x, A) < Traits::coord(y, A); });
   }
 
-  std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, std::vector<std::uint32_t>* reuse,
-                         const double* lo, const double* hi) {
-    if (b >= e) return kNil;
-    int axis = 0;
-    for (int a = 1; a < 3; ++a)
-      if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
-    const std::size_t mid = b + (e - b) / 2;
-    if (e - b > 1) {
-      if (axis == 0) {
+  std::uint32_t makeLeaf(const Point* p, std::size_t n) {
+    const std::uint32_t idx = allocNode();
+    const std::uint32_t chunk = allocChunk();
+    Node& nd = nodes_[idx];
+    nd.flags = kLeaf;
+    nd.left = chunk;
+    nd.count = static_cast<std::uint8_t>(n);
+    std::copy(p, p + n, leafPts(nd));
+    pullUp(idx);
+    return idx;
+  }
+
+  // Down-sampling: the smallest Scalar x whose cube index on its axis,
+  // floor(x / downsample_m) as cubeOf() computes it, is >= k. Splitting at
+  // x ("left iff coordinate < x", the rule of every descent) puts the cubes
+  // below k left and the others right, whatever the rounding.
+  Scalar cubeBoundary(std::int64_t k) const {
+    const double m = params_.downsample_m;
+    const double kd = static_cast<double>(k);
+    Scalar x = static_cast<Scalar>(kd * m);
+    const Scalar inf = std::numeric_limits<Scalar>::infinity();
+    while (std::floor(static_cast<double>(x) / m) >= kd) x = std::nextafter(x, -inf);
+    while (std::floor(static_cast<double>(x) / m) < kd) x = std::nextafter(x, inf);
+    return x;
+  }
+  std::int64_t cubeIndex(const Point& p, int axis) const {
+    return static_cast<std::int64_t>(std::floor(c(p, axis) / params_.downsample_m));
+  }
+  // Down-sampling: moves the split of pts[b, e) (after the median pass,
+  // pts[mid] is the median on `axis`) to the face of the median's cube that
+  // splits more evenly. Returns false when every point lies in the same
+  // cube slab on this axis; else sets new_mid and split.
+  bool cubeSplit(std::vector<Point>& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
+                 std::size_t& new_mid, Scalar& split) const {
+    const auto at = [&pts](std::size_t i) { return pts.begin() + static_cast<std::ptrdiff_t>(i); };
+    const std::int64_t km = cubeIndex(pts[mid], axis);
+    // [b, mid) <= median <= (mid, e): only [b, mid) can hold points below the
+    // lower face, only (mid, e) points at or above the upper face.
+    const Scalar x_lo = cubeBoundary(km);
+    const Scalar x_hi = cubeBoundary(km + 1);
+    const std::size_t m_lo = static_cast<std::size_t>(
+        std::partition(at(b), at(mid), [axis, x_lo](const Point& p) { return Traits::coord(p, axis) < x_lo; }) -
+        pts.begin());
+    const std::size_t m_hi = static_cast<std::size_t>(
+        std::partition(at(mid + 1), at(e), [axis, x_hi](const Point& p) { return Traits::coord(p, axis) < x_hi; }) -
+        pts.begin());
+    const bool lo_ok = m_lo > b, hi_ok = m_hi < e;
+    if (!lo_ok && !hi_ok) return false;
+    const std::size_t half = b + (e - b) / 2;
+    const std::size_t d_lo = half - m_lo, d_hi = m_hi - half;
+    if (lo_ok && (!hi_ok || d_lo <= d_hi)) {
+      new_mid = m_lo;
+      split = x_lo;
+    } else {
+      new_mid = m_hi;
+      split = x_hi;
+    }
+    return true;
+  }
+
+  std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
+                         const double* hi) {
+    if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
+    // Axes by decreasing extent; down-sampling may have to skip an axis.
+    int axes[3] = {0, 1, 2};
+    std::sort(axes, axes + 3, [lo, hi](int x, int y) { return hi[x] - lo[x] > hi[y] - lo[y]; });
+    std::size_t mid = 0;
+    int axis = axes[0];
+    Scalar split = 0;
+    const auto medianSplit = [&](int ax) {
+      mid = b + (e - b) / 2;
+      if (ax == 0) {
         medianOn<0>(pts, b, mid, e);
-      } else if (axis == 1) {
+      } else if (ax == 1) {
         medianOn<1>(pts, b, mid, e);
       } else {
         medianOn<2>(pts, b, mid, e);
       }
-    }
-    std::uint32_t idx;
-    if (reuse != nullptr && reuse_pos_ < reuse->size()) {
-      idx = (*reuse)[reuse_pos_++];
+      // [b, mid) <= split <= [mid, e) on the axis; both halves non-empty.
+      split = Traits::coord(pts[mid], ax);
+    };
+    if (params_.downsample_m <= 0.0) {
+      medianSplit(axis);
     } else {
-      idx = allocNode();
+      // A cube slab can unbalance a small split beyond alpha_balance, and a
+      // rebuild would then be retried on every insert below it: take the
+      // first axis (by extent) whose cube split is within alpha_balance,
+      // else the most even one.
+      const double lim = params_.alpha_balance * static_cast<double>(e - b);
+      int best_axis = -1, cur_axis = -1;
+      std::size_t best_big = e - b + 1;
+      for (int t = 0; t < 3; ++t) {
+        medianSplit(axes[t]);
+        cur_axis = axes[t];
+        if (!cubeSplit(pts, b, mid, e, axes[t], mid, split)) continue;
+        const std::size_t big = std::max(mid - b, e - mid);
+        if (big < best_big) {
+          best_big = big;
+          best_axis = axes[t];
+        }
+        if (static_cast<double>(big) <= lim) break;
+      }
+      if (best_axis < 0) {
+        // Unreachable while the tree holds one point per cube (more than
+        // kLeafBuild points span several cubes); a plain median split keeps
+        // the tree valid for queries.
+        medianSplit(axes[0]);
+        cur_axis = best_axis = axes[0];
+      } else if (best_axis != cur_axis) {
+        medianSplit(best_axis);
+        cubeSplit(pts, b, mid, e, best_axis, mid, split);  // the same outcome as before
+        cur_axis = best_axis;
+      }
+      axis = cur_axis;
     }
-    {
-      Node& n = nodes_[idx];
-      n.point = pts[mid];
-      n.axis = static_cast<std::uint8_t>(axis);
-      n.flags = 0;
-    }
-    const double split = c(pts[mid], axis);
+    const std::uint32_t idx = allocNode();
+    nodes_[idx].axis = static_cast<std::uint8_t>(axis);
+    nodes_[idx].split = split;
     double clo[3], chi[3];
     for (int a = 0; a < 3; ++a) {
       clo[a] = lo[a];
       chi[a] = hi[a];
     }
-    chi[axis] = split;
-    const std::uint32_t l = buildRec(pts, b, mid, reuse, clo, chi);
+    chi[axis] = std::min(hi[axis], static_cast<double>(split));
+    const std::uint32_t l = buildRec(pts, b, mid, clo, chi);
     chi[axis] = hi[axis];
-    clo[axis] = split;
-    const std::uint32_t r = buildRec(pts, mid + 1, e, reuse, clo, chi);
+    clo[axis] = std::max(lo[axis], static_cast<double>(split));
+    const std::uint32_t r = buildRec(pts, mid, e, clo, chi);
     nodes_[idx].left = l;
     nodes_[idx].right = r;
     pullUp(idx);
@@ -862,8 +912,11 @@ class IkdTree {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     scratch_idx_.push_back(i);
-    dead = dead || (n.flags & kTreeDead) != 0;
-    if (!dead && pointLive(n)) scratch_pts_.push_back(n.point);
+    dead = dead || deadFlag(n);
+    if (isLeaf(n)) {
+      if (!dead) scratch_pts_.insert(scratch_pts_.end(), leafPts(n), leafPts(n) + n.count);
+      return;
+    }
     const std::uint32_t l = n.left, r = n.right;
     flatten(l, dead);
     flatten(r, dead);
@@ -877,35 +930,37 @@ class IkdTree {
     flatten(i, false);
     scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
                         batch_.begin() + static_cast<std::ptrdiff_t>(e));
-    std::sort(scratch_idx_.begin(), scratch_idx_.end());
-    const std::size_t keep = std::min(scratch_idx_.size(), scratch_pts_.size());
-    for (std::size_t k = keep; k < scratch_idx_.size(); ++k) free_.push_back(scratch_idx_[k]);
-    scratch_idx_.resize(keep);
-    reuse_pos_ = 0;
-    // buildRange may grow nodes_ only through allocNode (extra points), after
-    // the reuse list is exhausted, so indices stay valid.
+    std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
+    scratch_chunks_.clear();
+    for (const std::uint32_t k : scratch_idx_) {
+      if (isLeaf(nodes_[k])) scratch_chunks_.push_back(nodes_[k].left);
+      free_.push_back(k);
+    }
+    std::sort(scratch_chunks_.begin(), scratch_chunks_.end(), std::greater<std::uint32_t>());
+    free_chunks_.insert(free_chunks_.end(), scratch_chunks_.begin(), scratch_chunks_.end());
+    // buildRange permutes its input: hand it the scratch vector, then give
+    // the storage back for the next rebuild.
     std::vector<Point> pts;
     pts.swap(scratch_pts_);
-    std::vector<std::uint32_t> idx;
-    idx.swap(scratch_idx_);
-    const std::uint32_t root = buildRange(pts, 0, pts.size(), &idx);
+    const std::uint32_t root = buildRange(pts, 0, pts.size());
     pts.clear();
-    idx.clear();
     scratch_pts_.swap(pts);
-    scratch_idx_.swap(idx);
     return root;
   }
 
-  void recordRemoved(const Point& p, bool update_cubes) {
-    if (update_cubes && params_.downsample_m > 0.0) cubes_.erase(cubeOf(p));
+  void recordRemoved(const Point& p) {
     if (params_.record_removed) removed_.push_back(p);
   }
   // Records the live points of subtree i as removed (before it is killed).
   void recordSubtree(std::uint32_t i) {
-    if (i == kNil || (!params_.record_removed && params_.downsample_m == 0.0)) return;
+    if (i == kNil || !params_.record_removed) return;
     const Node& n = nodes_[i];
-    if (!alive(n) || (n.flags & kTreeDead) != 0) return;
-    if (pointLive(n)) recordRemoved(n.point, true);
+    if (!alive(n) || deadFlag(n)) return;
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j) recordRemoved(p[j]);
+      return;
+    }
     recordSubtree(n.left);
     recordSubtree(n.right);
   }
@@ -918,16 +973,32 @@ class IkdTree {
   }
 
   // Inserts batch_[b, e) into subtree i; returns the subtree's new root.
-  // Each visited node partitions its share of the batch by its split once.
-  // The balance criterion (eq. 1) is checked top-down with the child sizes
-  // the insertion will produce, so the first violation met is the topmost
-  // one (Sec. III-E) and that subtree is rebuilt together with its share.
+  // Each visited node partitions its share of the batch by its split once; a
+  // leaf takes its share while it has room, else it is rebuilt with it
+  // (split into new leaves). The balance criterion (eq. 1) is checked
+  // top-down with the child sizes the insertion will produce, so the first
+  // violation met is the topmost one (Sec. III-E) and that subtree is
+  // rebuilt together with its share.
   std::uint32_t insertRec(std::uint32_t i, std::size_t b, std::size_t e) {
     if (b >= e) return i;
-    if (i == kNil) return buildRange(batch_, b, e, nullptr);
+    if (i == kNil) return buildRange(batch_, b, e);
+    if (isLeaf(nodes_[i])) {
+      materialize(i);
+      Node& n = nodes_[i];
+      if (n.count + (e - b) > kLeafCapacity) return rebuild(i, b, e);
+      Point* p = leafPts(n);
+      for (std::size_t k = b; k < e; ++k) {
+        p[n.count++] = batch_[k];
+        expandBox(n, batch_[k]);
+      }
+      n.size = n.count;
+      return i;
+    }
     pushDown(i);
     const int a = nodes_[i].axis;
-    const Scalar split = Traits::coord(nodes_[i].point, a);
+    const Scalar split = nodes_[i].split;
+    prefetchNode(nodes_[i].left);
+    prefetchNode(nodes_[i].right);
     const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
                                        batch_.begin() + static_cast<std::ptrdiff_t>(e),
                                        [a, split](const Point& p) { return Traits::coord(p, a) < split; });
@@ -938,7 +1009,7 @@ class IkdTree {
       if (size >= params_.min_rebuild_size) {
         const std::size_t ls = (n.left == kNil ? 0 : nodes_[n.left].size) + (mid - b);
         const std::size_t rs = (n.right == kNil ? 0 : nodes_[n.right].size) + (e - mid);
-        const double lim = params_.alpha_balance * static_cast<double>(size - 1);
+        const double lim = params_.alpha_balance * static_cast<double>(size);
         if (static_cast<double>(ls) > lim || static_cast<double>(rs) > lim) return rebuild(i, b, e);
       }
     }
@@ -950,46 +1021,130 @@ class IkdTree {
     return i;
   }
 
-  // Down-sampling replacement in one walk: finds the live node holding `old`
-  // (pruned by the live boxes, which are exact), overwrites its point with
-  // `p` and recomputes the live boxes on the way back up. Counts do not
-  // change and no tombstone is left. The node's split moves with its point;
-  // that is safe because descents only use splits to choose a side and every
-  // pruning decision of the queries uses the live boxes (see searchRec).
-  bool replaceRec(std::uint32_t i, const Point& old, const Point& p) {
-    Node& n = nodes_[i];
-    if (!alive(n)) return false;
-    for (int a = 0; a < 3; ++a) {
-      const Scalar v = Traits::coord(old, a);
-      if (v < n.lo[a] || v > n.hi[a]) return false;
+  // Down-sampling, first pass of insert(): splits batch_[b, e) (one point
+  // per cube) down the tree by the splits, which all lie on cube boundaries,
+  // so that a cube's live point, if any, is in the leaf its batch point
+  // reaches. The leaf replaces it in place when the batch point is nearer
+  // the cube centre (no count changes; a point in the same cube is on the
+  // same side of every split, so the planes stay valid) or drops the batch
+  // point; points of cubes without a live point go to fresh_. Returns
+  // whether a live box may have changed (the boxes are recomputed on the way
+  // up). No structural change, hence no rebuild.
+  bool resolveRec(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    if (b >= e) return false;
+    if (i == kNil || !alive(nodes_[i])) {
+      fresh_.insert(fresh_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
+                    batch_.begin() + static_cast<std::ptrdiff_t>(e));
+      return false;
     }
-    bool found = false;
-    if (pointLive(n) && Traits::equal(n.point, old)) {
-      // The children were split at the old coordinate.
-      if (Traits::coord(p, n.axis) != Traits::coord(old, n.axis) && (n.left != kNil || n.right != kNil))
-        n.flags |= kNoPlane;
-      n.point = p;
-      found = true;
-    } else {
-      // Nearer side first: usually the only one whose box holds `old`.
-      const int a = n.axis;
-      const bool left_first = Traits::coord(old, a) < Traits::coord(n.point, a);
-      const std::uint32_t first = left_first ? n.left : n.right;
-      const std::uint32_t second = left_first ? n.right : n.left;
-      // Inserts keep left <= split <= right on the split axis, which lets
-      // queries prune by the plane; note where this replacement breaks it.
-      const Scalar split = Traits::coord(n.point, a);
-      const Scalar v = Traits::coord(p, a);
-      if (first != kNil && replaceRec(first, old, p)) {
-        found = true;
-        if (left_first ? v > split : v < split) nodes_[i].flags |= kNoPlane;
-      } else if (second != kNil && replaceRec(second, old, p)) {
-        found = true;
-        if (left_first ? v < split : v > split) nodes_[i].flags |= kNoPlane;
+    Node& n = nodes_[i];
+    if (isLeaf(n)) {
+      const double m = params_.downsample_m;
+      Point* q = leafPts(n);
+      bool changed = false;
+      for (std::size_t k = b; k < e; ++k) {
+        const Point& p = batch_[k];
+        const detail::CubeKey kp = cubeOf(p);
+        std::uint32_t j = 0;
+        for (; j < n.count; ++j) {
+          // Cheap rejection before the divisions of cubeOf().
+          if (std::abs(c(q[j], 0) - c(p, 0)) < m && std::abs(c(q[j], 1) - c(p, 1)) < m &&
+              std::abs(c(q[j], 2) - c(p, 2)) < m && cubeOf(q[j]) == kp)
+            break;
+        }
+        if (j == n.count) {
+          fresh_.push_back(p);
+        } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
+          recordRemoved(q[j]);
+          q[j] = p;
+          ++st.replaced;
+          changed = true;
+        } else {
+          ++st.downsample_dropped;
+        }
+      }
+      if (changed) pullUp(i);
+      return changed;
+    }
+    const int a = n.axis;
+    const Scalar split = n.split;
+    const std::uint32_t l = n.left, r = n.right;
+    prefetchNode(l);  // the loads overlap with the partition
+    prefetchNode(r);
+    const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
+                                       batch_.begin() + static_cast<std::ptrdiff_t>(e),
+                                       [a, split](const Point& p) { return Traits::coord(p, a) < split; });
+    const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
+    if (mid > b) prefetchChunk(l);
+    if (e > mid) prefetchChunk(r);
+    const bool cl = resolveRec(l, b, mid, st);
+    const bool cr = resolveRec(r, mid, e, st);
+    if (cl || cr) pullUp(i);
+    return cl || cr;
+  }
+
+  void prefetchNode(std::uint32_t i) const {
+#if defined(__GNUC__)
+    if (i != kNil) __builtin_prefetch(&nodes_[i]);
+#else
+    (void)i;
+#endif
+  }
+  // The points of child i when it is a leaf (reads the node: call it once
+  // the node has had time to arrive).
+  void prefetchChunk(std::uint32_t i) const {
+#if defined(__GNUC__)
+    if (i == kNil || !isLeaf(nodes_[i])) return;
+    const char* p = reinterpret_cast<const char*>(leafPts(nodes_[i]));
+    for (std::size_t off = 0; off < kLeafCapacity * sizeof(Point); off += 64) __builtin_prefetch(p + off);
+#else
+    (void)i;
+#endif
+  }
+
+  // Fills batch_ with the finite, in-range points of `points`, one per cube:
+  // the one nearest the cube centre (ties: the first). Counts the rejected
+  // points (in st and in the totals) and the points dropped within the batch.
+  void selectPerCube(const std::vector<Point>& points, InsertStats& st) {
+    order_.clear();
+    order_.reserve(points.size());
+    std::size_t nonfinite = 0, out_of_range = 0;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i)};
+      if (!finite(points[i])) {
+        ++nonfinite;
+      } else if (!cubeOf(points[i], k.cube)) {
+        ++out_of_range;
+      } else {
+        order_.push_back(k);
       }
     }
-    if (found) pullUp(i);
-    return found;
+    st.rejected_nonfinite += nonfinite;
+    st.rejected_out_of_range += out_of_range;
+    rejected_nonfinite_ += nonfinite;
+    rejected_out_of_range_ += out_of_range;
+    if (order_.empty()) return;
+    // Grouped by cube; the space-filling-curve order also keeps the batch
+    // spatially coherent for the descents that follow.
+    sortBatch();
+    batch_.reserve(order_.size());
+    for (std::size_t g = 0; g < order_.size();) {
+      std::size_t e = g + 1;
+      while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
+      const detail::CubeKey key = order_[g].cube;
+      std::size_t best = g;
+      double best_d2 = cubeCentreDist2(points[order_[g].index], key);
+      for (std::size_t j = g + 1; j < e; ++j) {
+        const double d2 = cubeCentreDist2(points[order_[j].index], key);
+        if (d2 < best_d2) {
+          best_d2 = d2;
+          best = j;
+        }
+      }
+      st.downsample_dropped += (e - g) - 1;
+      batch_.push_back(points[order_[best].index]);
+      g = e;
+    }
   }
 
   std::uint32_t maybeRebuild(std::uint32_t i) {
@@ -997,7 +1152,34 @@ class IkdTree {
     return i;
   }
 
-  std::uint32_t removeExactRec(std::uint32_t i, const Point& p, bool update_cubes) {
+  // After a removal below internal node i: frees it when both children are
+  // gone, else recomputes it and applies the rebuild criteria.
+  std::uint32_t afterRemoval(std::uint32_t i) {
+    if (nodes_[i].left == kNil && nodes_[i].right == kNil) {
+      freeNode(i);
+      return kNil;
+    }
+    pullUp(i);
+    return maybeRebuild(i);
+  }
+  // Removes slot j of leaf i by moving the last point into it (order inside
+  // a leaf carries no meaning).
+  void eraseSlot(Node& n, std::uint32_t j) {
+    Point* q = leafPts(n);
+    q[j] = q[n.count - 1];
+    --n.count;
+  }
+  // A leaf emptied by a removal is freed (its parent may then be freed too).
+  std::uint32_t afterLeafRemoval(std::uint32_t i) {
+    if (nodes_[i].count == 0) {
+      freeNode(i);
+      return kNil;
+    }
+    pullUp(i);
+    return i;
+  }
+
+  std::uint32_t removeExactRec(std::uint32_t i, const Point& p) {
     if (i == kNil) return i;
     Node& n = nodes_[i];
     if (!alive(n)) return i;
@@ -1007,18 +1189,25 @@ class IkdTree {
     }
     // A live subtree carries no TreeDead flag, so no push-down is needed here.
     const std::size_t before = removed_count_;
-    if (pointLive(n) && Traits::equal(n.point, p)) {
-      n.flags |= kDeleted;
-      ++removed_count_;
-      recordRemoved(n.point, update_cubes);
+    if (isLeaf(n)) {
+      const Point* q = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count;) {
+        if (Traits::equal(q[j], p)) {
+          ++removed_count_;
+          recordRemoved(q[j]);
+          eraseSlot(n, j);
+        } else {
+          ++j;
+        }
+      }
+      return removed_count_ == before ? i : afterLeafRemoval(i);
     }
-    const std::uint32_t l = removeExactRec(nodes_[i].left, p, update_cubes);
+    const std::uint32_t l = removeExactRec(nodes_[i].left, p);
     nodes_[i].left = l;
-    const std::uint32_t r = removeExactRec(nodes_[i].right, p, update_cubes);
+    const std::uint32_t r = removeExactRec(nodes_[i].right, p);
     nodes_[i].right = r;
     if (removed_count_ == before) return i;
-    pullUp(i);
-    return maybeRebuild(i);
+    return afterRemoval(i);
   }
 
   std::uint32_t removeBoxRec(std::uint32_t i, const Aabb& b, bool inside) {
@@ -1028,25 +1217,32 @@ class IkdTree {
     const bool disjoint = b.isEmpty() || boxDisjoint(n, b);
     const bool contained = !b.isEmpty() && boxInside(n, b);
     if (inside ? disjoint : contained) return i;
+    const std::size_t before = removed_count_;
+    if (isLeaf(n)) {
+      const Point* q = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count;) {
+        if (pointIn(q[j], b) == inside) {
+          ++removed_count_;
+          recordRemoved(q[j]);
+          eraseSlot(n, j);
+        } else {
+          ++j;
+        }
+      }
+      return removed_count_ == before ? i : afterLeafRemoval(i);
+    }
     if (inside ? contained : disjoint) {
       removed_count_ += n.size - n.invalid;
       recordSubtree(i);
       killSubtree(i);
       return maybeRebuild(i);
     }
-    const std::size_t before = removed_count_;
-    if (pointLive(n) && pointIn(n.point, b) == inside) {
-      n.flags |= kDeleted;
-      ++removed_count_;
-      recordRemoved(n.point, true);
-    }
     const std::uint32_t l = removeBoxRec(nodes_[i].left, b, inside);
     nodes_[i].left = l;
     const std::uint32_t r = removeBoxRec(nodes_[i].right, b, inside);
     nodes_[i].right = r;
     if (removed_count_ == before) return i;
-    pullUp(i);
-    return maybeRebuild(i);
+    return afterRemoval(i);
   }
 
   // ---- queries (const, no shared state) -------------------------------------
@@ -1064,9 +1260,10 @@ class IkdTree {
     return d2;
   }
 
-  // Result sets of the k-NN search. worst() is a strict bound: a candidate
-  // is taken when d2 < worst(). Before the set is full the bound is
-  // nextafter(max_distance^2), so "d2 <= max_distance^2" stays inclusive.
+  // Result sets of the k-NN search, holding slot indices. worst() is a
+  // strict bound: a candidate is taken when d2 < worst(). Before the set is
+  // full the bound is nextafter(max_distance^2), so "d2 <= max_distance^2"
+  // stays inclusive.
   struct NearestSet {
     double best_d2;
     std::uint32_t best = kNil;
@@ -1113,34 +1310,36 @@ class IkdTree {
   }
 
   // Depth-first k-NN search (Sec. III-F): near side of the split first; the
-  // far side only when the split plane (unless flagged kNoPlane) and then its
+  // far side only when the split plane and then its
   // live box are closer than the current k-th distance, so most far children
   // are never loaded. Missing/dead children have NaN box distance and fail
-  // every test.
+  // every test. Leaves are scanned.
   template <typename Set>
   void searchRec(std::uint32_t i, const Vec3d& q, Set& s) const {
     const Node& n = nodes_[i];
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      const std::uint32_t base = slotOf(n, 0);
+      for (std::uint32_t j = 0; j < n.count; ++j) {
+        const double d2 = dist2(p[j], q);
+        if (d2 < s.worst()) s.add(d2, base + j);
+      }
+      return;
+    }
     // Both children are read next; start their loads now so the pointer
-    // chase overlaps with this node's distance computation.
+    // chase overlaps with this node's work.
 #if defined(__GNUC__)
     if (n.left != kNil) __builtin_prefetch(&nodes_[n.left]);
     if (n.right != kNil) __builtin_prefetch(&nodes_[n.right]);
 #endif
-    if (pointLive(n)) {
-      const double d2 = dist2(n.point, q);
-      if (d2 < s.worst()) s.add(d2, i);
-    }
-    // The split only picks the side to try first (no memory access); the
-    // far child's box is read after the near side returns, by when its
-    // prefetched line has arrived.
     const int a = n.axis;
-    const double diff = q[a] - c(n.point, a);
+    const double diff = q[a] - static_cast<double>(n.split);
     const std::uint32_t near = diff < 0.0 ? n.left : n.right;
     const std::uint32_t far = diff < 0.0 ? n.right : n.left;
     if (near != kNil && boxDist2(nodes_[near], q) < s.worst()) searchRec(near, q, s);
     // The plane test needs no memory access and rejects most far children
-    // before their box is read; it is skipped where a replacement broke it.
-    if (far != kNil && ((n.flags & kNoPlane) != 0 || diff * diff < s.worst()) &&
+    // before their box is read.
+    if (far != kNil && diff * diff < s.worst() &&
         boxDist2(nodes_[far], q) < s.worst())
       searchRec(far, q, s);
   }
@@ -1154,7 +1353,10 @@ class IkdTree {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     if (!alive(n)) return;
-    if (pointLive(n)) out.push_back(n.point);
+    if (isLeaf(n)) {
+      out.insert(out.end(), leafPts(n), leafPts(n) + n.count);
+      return;
+    }
     collectLive(n.left, out);
     collectLive(n.right, out);
   }
@@ -1163,7 +1365,12 @@ class IkdTree {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     if (!(boxDist2(n, q) <= r2)) return;  // NaN (no live point) fails too
-    if (pointLive(n) && dist2(n.point, q) <= r2) out.push_back(n.point);
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j)
+        if (dist2(p[j], q) <= r2) out.push_back(p[j]);
+      return;
+    }
     radiusRec(n.left, q, r2, out);
     radiusRec(n.right, q, r2, out);
   }
@@ -1176,7 +1383,12 @@ class IkdTree {
       collectLive(i, out);
       return;
     }
-    if (pointLive(n) && pointIn(n.point, b)) out.push_back(n.point);
+    if (isLeaf(n)) {
+      const Point* p = leafPts(n);
+      for (std::uint32_t j = 0; j < n.count; ++j)
+        if (pointIn(p[j], b)) out.push_back(p[j]);
+      return;
+    }
     boxRec(n.left, b, out);
     boxRec(n.right, b, out);
   }
@@ -1184,31 +1396,42 @@ class IkdTree {
   bool checkRec(std::uint32_t i, bool dead, std::uint32_t& size, std::uint32_t& invalid, double* lo,
                 double* hi) const {
     const Node& n = nodes_[i];
-    const bool this_dead = dead || (n.flags & kTreeDead) != 0;
-    size = 1;
-    invalid = (this_dead || !pointLive(n)) ? 1 : 0;
+    const bool this_dead = dead || deadFlag(n);
     for (int a = 0; a < 3; ++a) {
       lo[a] = std::numeric_limits<double>::infinity();
       hi[a] = -lo[a];
     }
-    if (invalid == 0) {
-      for (int a = 0; a < 3; ++a) lo[a] = hi[a] = c(n.point, a);
-    }
-    for (const std::uint32_t ch : {n.left, n.right}) {
-      if (ch == kNil) continue;
-      std::uint32_t s2 = 0, i2 = 0;
-      double l2[3], h2[3];
-      if (!checkRec(ch, this_dead, s2, i2, l2, h2)) return false;
-      // Plane pruning needs left live points <= split <= right live points.
-      const double split = c(n.point, n.axis);
-      if (!this_dead && (n.flags & kNoPlane) == 0 && i2 < s2 &&
-          (ch == n.left ? h2[n.axis] > split : l2[n.axis] < split))
-        return false;
-      size += s2;
-      invalid += i2;
-      for (int a = 0; a < 3; ++a) {
-        lo[a] = std::min(lo[a], l2[a]);
-        hi[a] = std::max(hi[a], h2[a]);
+    if (isLeaf(n)) {
+      if (n.count > kLeafCapacity || n.left >= slots_.size() / kLeafCapacity) return false;
+      size = n.count;
+      invalid = this_dead ? n.count : 0;
+      if (!this_dead) {
+        const Point* p = leafPts(n);
+        for (std::uint32_t j = 0; j < n.count; ++j)
+          for (int a = 0; a < 3; ++a) {
+            lo[a] = std::min(lo[a], c(p[j], a));
+            hi[a] = std::max(hi[a], c(p[j], a));
+          }
+      }
+    } else {
+      size = 0;
+      invalid = 0;
+      for (const std::uint32_t ch : {n.left, n.right}) {
+        if (ch == kNil) continue;
+        std::uint32_t s2 = 0, i2 = 0;
+        double l2[3], h2[3];
+        if (!checkRec(ch, this_dead, s2, i2, l2, h2)) return false;
+        // Plane pruning needs left live points <= split <= right live points.
+        const double split = static_cast<double>(n.split);
+        if (!this_dead && i2 < s2 &&
+            (ch == n.left ? h2[n.axis] > split : l2[n.axis] < split))
+          return false;
+        size += s2;
+        invalid += i2;
+        for (int a = 0; a < 3; ++a) {
+          lo[a] = std::min(lo[a], l2[a]);
+          hi[a] = std::max(hi[a], h2[a]);
+        }
       }
     }
     if (dead) return true;  // stats below a TreeDead flag are stale by design
@@ -1223,14 +1446,17 @@ class IkdTree {
 
   std::size_t heightRec(std::uint32_t i) const {
     if (i == kNil) return 0;
-    return 1 + std::max(heightRec(nodes_[i].left), heightRec(nodes_[i].right));
+    const Node& n = nodes_[i];
+    if (isLeaf(n)) return 1;
+    return 1 + std::max(heightRec(n.left), heightRec(n.right));
   }
 
   IkdTreeParams params_;
-  std::vector<Node> nodes_;
-  std::vector<std::uint32_t> free_;
+  detail::LargeVector<Node> nodes_;
+  std::vector<std::uint32_t> free_;     // free node ids
+  detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
+  std::vector<std::uint32_t> free_chunks_;
   std::uint32_t root_ = kNil;
-  detail::CubeMap<Point> cubes_;  // down-sampling: the live point of each cube
   std::vector<Point> removed_;
   std::size_t rejected_nonfinite_ = 0;
   std::size_t rejected_out_of_range_ = 0;
@@ -1239,9 +1465,10 @@ class IkdTree {
   std::vector<Point> batch_;  // points insert() adds to the tree
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
+  std::vector<Point> fresh_;  // insert(): batch points of cubes without a live point
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
-  std::size_t reuse_pos_ = 0;
+  std::vector<std::uint32_t> scratch_chunks_;
 };
 
 }  // namespace kdtree
