@@ -43,14 +43,17 @@ struct Options {
   std::string out;
   double time_limit_s = 1200.0;
   double v_max_mps = 2.5;
+  double free_range_m = -1.0;  ///< < 0: the explorer's default
   bool quiet = false;
 };
 
 const char* kUsage =
     "usage: bubble_sim [--scene building|forest|pillars|FILE] [--sensor avia|mid360]\n"
     "                  [--planner bubble|fuel|greedy|oracle-test-double] [--seed N] --out DIR\n"
-    "                  [--time-limit S] [--v-max MPS] [--quiet]\n"
-    "  FILE: .pcd .ply .stl .bt (exploration box = the data's bounds, start searched)\n";
+    "                  [--time-limit S] [--v-max MPS] [--free-range M] [--quiet]\n"
+    "  FILE: .pcd .ply .stl .bt (exploration box = the data's bounds, start searched)\n"
+    "  --free-range M: the explorer clears free space to M metres along each ray\n"
+    "                  (ExplorerParams::map_free_space_range_m, default 10; 0 = sensor range)\n";
 
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
@@ -98,6 +101,10 @@ Options parseArgs(int argc, char** argv) {
     } else if (a == "--v-max") {
       o.v_max_mps = parseNumber(a, v);
       if (o.v_max_mps <= 0 || o.v_max_mps > 20) throw UsageError("--v-max must be in (0, 20], got '" + v + "'");
+    } else if (a == "--free-range") {
+      o.free_range_m = parseNumber(a, v);
+      if (o.free_range_m < 0 || o.free_range_m > 1000)
+        throw UsageError("--free-range must be in [0, 1000], got '" + v + "'");
     } else {
       throw UsageError("unknown argument '" + a + "'");
     }
@@ -264,6 +271,7 @@ int main(int argc, char** argv) {
       ao.lidar = lp;
       ao.vehicle = rp.vehicle;
       ao.seed = o.seed;
+      ao.free_range_m = o.free_range_m;
       agent = bubble_sim::makeAgent(o.planner, scene, ao);
     }
 

@@ -29,6 +29,7 @@ std::unique_ptr<bubble::sim::ExplorationAgent> makeAgent(const std::string& plan
   p.a_max_mps2 = 0.8 * options.vehicle.a_max_mps2;
   p.yaw_rate_max_rps = 0.9 * options.vehicle.yaw_rate_max_rps;
   p.seed = options.seed;
+  if (options.free_range_m >= 0.0) p.map_free_space_range_m = options.free_range_m;
   return std::make_unique<bubble_examples::ExplorerSimAgent>(p);
 }
 

@@ -22,6 +22,8 @@ struct AgentOptions {
   bubble::sim::LidarParams lidar;      ///< FoV and range of the simulated sensor
   bubble::sim::VehicleParams vehicle;  ///< v_max, a_max, radius
   std::uint64_t seed = 1;
+  /// ExplorerParams::map_free_space_range_m; < 0 keeps the explorer's default.
+  double free_range_m = -1.0;
 };
 
 /// The agent for `planner` ("bubble", "fuel" or "greedy"). Throws
