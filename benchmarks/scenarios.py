@@ -236,7 +236,9 @@ def main():
         with cf.ThreadPoolExecutor(max_workers=a.jobs) as ex:
             for folder, st, dt in ex.map(lambda j: run_one(*j), jobs):
                 print(f"[{time.time() - t0:7.1f}s] {os.path.basename(folder)}: {st} ({dt:.1f}s)", flush=True)
-    cmdline = "benchmarks/scenarios" + (" --quick" if a.quick else "") + (f" --seeds {a.seeds}" if a.seeds else "")
+    cmdline = ("benchmarks/scenarios" + (" --quick" if a.quick else "") + (f" --seeds {a.seeds}" if a.seeds else "")
+               + (f" --time-limit {a.time_limit:g}" if a.time_limit != 1200.0 else "")
+               + (f" --v-max {a.v_max:g}" if a.v_max != 2.5 else ""))
     report, pngs = aggregate(out, combos, seeds, cmdline)
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write(report + "\n")
@@ -250,9 +252,12 @@ def main():
             links.append(f"![{os.path.basename(p)}](img/{os.path.basename(p)})")
         doc = os.path.join(ROOT, "docs", "benchmarks.md")
         text = open(doc).read()
-        block = MARK_BEGIN + "\n" + report + "\n" + "\n".join(links) + "\n" + MARK_END
-        if MARK_BEGIN in text and MARK_END in text:
-            text = text[: text.index(MARK_BEGIN)] + block + text[text.index(MARK_END) + len(MARK_END):]
+        # The quick variant has its own block, so it never replaces the full tables.
+        begin, end = (MARK_BEGIN.replace("scenarios", "scenarios-quick"), MARK_END.replace("scenarios", "scenarios-quick")) \
+            if a.quick else (MARK_BEGIN, MARK_END)
+        block = begin + "\n" + report + "\n" + "\n".join(links) + "\n" + end
+        if begin in text and end in text:
+            text = text[: text.index(begin)] + block + text[text.index(end) + len(end):]
         else:
             text += "\n" + block + "\n"
         open(doc, "w").write(text)

@@ -7,7 +7,8 @@
 // its yaw reference, and isKnown() reads the explorer's own grid (never the
 // ground truth). One policy lives here, not in the library: a run is over
 // when the explorer reports Finished, or when it has reported
-// NoReachableFrontier `finish_after_unreachable` times in a row (the frontier
+// NoReachableFrontier for `finish_after_unreachable_s` of simulated time in a
+// row (10 s; the frontier
 // left is out of reach of the known free space, e.g. behind furniture).
 #pragma once
 
@@ -24,8 +25,8 @@ namespace bubble_examples {
 
 class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
  public:
-  explicit ExplorerSimAgent(const bubble::explorer::ExplorerParams& params, int finish_after_unreachable = 8)
-      : explorer_(params), finish_after_(finish_after_unreachable), debug_(std::getenv("BUBBLE_EXPLORER_DEBUG") != nullptr) {}
+  explicit ExplorerSimAgent(const bubble::explorer::ExplorerParams& params, double finish_after_unreachable_s = 10.0)
+      : explorer_(params), finish_after_s_(finish_after_unreachable_s), debug_(std::getenv("BUBBLE_EXPLORER_DEBUG") != nullptr) {}
 
   void addScan(const bubble::PointCloud& scan) override { explorer_.addScan(scan); }
 
@@ -54,10 +55,10 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
     bubble::sim::AgentCommand cmd;
     for (const auto& v : r->tour) cmd.tour.push_back(v.position);
     if (!r->tour.empty()) cmd.target = r->tour.front().position;
-    if (r->status == PlanStatus::NoReachableFrontier)
-      ++unreachable_in_row_;
-    else
-      unreachable_in_row_ = 0;
+    if (r->status != PlanStatus::NoReachableFrontier)
+      unreachable_since_s_ = -1.0;
+    else if (unreachable_since_s_ < 0.0)
+      unreachable_since_s_ = state.stamp_s;
     switch (r->status) {
       case PlanStatus::Exploring:
         cmd.status = AgentStatus::Exploring;
@@ -66,7 +67,7 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
         cmd.status = r->hasTrajectory() ? AgentStatus::Exploring : AgentStatus::Finished;
         break;
       case PlanStatus::NoReachableFrontier:
-        cmd.status = unreachable_in_row_ >= finish_after_ ? AgentStatus::Finished : AgentStatus::NoPlan;
+        cmd.status = state.stamp_s - unreachable_since_s_ >= finish_after_s_ ? AgentStatus::Finished : AgentStatus::NoPlan;
         break;
       default:
         cmd.status = AgentStatus::NoPlan;
@@ -109,9 +110,9 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
 
  private:
   bubble::explorer::Explorer explorer_;
-  int finish_after_;
+  double finish_after_s_;
   bool debug_ = false;
-  int unreachable_in_row_ = 0;
+  double unreachable_since_s_ = -1.0;  ///< stamp of the first NoReachableFrontier in a row
   bubble::StageTimings timings_;
   bubble::explorer::PlanStatus last_status_ = bubble::explorer::PlanStatus::Failed;
 };

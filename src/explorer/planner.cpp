@@ -1,6 +1,7 @@
 // bubble::explorer — plan(): viewpoint cache, the three strategies, the
 // local planner and its checks.
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <limits>
 #include <numeric>
@@ -371,7 +372,7 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   // tour; if there is none, the next ones of the tour.
   ScopedStageTimer t(r.timings, "cost_matrix");
   if (selectTarget(tour_order, q, r)) return;
-  r.message = "no path to any viewpoint of the tour";
+  r.message = "no path to any viewpoint of the tour (" + r.message + ")";
 }
 
 // Open tour from node 0 (the vehicle) over the cost matrix, timed as "tsp".
@@ -409,10 +410,12 @@ bool Explorer::Impl::selectTarget(std::vector<int> tour_order, const std::vector
       break;
     }
   }
+  int path_failures[5] = {0, 0, 0, 0, 0};
   for (std::size_t k = 1; k < tour_order.size(); ++k) {
     const std::size_t qi = static_cast<std::size_t>(tour_order[k] - 1);
     const StartPath sp = pathFromStart(cands[q[qi]].vp.position, true, r.stats);
     if (!pathOk(sp.status)) {
+      ++path_failures[static_cast<int>(sp.status)];
       ++r.stats.unreachable;
       markUnreachable(cands[q[qi]].uid);
       continue;
@@ -424,6 +427,12 @@ bool Explorer::Impl::selectTarget(std::vector<int> tour_order, const std::vector
       r.tour.push_back(cands[q[static_cast<std::size_t>(tour_order[m] - 1)]].vp);
     return true;
   }
+  std::string why;
+  for (int st = 1; st < 5; ++st)
+    if (path_failures[st] > 0)
+      why += std::string(why.empty() ? "" : ", ") + map::toString(static_cast<map::PathStatus>(st)) + " x" +
+             std::to_string(path_failures[st]);
+  r.message = "A* from the vehicle: " + why;
   return false;
 }
 
@@ -495,7 +504,7 @@ void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
   const std::vector<int> tour_order = solveTour(c, r);
   ScopedStageTimer t(r.timings, "cost_matrix");
   if (selectTarget(tour_order, q, r)) return;
-  r.message = "no path to any cluster viewpoint of the tour";
+  r.message = "no path to any cluster viewpoint of the tour (" + r.message + ")";
 }
 
 // ---------------------------------------------------------------- greedy
@@ -665,7 +674,16 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
         continue;
       }
       if (!opt.feasible) {
-        r.message = std::string("optimizer: ") + trajectory::toString(opt.status);
+        char buf[160];
+        if (opt.rounds == 0)
+          std::snprintf(buf, sizeof buf, "optimizer: %s (boundary state outside the corridor or over the limits)",
+                        trajectory::toString(opt.status));
+        else
+          std::snprintf(buf, sizeof buf,
+                        "optimizer: %s after %d rounds (corridor violation %.3f m, speed %.2f m/s, acc %.2f m/s^2)",
+                        trajectory::toString(opt.status), opt.rounds, opt.max_corridor_violation_m,
+                        opt.max_speed_mps, opt.max_acceleration_mps2);
+        r.message = buf;
         continue;
       }
       if (gate.firstCollisionTime(opt.trajectory)) {

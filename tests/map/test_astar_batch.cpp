@@ -490,3 +490,34 @@ TEST(PathPlanner, InvalidateByMapChangeMatchesFreshPlannerAfterScans) {
   }
   EXPECT_GT(checked, 5);
 }
+
+TEST(PathPlanner, TraversabilityMatchesCellStatesAfterLongRangeScans) {
+  // The planner reads the grid's per-chunk state bitmasks; after scans that
+  // split into the integrator's two halves (long rays, many chunks), a cell
+  // is traversable with radius 0 exactly when the grid says it is Free.
+  OccupancyGrid g;  // 30 m range
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int scan = 0; scan < 4; ++scan) {
+    bubble::PointCloud pc;
+    pc.sensor_pose.position = Vec3d(3.0 * u(rng), 3.0 * u(rng), 1.0);
+    for (int i = 0; i < 6000; ++i) {
+      Vec3d d(u(rng), u(rng), 0.3 * u(rng));
+      if (d.norm() < 1e-3) continue;
+      d.normalize();
+      const double len = 2.0 + 20.0 * (0.5 + 0.5 * u(rng));
+      pc.points.push_back((pc.sensor_pose.position + len * d).cast<float>());
+    }
+    g.integrate(pc);
+  }
+  AStarParams p;
+  p.vehicle_radius_m = 0.0;
+  PathPlanner pl(g, p);
+  std::size_t n = 0, mismatches = 0;
+  g.forEachKnownCell([&](const CellKey& k, CellState s) {
+    ++n;
+    if (pl.traversable(k) != (s == CellState::Free)) ++mismatches;
+  });
+  EXPECT_GT(n, 100000u);
+  EXPECT_EQ(mismatches, 0u);
+}

@@ -83,8 +83,9 @@ struct ExplorerParams {
   /// Vehicle collision sphere radius [m]. (0, 2].
   double vehicle_radius_m = 0.3;
   /// Extra clearance the global paths keep beyond the vehicle radius [m]
-  /// (A* inflation = vehicle_radius_m + safety_margin_m). [0, 1].
-  double safety_margin_m = 0.15;
+  /// (A* inflation = vehicle_radius_m + safety_margin_m). [0, 1]. With 0.1
+  /// a 1 m doorway leaves a 0.2 m wide lane of path cells; 0.15 closes it.
+  double safety_margin_m = 0.1;
   /// Sensor FoV used to pick viewpoints and yaws.
   SensorModelParams sensor = SensorModelParams::livoxAvia();
   /// Range within which a viewpoint counts a frontier cell as covered [m]
