@@ -74,6 +74,8 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(n_q >= 1 && n_q <= 64, "ExplorerParams.n_q", n_q);
   BUBBLE_CHECK_PARAM(horizon_m > 0.0 && std::isfinite(horizon_m), "ExplorerParams.horizon_m", horizon_m);
   BUBBLE_CHECK_PARAM(astar_max_expansions >= 1, "ExplorerParams.astar_max_expansions", astar_max_expansions);
+  BUBBLE_CHECK_PARAM(matrix_astar_calls_per_plan >= 1, "ExplorerParams.matrix_astar_calls_per_plan",
+                     matrix_astar_calls_per_plan);
   BUBBLE_CHECK_PARAM(matrix_astar_max_expansions >= 1, "ExplorerParams.matrix_astar_max_expansions",
                      matrix_astar_max_expansions);
   BUBBLE_CHECK_PARAM(cost_fallback_factor >= 1.0 && std::isfinite(cost_fallback_factor),

@@ -134,6 +134,7 @@ struct Explorer::Impl {
   Vec3d search_start = Vec3d::Zero();
   std::unordered_map<std::uint64_t, Skip> skip;
   std::size_t plan_count = 0;
+  std::size_t matrix_astar_left = 0;  ///< cost-matrix searches left in this plan
 
   double frontier_time_acc = 0.0;
   std::size_t freed_since_gate_rebuild = 0;

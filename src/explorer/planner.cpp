@@ -27,6 +27,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   Stopwatch total;
   PlanResult r;
   ++plan_count;
+  matrix_astar_left = p.matrix_astar_calls_per_plan;
   r.start_time_s = state.stamp_s;
   r.timings.add("frontier", frontier_time_acc);
   frontier_time_acc = 0.0;
@@ -304,7 +305,10 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
   if (matrix_planner.segmentFree(pa, pb)) {
     ++stats.straight_line_costs;
     cost = euclid;
+  } else if (matrix_astar_left == 0) {
+    return p.cost_fallback_factor * euclid;  // estimated now, searched in a later plan
   } else {
+    --matrix_astar_left;
     ++stats.astar_calls;
     const map::PathResult pr = matrix_planner.findPath(pa, pb);
     // Over budget or unreachable in the known map: an estimate, so that the

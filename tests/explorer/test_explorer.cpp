@@ -109,6 +109,15 @@ TEST(ExplorerParams, BadFieldsAreNamed) {
   p.lambda_per_m = -0.1;
   expectField(p, "ExplorerParams.lambda_per_m");
   p = {};
+  p.matrix_astar_calls_per_plan = 0;
+  expectField(p, "ExplorerParams.matrix_astar_calls_per_plan");
+  p = {};
+  p.map_free_space_range_m = -1.0;
+  expectField(p, "ExplorerParams.map_free_space_range_m");
+  p = {};
+  p.astar_heuristic_weight = 0.5;
+  expectField(p, "ExplorerParams.astar_heuristic_weight");
+  p = {};
   p.map_resolution_m = 0.0;
   expectField(p, "ExplorerParams.map_resolution_m");
   p = {};

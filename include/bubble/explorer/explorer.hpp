@@ -131,6 +131,13 @@ struct ExplorerParams {
   /// Euclidean. >= 1.
   std::size_t matrix_astar_max_expansions = 2500;
   double cost_fallback_factor = 1.5;  ///< >= 1
+  /// At most this many cost-matrix A* searches per plan (>= 1): the entries
+  /// beyond it get the fallback estimate for this plan only (not cached), and
+  /// are searched in later plans. Bounds the planning time of the Fuel
+  /// strategy, whose all-cluster matrix otherwise needs thousands of searches
+  /// per plan when clusters appear; the Bubble matrix needs at most
+  /// (n_q + 1) n_q / 2.
+  std::size_t matrix_astar_calls_per_plan = 300;
   /// Cost-matrix entries are cached between plans under the end points
   /// quantised to this size [m] (> 0) and reused for this many plans.
   double cost_cache_quantum_m = 0.5;
