@@ -642,7 +642,14 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
 
   std::vector<std::vector<Vec3d>> seeds;
   seeds.push_back(fly_planner.shortenPath(path));
-  seeds.push_back(path);
+  if (seeds.front().size() != path.size()) seeds.push_back(path);  // else the same polyline
+  // The escape corridor only helps a vehicle close to an obstacle, or when
+  // the corridors themselves could not be built; after optimiser or check
+  // failures it would only cost another optimisation.
+  const auto start_clearance = kd.nearestDistance(s.position);
+  const bool near_obstacle =
+      start_clearance && *start_clearance < p.corridor.vehicle_radius_m + p.corridor.min_radius_m + 0.05;
+  bool only_corridor_failures = true;
   // Narrower corridors hug the path (stay in known-free space). The last
   // one is the escape corridor for a vehicle that ended up close to an
   // obstacle (newly sensed, or tracking error): thinner spheres with only the
@@ -658,6 +665,7 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
       cp.sample_step_m = 0.02;
       cp.min_overlap_m = 0.03;
     }
+    if (variant == 3 && !near_obstacle && !only_corridor_failures) break;
     const trajectory::SphereCorridorBuilder builder(cp);
     for (const auto& seed : seeds) {
       ++r.stats.trajectory_attempts;
@@ -666,6 +674,7 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
         r.message = std::string("corridor: ") + trajectory::toString(cr.status);
         continue;
       }
+      only_corridor_failures = false;
       // Shorter than the path: the target lies beyond the horizon.
       const double seed_len = map::pathLength(seed);
       const bool cut = cr.covered_path_length_m + 1e-6 < seed_len - 0.05;
