@@ -72,6 +72,15 @@ def load(folder):
     return s
 
 
+def coverage_at(r, t):
+    """Coverage of run r at simulated time t (last timeline sample at or before t)."""
+    c = 0.0
+    for row in r["_timeline"]:
+        if row["t_s"] <= t + 1e-9:
+            c = row["coverage"]
+    return c
+
+
 def mean(xs):
     xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
     return statistics.fmean(xs) if xs else float("nan")
@@ -172,16 +181,21 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("")
     L.append("### Exploration efficiency — mean (min–max) over seeds")
     L.append("")
-    L.append("| scene / sensor | planner | runs | finished | collided | completion [s] | distance [m] | coverage [%] |")
+    L.append("Runs end for different reasons (status column), so the last column compares the "
+             "planners at the same simulated time: the earliest end of any run of that scene.")
+    L.append("")
+    L.append("| scene / sensor | planner | runs | status | completion [s] | distance [m] | coverage [%] | coverage at common t [%] |")
     L.append("|---|---|---|---|---|---|---|---|")
     for key, g in runs.items():
+        t_common = min(r["completion_time_s"] for p in PLANNERS for r in g.get(p, []))
         for p in PLANNERS:
             rs = g.get(p, [])
             if not rs:
                 continue
-            L.append(f"| {key[0]} / {key[1]} | {p} | {len(rs)} | {sum(bool(r['finished']) for r in rs)} | "
-                     f"{sum(bool(r['collided']) for r in rs)} | {mmr([r['completion_time_s'] for r in rs])} | "
-                     f"{mmr([r['flight_distance_m'] for r in rs])} | {mmr([100 * r['coverage'] for r in rs], 2)} |")
+            st = ", ".join(sorted(set(r.get("status", "?") for r in rs)))
+            L.append(f"| {key[0]} / {key[1]} | {p} | {len(rs)} | {st} | {mmr([r['completion_time_s'] for r in rs])} | "
+                     f"{mmr([r['flight_distance_m'] for r in rs])} | {mmr([100 * r['coverage'] for r in rs], 2)} | "
+                     f"{mmr([100 * coverage_at(r, t_common) for r in rs], 2)} (t = {t_common:.0f} s) |")
     L.append("")
     L.append("### Ours vs the paper (bubble relative to fuel)")
     L.append("")
@@ -195,6 +209,12 @@ def aggregate(out, combos, seeds, cmdline):
         dd = 1 - mean([r["flight_distance_m"] for r in b]) / max(1e-12, mean([r["flight_distance_m"] for r in f]))
         ct = 1 - mean([r["completion_time_s"] for r in b]) / max(1e-12, mean([r["completion_time_s"] for r in f]))
         pp = PAPER.get(key, {})
+        if not all(r["finished"] for r in b + f):
+            # Distance and completion time compare only when every run finished.
+            L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / "
+                     f"{'–' if pp.get('planner_time') is None else str(pp['planner_time']) + '×'} | "
+                     "not comparable (not every run finished) | not comparable |")
+            continue
         pv = lambda k, pct: ("–" if pp.get(k) is None else (f"{100 * pp[k]:.0f}%" if pct else f"{pp[k]:.1f}×"))
         L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / {pv('planner_time', False)} | {100 * dd:.0f}% / {pv('distance', True)} | "
                  f"{100 * ct:.0f}% / {pv('completion', True)} |")

@@ -74,7 +74,6 @@ struct Explorer::Impl {
                       bool target_is_viewpoint, PlanResult& r);
   bool brakeTrajectory(const VehicleState& s, PlanResult& r);
   bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start) const;
-  bool nextToOccupied(const map::CellKey& k) const;
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
   /// Vehicle start for A*: the position itself, or the nearest traversable
   /// cell within reach when the position is inside the inflation.

@@ -577,24 +577,12 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
         const bool vertical = d.x() == 0.0 && d.y() == 0.0;
         if (near_end && !vertical) continue;
         const map::CellKey k = grid.coordToKey(q + p.vehicle_radius_m * d);
-        if (!grid.isUnknown(k)) continue;
-        // Unknown right behind a seen surface: the shadow of an obstacle the
-        // path already keeps its clearance from.
-        if (!vertical && nextToOccupied(k)) continue;
-        return false;
+        if (grid.isUnknown(k)) return false;
       }
     }
     if (tt >= T) break;
   }
   return true;
-}
-
-bool Explorer::Impl::nextToOccupied(const map::CellKey& k) const {
-  for (int dx = -1; dx <= 1; ++dx)
-    for (int dy = -1; dy <= 1; ++dy)
-      for (int dz = -1; dz <= 1; ++dz)
-        if (grid.isOccupied(map::CellKey(k.x + dx, k.y + dy, k.z + dz))) return true;
-  return false;
 }
 
 void Explorer::Impl::buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const {
