@@ -187,10 +187,8 @@ Explorer::Impl::Impl(const ExplorerParams& params)
       corridor_builder(p.corridor),
       optimizer(p.optimizer),
       tsp(tspParams(p)),
-      astar_fly(flyParams(p)),
-      astar_matrix(matrixParams(p)),
-      fly_planner(grid, astar_fly),
-      matrix_planner(grid, astar_matrix),
+      fly_planner(grid, flyParams(p)),
+      matrix_planner(grid, matrixParams(p)),
       sensor_model(p.sensor) {
   for (int x = -1; x <= 1; ++x)
     for (int y = -1; y <= 1; ++y)

@@ -92,7 +92,6 @@ struct Explorer::Impl {
   trajectory::SphereCorridorBuilder corridor_builder;
   trajectory::CorridorOptimizer optimizer;
   atsp::AtspSolver tsp;
-  map::AStarParams astar_fly, astar_matrix;
   /// All path searches, on `grid` with the clearance vehicle + margin: the
   /// flown paths through known free space only, the cost-matrix searches
   /// optimistic through unknown space. Invalidated by every MapChange.

@@ -237,7 +237,7 @@ bool Explorer::Impl::searchStart(const Vec3d& pos, Vec3d& start) {
   // Inside the inflation (hugging a wall, or the map grew around us): the
   // nearest cell within 1 m that is traversable and reachable in a straight
   // line with the bare vehicle radius.
-  map::AStarParams bare = astar_fly;
+  map::AStarParams bare = fly_planner.params();
   bare.vehicle_radius_m = p.vehicle_radius_m;
   const double res = p.map_resolution_m;
   const int n = static_cast<int>(std::ceil(1.0 / res));
@@ -559,9 +559,9 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     const double tt = std::min(t, T);
     const Vec3d q = traj.position(tt);
     if (!p.box.inflated(p.map_resolution_m).contains(q)) return false;
+    if (grid.isOccupied(q)) return false;
     // Unknown is tolerated right around the start (blind spots of a
     // forward-looking sensor next to the vehicle, which is already there).
-    if (grid.isOccupied(q)) return false;
     const double from_start = (q - start).norm();
     if (from_start > 0.6 && !grid.isFree(q)) return false;
     // Nor may the vehicle's sphere reach into unknown space: an unseen floor

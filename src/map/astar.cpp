@@ -343,6 +343,15 @@ struct PathPlanner::Impl {
     occ_table.clear();
     occ_cols.clear();
   }
+  /// After any invalidation: the chunk-pointer shortcut, the connectivity
+  /// caches (connectivity may change anywhere) and the occupied columns.
+  void dropDerivedCaches() {
+    last_packed = ~0ull;
+    last_chunk = nullptr;
+    pocket_of.clear();
+    large_component.clear();
+    dropOccupiedColumns();
+  }
 
   /// Bits (z-1, z, z+1) of column (x, y).
   std::uint32_t col3(std::int32_t x, std::int32_t y, std::int32_t z) {
@@ -695,11 +704,7 @@ void PathPlanner::invalidate(const Aabb& box) {
           if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
         }
   }
-  m.last_packed = ~0ull;
-  m.last_chunk = nullptr;
-  m.pocket_of.clear();  // connectivity may change anywhere
-  m.large_component.clear();
-  m.dropOccupiedColumns();
+  m.dropDerivedCaches();
 }
 void PathPlanner::invalidate(const MapChange& change) {
   if (change.empty()) return;
@@ -721,19 +726,11 @@ void PathPlanner::invalidate(const MapChange& change) {
           if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
         }
   }
-  m.last_packed = ~0ull;
-  m.last_chunk = nullptr;
-  m.pocket_of.clear();
-  m.large_component.clear();
-  m.dropOccupiedColumns();
+  m.dropDerivedCaches();
 }
 void PathPlanner::invalidateAll() {
-  impl_->pocket_of.clear();
-  impl_->large_component.clear();
-  impl_->dropOccupiedColumns();
   for (auto& c : impl_->chunks) c->trav_valid = false;
-  impl_->last_packed = ~0ull;
-  impl_->last_chunk = nullptr;
+  impl_->dropDerivedCaches();
 }
 std::size_t PathPlanner::cachedChunkCount() const {
   std::size_t n = 0;

@@ -1190,16 +1190,7 @@ class IkdTree {
     // A live subtree carries no TreeDead flag, so no push-down is needed here.
     const std::size_t before = removed_count_;
     if (isLeaf(n)) {
-      const Point* q = leafPts(n);
-      for (std::uint32_t j = 0; j < n.count;) {
-        if (Traits::equal(q[j], p)) {
-          ++removed_count_;
-          recordRemoved(q[j]);
-          eraseSlot(n, j);
-        } else {
-          ++j;
-        }
-      }
+      eraseLeafIf(n, [&](const Point& q) { return Traits::equal(q, p); });
       return removed_count_ == before ? i : afterLeafRemoval(i);
     }
     const std::uint32_t l = removeExactRec(nodes_[i].left, p);
@@ -1208,6 +1199,21 @@ class IkdTree {
     nodes_[i].right = r;
     if (removed_count_ == before) return i;
     return afterRemoval(i);
+  }
+
+  /// Erases (and counts / records) the points of leaf n for which pred holds.
+  template <class Pred>
+  void eraseLeafIf(Node& n, Pred pred) {
+    const Point* q = leafPts(n);
+    for (std::uint32_t j = 0; j < n.count;) {
+      if (pred(q[j])) {
+        ++removed_count_;
+        recordRemoved(q[j]);
+        eraseSlot(n, j);
+      } else {
+        ++j;
+      }
+    }
   }
 
   std::uint32_t removeBoxRec(std::uint32_t i, const Aabb& b, bool inside) {
@@ -1219,16 +1225,7 @@ class IkdTree {
     if (inside ? disjoint : contained) return i;
     const std::size_t before = removed_count_;
     if (isLeaf(n)) {
-      const Point* q = leafPts(n);
-      for (std::uint32_t j = 0; j < n.count;) {
-        if (pointIn(q[j], b) == inside) {
-          ++removed_count_;
-          recordRemoved(q[j]);
-          eraseSlot(n, j);
-        } else {
-          ++j;
-        }
-      }
+      eraseLeafIf(n, [&](const Point& q) { return pointIn(q, b) == inside; });
       return removed_count_ == before ? i : afterLeafRemoval(i);
     }
     if (inside ? contained : disjoint) {
