@@ -73,6 +73,8 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(lambda_per_m >= 0.0 && lambda_per_m <= 10.0, "ExplorerParams.lambda_per_m", lambda_per_m);
   BUBBLE_CHECK_PARAM(n_q >= 1 && n_q <= 64, "ExplorerParams.n_q", n_q);
   BUBBLE_CHECK_PARAM(horizon_m > 0.0 && std::isfinite(horizon_m), "ExplorerParams.horizon_m", horizon_m);
+  BUBBLE_CHECK_PARAM(arrival_backoff_max_m >= 0.0 && arrival_backoff_max_m <= 5.0,
+                     "ExplorerParams.arrival_backoff_max_m", arrival_backoff_max_m);
   BUBBLE_CHECK_PARAM(astar_max_expansions >= 1, "ExplorerParams.astar_max_expansions", astar_max_expansions);
   BUBBLE_CHECK_PARAM(matrix_astar_calls_per_plan >= 1, "ExplorerParams.matrix_astar_calls_per_plan",
                      matrix_astar_calls_per_plan);

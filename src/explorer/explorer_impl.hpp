@@ -73,7 +73,18 @@ struct Explorer::Impl {
   bool planTrajectory(const VehicleState& s, const std::vector<Vec3d>& path, double target_yaw,
                       bool target_is_viewpoint, PlanResult& r);
   bool brakeTrajectory(const VehicleState& s, PlanResult& r);
-  bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start) const;
+  /// Seed polyline that runs out to the stopping point along v0 and rejoins
+  /// `path`; empty when v0 is slow or along the path, or the run-out is blocked.
+  /// The vehicle's sphere at q lies in known space (cells on the `look`
+  /// side excepted, vertical ones never).
+  bool sphereKnown(const Vec3d& q, const Vec3d& look) const;
+  /// Shortens `seed` at its end to the last point (within
+  /// arrival_backoff_max_m) where sphereKnown holds; unchanged if none.
+  void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;
+  std::vector<Vec3d> brakingSeed(const Vec3d& pos, const Vec3d& v0, const std::vector<Vec3d>& path);
+  /// Known-free test of a trajectory; `look` (unit, horizontal, or zero) is
+  /// where the vehicle faces when arriving (see the .cpp).
+  bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const Vec3d& look) const;
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
   /// Vehicle start for A*: the position itself, or the nearest traversable
   /// cell within reach when the position is inside the inflation.
@@ -83,6 +94,8 @@ struct Explorer::Impl {
   /// Unit directions to the 26 neighbours of a cell (the vehicle-sphere
   /// test of trajectoryKnownFree; exact zeros in z for the sideways ones).
   std::vector<Vec3d> shell_dirs;
+  /// Set by planTrajectory when the FCL gate rejected a trajectory.
+  bool gate_rejected = false;
   map::OccupancyGrid grid;
   kdtree::IkdTree<Vec3f> kd;
   frontier::FrontierExtractor fe;

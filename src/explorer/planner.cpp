@@ -2,6 +2,7 @@
 // local planner and its checks.
 #include <algorithm>
 #include <cstdio>
+#include <string>
 #include <cmath>
 #include <limits>
 #include <numeric>
@@ -58,7 +59,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // at grazing angles, or unobservable): do not fly there again at once, and
   // never after the second visit.
   if (target_uid != 0 && has_traj && !current.stats.horizon_cut && !current.tour.empty() &&
-      (state.position - current.tour.front().position).norm() < 0.5) {
+      (state.position - current.goal).norm() < 0.5) {
     Skip& sk = skip[target_uid];
     ++sk.visits;
     sk.until_plan = sk.visits >= 2 ? std::numeric_limits<std::size_t>::max()
@@ -127,8 +128,9 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     }
     ScopedStageTimer t(r.timings, "trajectory");
     ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
-    if (!ok && freed_since_gate_rebuild > 0) {
-      // The FCL octree may still hold cells that became free: rebuild, retry.
+    if (!ok && gate_rejected && freed_since_gate_rebuild > 0) {
+      // The FCL octree may still hold cells that became free: rebuild, retry
+      // (a rebuild walks every known cell: only when the gate said no).
       refreshGate(true);
       ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
     }
@@ -548,7 +550,8 @@ void Explorer::Impl::planGreedy(const VehicleState& s, PlanResult& r) {
 
 // ---------------------------------------------------------------- local planner
 
-bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start) const {
+bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start,
+                                         const Vec3d& look) const {
   // The corridor only knows obstacles that were seen; the trajectory must
   // also stay in space known to be free (unknown may hide an obstacle).
   // Within a cell of the start the vehicle already is.
@@ -568,14 +571,17 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // or ceiling (a forward-looking LiDAR does not see below a descending
     // vehicle) or a wall seen only at grazing angles is an obstacle the
     // corridor cannot know. Tolerated: the sensor's blind cone above and
-    // below the start (1.2 m), and sideways within the last metres before a
-    // viewpoint (it sits next to the frontier by construction, and the
-    // vehicle arrives slowly, looking ahead).
+    // below the start (1.2 m), and within the last metres before the end
+    // the unknown cells on the side the vehicle looks at when it arrives
+    // (a viewpoint sits next to the frontier it faces, by construction, and
+    // the vehicle arrives slowly, seeing them). Never beside or behind it: a
+    // Building run collided with an unseen wall beside a vehicle climbing
+    // to a viewpoint.
     if (from_start > 1.2) {
       const bool near_end = (q - end).norm() < 1.5;
       for (const Vec3d& d : shell_dirs) {
         const bool vertical = d.x() == 0.0 && d.y() == 0.0;
-        if (near_end && !vertical) continue;
+        if (near_end && !vertical && d.dot(look) > 0.3) continue;
         const map::CellKey k = grid.coordToKey(q + p.vehicle_radius_m * d);
         if (grid.isUnknown(k)) return false;
       }
@@ -627,10 +633,33 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   const Vec3d v0 = v0n > p.v_max_mps ? Vec3d(s.velocity * (p.v_max_mps / v0n)) : s.velocity;
   const Vec3d a0 = a0n > p.a_max_mps2 ? Vec3d(s.acceleration * (p.a_max_mps2 / a0n)) : s.acceleration;
   const trajectory::BoundaryState start(s.position, v0, a0);
+  gate_rejected = false;
 
   std::vector<std::vector<Vec3d>> seeds;
   seeds.push_back(fly_planner.shortenPath(path));
   if (seeds.front().size() != path.size()) seeds.push_back(path);  // else the same polyline
+  // A viewpoint sits next to the frontier it observes, often with unknown
+  // space right above, below or beside it, within the vehicle's radius:
+  // the known-free test below rejects such an arrival (on Forest most of
+  // its rejections were in the last metre, moving toward unknown cells).
+  // Stop short of it instead, where the vehicle's sphere is in known space:
+  // it still sees the frontier, from up to `arrival_backoff_max_m` back.
+  const Vec3d arrive_look = target_is_viewpoint ? Vec3d(std::cos(target_yaw), std::sin(target_yaw), 0.0)
+                                                : Vec3d::Zero();
+  for (auto& seed : seeds) backOffArrival(seed, arrive_look);
+  // A vehicle flying across (or away from) the new path cannot turn inside
+  // the first spheres of a corridor along it: at 1.5 m/s and 2 m/s^2 it
+  // needs 0.6 m to stop, about the radius of a sphere in clutter, and the
+  // optimiser then ends outside the corridor (measured on Forest: most
+  // optimiser failures had the velocity > 45 deg off the path). This seed
+  // first runs out along the current velocity to the stopping point, then
+  // rejoins the path, so the corridor holds the braking manoeuvre.
+  std::vector<Vec3d> brake_seed = brakingSeed(s.position, v0, seeds.front());
+  if (!brake_seed.empty()) {
+    const Vec3d d = seeds.front()[1] - s.position;
+    const bool far_off = v0.dot(d) < std::cos(M_PI / 4.0) * v0.norm() * d.norm();
+    seeds.insert(far_off ? seeds.begin() : seeds.end(), std::move(brake_seed));
+  }
   // The escape corridor only helps a vehicle close to an obstacle, or when
   // the corridors themselves could not be built; after optimiser or check
   // failures it would only cost another optimisation.
@@ -638,15 +667,16 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   const bool near_obstacle =
       start_clearance && *start_clearance < p.corridor.vehicle_radius_m + p.corridor.min_radius_m + 0.05;
   bool only_corridor_failures = true;
-  // Narrower corridors hug the path (stay in known-free space). The last
-  // one is the escape corridor for a vehicle that ended up close to an
-  // obstacle (newly sensed, or tracking error): thinner spheres with only the
-  // bare vehicle radius subtracted, so the first sphere still exists; the
-  // FCL gate below checks the true vehicle sphere against the cells.
-  for (int variant = 0; variant < 4; ++variant) {
+  // Variant 0 is the corridor of the parameters; variant 3 the escape
+  // corridor for a vehicle that ended up close to an obstacle (newly sensed,
+  // or tracking error): thinner spheres with only the bare vehicle radius
+  // subtracted, so the first sphere still exists; the FCL gate below checks
+  // the true vehicle sphere against the cells. (Narrower corridors capped at
+  // 1 m and 0.5 m, and the other seeds after a seed whose trajectory failed,
+  // were tried too: on Forest they rescued 5 of 560 attempts, so a failed
+  // target now goes straight to the next target of the tour.)
+  for (int variant : {0, 3}) {
     trajectory::SphereCorridorParams cp = p.corridor;
-    const double cap = variant == 0 ? cp.max_radius_m : (variant == 1 ? 1.0 : 0.5);
-    cp.max_radius_m = std::max(std::min(cap, cp.max_radius_m), cp.min_radius_m * 1.01);
     if (variant == 3) {
       cp.vehicle_radius_m = p.vehicle_radius_m;
       cp.min_radius_m = 0.04;
@@ -685,15 +715,26 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
                         trajectory::toString(opt.status), opt.rounds, opt.max_corridor_violation_m,
                         opt.max_speed_mps, opt.max_acceleration_mps2);
         r.message = buf;
-        continue;
+        break;
       }
       if (gate.firstCollisionTime(opt.trajectory)) {
         r.message = "collision gate";
-        continue;
+        gate_rejected = true;
+        break;
       }
-      if (!trajectoryKnownFree(opt.trajectory, s.position)) {
+      // Arriving at a viewpoint the vehicle faces its yaw; at a horizon cut
+      // it faces along the last leg.
+      Vec3d look = Vec3d::Zero();
+      if (target_is_viewpoint && !cut) {
+        look = Vec3d(std::cos(target_yaw), std::sin(target_yaw), 0.0);
+      } else {
+        const Vec3d leg = goal - opt.trajectory.position(std::max(0.0, opt.trajectory.duration() - 0.5));
+        const double h = std::hypot(leg.x(), leg.y());
+        if (h > 0.05) look = Vec3d(leg.x() / h, leg.y() / h, 0.0);
+      }
+      if (!trajectoryKnownFree(opt.trajectory, s.position, look)) {
         r.message = "leaves known free space";
-        continue;
+        break;
       }
       r.trajectory = std::move(opt.trajectory);
       r.corridor = std::move(cr.corridor);
@@ -704,6 +745,64 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
     }
   }
   return false;
+}
+
+bool Explorer::Impl::sphereKnown(const Vec3d& q, const Vec3d& look) const {
+  if (!grid.isFree(q)) return false;
+  for (const Vec3d& d : shell_dirs) {
+    const bool vertical = d.x() == 0.0 && d.y() == 0.0;
+    if (!vertical && d.dot(look) > 0.3) continue;
+    if (grid.isUnknown(grid.coordToKey(q + p.vehicle_radius_m * d))) return false;
+  }
+  return true;
+}
+
+void Explorer::Impl::backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const {
+  if (seed.size() < 2 || sphereKnown(seed.back(), look)) return;
+  // Walk back along the polyline in half-cell steps.
+  const double step = 0.5 * p.map_resolution_m;
+  double walked = 0.0;
+  for (std::size_t i = seed.size() - 1; i >= 1; --i) {
+    const Vec3d a = seed[i], b = seed[i - 1];
+    const double len = (a - b).norm();
+    for (double t = step; t <= len + 1e-9; t += step) {
+      if (walked + t > p.arrival_backoff_max_m) return;
+      const Vec3d q = a + (b - a) * (t / len);
+      if (sphereKnown(q, look)) {
+        seed.resize(i);
+        if ((q - seed.back()).norm() > 1e-6) seed.push_back(q);
+        return;
+      }
+    }
+    walked += len;
+    if (i == 1) break;
+  }
+}
+
+std::vector<Vec3d> Explorer::Impl::brakingSeed(const Vec3d& pos, const Vec3d& v0,
+                                               const std::vector<Vec3d>& path) {
+  const double v = v0.norm();
+  if (v < 0.3 || path.size() < 2) return {};
+  const Vec3d d = path[1] - pos;
+  const double dn = d.norm();
+  // Within 30 deg of the path the plain corridor holds the turn.
+  if (dn < 1e-6 || v0.dot(d) > std::cos(M_PI / 6.0) * v * dn) return {};
+  const double stop_m = 1.2 * v * v / (2.0 * p.a_max_mps2) + 0.1;
+  const Vec3d ps = pos + v0 * (stop_m / v);
+  if (!fly_planner.segmentFree(pos, ps)) return {};
+  std::vector<Vec3d> seed = {pos, ps};
+  // Rejoin at the furthest of the next few path vertices seen from ps, else
+  // turn back to the start of the path.
+  const std::size_t last = std::min<std::size_t>(path.size() - 1, 4);
+  std::size_t k = 0;
+  for (std::size_t j = last; j >= 1 && k == 0; --j)
+    if (fly_planner.segmentFree(ps, path[j])) k = j;
+  if (k == 0) {
+    seed.push_back(pos);
+    k = 1;
+  }
+  seed.insert(seed.end(), path.begin() + static_cast<std::ptrdiff_t>(k), path.end());
+  return seed;
 }
 
 bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
@@ -725,7 +824,7 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
     return false;
   }
   if (!opt.feasible || gate.firstCollisionTime(opt.trajectory) ||
-      !trajectoryKnownFree(opt.trajectory, s.position))
+      !trajectoryKnownFree(opt.trajectory, s.position, Vec3d::Zero()))
     return false;
   r.trajectory = std::move(opt.trajectory);
   r.corridor = cr.corridor;

@@ -106,6 +106,12 @@ TEST(ExplorerParams, BadFieldsAreNamed) {
   p.horizon_m = kNaN;
   expectField(p, "ExplorerParams.horizon_m");
   p = {};
+  p.arrival_backoff_max_m = -0.1;
+  expectField(p, "ExplorerParams.arrival_backoff_max_m");
+  p = {};
+  p.arrival_backoff_max_m = kNaN;
+  expectField(p, "ExplorerParams.arrival_backoff_max_m");
+  p = {};
   p.lambda_per_m = -0.1;
   expectField(p, "ExplorerParams.lambda_per_m");
   p = {};
@@ -316,6 +322,47 @@ TEST(Explorer, WallAcrossTheTrajectoryTriggersAReplan) {
   // The new plan avoids the wall.
   const auto r2 = w.ex->plan(w.state);
   if (r2.hasTrajectory()) expectSafe(*w.ex, r2);
+}
+
+TEST(Explorer, FastVehicleFlyingAwayFromThePathStillGetsATrajectory) {
+  // A replan at speed whose new path leads the other way: the corridor
+  // along the path alone cannot hold the braking manoeuvre (the optimiser
+  // ends outside it); the explorer's run-out seed must. The velocity is
+  // chosen among directions away from the path whose run-out is known free.
+  Warm w(test_scenes::smallPillars());
+  const auto r0 = w.ex->plan(w.state);
+  ASSERT_TRUE(r0.hasTrajectory()) << r0.message;
+  ASSERT_GE(r0.path.size(), 2u);
+  Vec3d along = r0.path[1] - r0.path[0];
+  along.z() = 0.0;
+  ASSERT_GT(along.norm(), 1e-6);
+  along.normalize();
+  const double v = 2.0;  // stops within v^2 / (2 a_max) = 1 m at 2 m/s^2
+  const ExplorerParams& p = w.ex->params();
+  int tried = 0;
+  for (double ang : {M_PI, 0.75 * M_PI, -0.75 * M_PI, 0.5 * M_PI, -0.5 * M_PI}) {
+    const Vec3d dir(std::cos(ang) * along.x() - std::sin(ang) * along.y(),
+                    std::sin(ang) * along.x() + std::cos(ang) * along.y(), 0.0);
+    bool clear = true;
+    for (double s = 0.0; s <= 1.8 && clear; s += 0.05) {
+      const Vec3d q = w.state.position + s * dir;
+      const auto d = w.ex->obstacles().nearestDistance(q);
+      clear = w.ex->grid().isFree(q) && (!d || *d > p.vehicle_radius_m + 0.4);
+    }
+    if (!clear) continue;
+    ++tried;
+    VehicleState moving = w.state;
+    moving.velocity = v * dir;
+    w.ex->resetTrajectory();
+    const auto r = w.ex->plan(moving);
+    ASSERT_EQ(r.status, PlanStatus::Exploring) << "angle " << ang << ": " << r.message;
+    // The same target as from rest (the gains and costs do not depend on
+    // the velocity): its trajectory did not fail because of the speed.
+    EXPECT_LT((r.tour.front().position - r0.tour.front().position).norm(), 1e-9) << "angle " << ang;
+    EXPECT_LT((r.trajectory.velocity(0.0) - moving.velocity).norm(), 1e-6);
+    expectSafe(*w.ex, r);
+  }
+  ASSERT_GT(tried, 0) << "no direction with a clear run-out in the test scene";
 }
 
 TEST(Explorer, ReplanNearTheEndOfTheTrajectory) {

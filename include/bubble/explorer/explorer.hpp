@@ -103,6 +103,10 @@ struct ExplorerParams {
   std::size_t n_q = 12;
   /// Receding planning horizon along the path [m] (paper: 15 m). > 0.
   double horizon_m = 15.0;
+  /// When the vehicle's sphere at a viewpoint would reach unknown space
+  /// (other than on the side it faces), the trajectory stops up to this far
+  /// back along the path, where it does not [m]. 0 = never. [0, 5].
+  double arrival_backoff_max_m = 1.0;
   Strategy strategy = Strategy::Bubble;
   /// Seeds every random choice (viewpoint sampling, ATSP).
   std::uint64_t seed = 1;
@@ -171,8 +175,10 @@ struct ExplorerParams {
 
   /// Finished also when the number of known cells grew by less than
   /// stagnation_growth (relative) over the last stagnation_window_s of plan
-  /// stamps: the frontier left is not being resolved. 0 = off.
-  double stagnation_window_s = 40.0;
+  /// stamps: the frontier left is not being resolved. 0 = off. Long enough
+  /// to cross the map to a far frontier (120 s = 300 m at 2.5 m/s; 40 s
+  /// ended a Forest run at 22% while it flew between explored areas).
+  double stagnation_window_s = 120.0;
   double stagnation_growth = 0.002;
 
   /// When Finished, fly back to the position of the first plan().
