@@ -267,9 +267,7 @@ bool Explorer::Impl::addScan(const PointCloud& scan) {
     pts.reserve(ch.newly_freed.size());
     for (const Vec3d& c : ch.newly_freed) pts.push_back(c.cast<float>());
     kd.remove(pts);
-    // The FCL octree only grows; it is rebuilt from the grid once enough
-    // cells it holds became free (see refreshGate).
-    freed_since_gate_rebuild += ch.newly_freed.size();
+    gate.removeOccupied(ch.newly_freed);
   }
   fly_planner.invalidate(ch);
   matrix_planner.invalidate(ch);
@@ -303,17 +301,6 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
       if (++n >= p.frontier_dead_after_scans) ++dead_cells;
     }
   }
-}
-
-void Explorer::Impl::refreshGate(bool force) {
-  if (freed_since_gate_rebuild == 0) return;
-  if (!force && freed_since_gate_rebuild < 2000) return;
-  std::vector<Vec3d> occ;
-  grid.forEachKnownCell([&](const map::CellKey& k, map::CellState s) {
-    if (s == map::CellState::Occupied) occ.push_back(grid.keyToCoord(k));
-  });
-  gate = trajectory::CollisionValidator(occ, p.map_resolution_m, gateParams(p));
-  freed_since_gate_rebuild = 0;
 }
 
 void Explorer::Impl::noteNewObstacles(const std::vector<Vec3d>& cells, double stamp_s) {

@@ -52,7 +52,6 @@ struct Explorer::Impl {
 
   // planner.cpp
   void refreshViewpoints();
-  void refreshGate(bool force);
   void noteNewObstacles(const std::vector<Vec3d>& cells, double stamp_s);
   void adoptTrajectory(const PlanResult& r);
   bool skipped(std::uint64_t uid) const;
@@ -94,8 +93,6 @@ struct Explorer::Impl {
   /// Unit directions to the 26 neighbours of a cell (the vehicle-sphere
   /// test of trajectoryKnownFree; exact zeros in z for the sideways ones).
   std::vector<Vec3d> shell_dirs;
-  /// Set by planTrajectory when the FCL gate rejected a trajectory.
-  bool gate_rejected = false;
   map::OccupancyGrid grid;
   kdtree::IkdTree<Vec3f> kd;
   frontier::FrontierExtractor fe;
@@ -148,7 +145,6 @@ struct Explorer::Impl {
   std::size_t matrix_astar_left = 0;  ///< cost-matrix searches left in this plan
 
   double frontier_time_acc = 0.0;
-  std::size_t freed_since_gate_rebuild = 0;
 
   // The trajectory being flown.
   PlanResult current;

@@ -49,7 +49,6 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     home_set = true;
     home = state.position;
   }
-  refreshGate(false);
   if (grid.isOccupied(state.position) || gate.inCollision(state.position))
     return finish(PlanStatus::StartBlocked, "vehicle inside an obstacle");
   current_state_position = state.position;
@@ -128,12 +127,6 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     }
     ScopedStageTimer t(r.timings, "trajectory");
     ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
-    if (!ok && gate_rejected && freed_since_gate_rebuild > 0) {
-      // The FCL octree may still hold cells that became free: rebuild, retry
-      // (a rebuild walks every known cell: only when the gate said no).
-      refreshGate(true);
-      ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
-    }
     // Do not insist on a target we cannot fly to now.
     if (!ok) markUnreachable(target_uid);
   }
@@ -633,7 +626,6 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   const Vec3d v0 = v0n > p.v_max_mps ? Vec3d(s.velocity * (p.v_max_mps / v0n)) : s.velocity;
   const Vec3d a0 = a0n > p.a_max_mps2 ? Vec3d(s.acceleration * (p.a_max_mps2 / a0n)) : s.acceleration;
   const trajectory::BoundaryState start(s.position, v0, a0);
-  gate_rejected = false;
 
   std::vector<std::vector<Vec3d>> seeds;
   seeds.push_back(fly_planner.shortenPath(path));
@@ -719,7 +711,6 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
       }
       if (gate.firstCollisionTime(opt.trajectory)) {
         r.message = "collision gate";
-        gate_rejected = true;
         break;
       }
       // Arriving at a viewpoint the vehicle faces its yaw; at a horizon cut

@@ -32,11 +32,17 @@ struct CollisionValidator::Impl {
   std::size_t dropped = 0;
   mutable std::size_t last_checked = 0;
 
-  void insert(const std::vector<Vec3d>& centres) {
+  /// Sets the cells occupied (`occupied`) or free. A batch small against the
+  /// tree updates the inner nodes along each leaf's path at once (O(depth)
+  /// per cell); a large one sets the leaves lazily and updates all inner
+  /// nodes in one pass (O(tree)). Per LiDAR scan the batches are small, and
+  /// a whole-tree pass per scan was 13% of a Forest run's CPU time.
+  void update(const std::vector<Vec3d>& centres, bool occupied) {
     // Occupied at the clamping maximum so FCL (threshold = the tree's
-    // occupancy threshold) sees every inserted cell as occupied; inner
-    // nodes are updated once at the end (lazy evaluation).
-    const float occ = octree->getClampingThresMaxLog();
+    // occupancy threshold) sees every inserted cell as occupied; freed cells
+    // at the clamping minimum (FCL's "free").
+    const float value = occupied ? octree->getClampingThresMaxLog() : octree->getClampingThresMinLog();
+    const bool lazy = centres.size() * 32 > octree->size();
     bool any = false;
     for (const Vec3d& c : centres) {
       if (!c.allFinite()) {
@@ -50,14 +56,21 @@ struct CollisionValidator::Impl {
         ++dropped;  // outside the octree's addressable range
         continue;
       }
-      octree->setNodeValue(key, occ, /*lazy_eval=*/true);
+      if (!occupied) {
+        // Only cells the tree holds as occupied (never grow it with free ones).
+        const octomap::OcTreeNode* n = octree->search(key);
+        if (n == nullptr || !octree->isNodeOccupied(n)) continue;
+      }
+      octree->setNodeValue(key, value, lazy);
       any = true;
     }
-    if (any) octree->updateInnerOccupancy();
+    if (any && lazy) octree->updateInnerOccupancy();
     // fcl::OcTree reads the octomap tree live, but caches its bounding
     // volume at construction: rebuild the (cheap) wrapper.
-    fcl_tree = std::make_shared<fcl::OcTreed>(std::shared_ptr<const octomap::OcTree>(octree));
-    fcl_tree->computeLocalAABB();
+    if (any || !fcl_tree) {
+      fcl_tree = std::make_shared<fcl::OcTreed>(std::shared_ptr<const octomap::OcTree>(octree));
+      fcl_tree->computeLocalAABB();
+    }
   }
 
   bool collidesAt(const Vec3d& p, double yaw) const {
@@ -88,7 +101,7 @@ CollisionValidator::CollisionValidator(const std::vector<Vec3d>& occupied_cell_c
     impl_->shape = std::make_shared<fcl::Boxd>(2.0 * params.box_half_extents_m);
   }
   impl_->shape->computeLocalAABB();
-  impl_->insert(occupied_cell_centres);
+  impl_->update(occupied_cell_centres, true);
 }
 
 CollisionValidator::~CollisionValidator() = default;
@@ -96,7 +109,11 @@ CollisionValidator::CollisionValidator(CollisionValidator&&) noexcept = default;
 CollisionValidator& CollisionValidator::operator=(CollisionValidator&&) noexcept = default;
 
 void CollisionValidator::addOccupied(const std::vector<Vec3d>& occupied_cell_centres) {
-  impl_->insert(occupied_cell_centres);
+  impl_->update(occupied_cell_centres, true);
+}
+
+void CollisionValidator::removeOccupied(const std::vector<Vec3d>& freed_cell_centres) {
+  impl_->update(freed_cell_centres, false);
 }
 
 bool CollisionValidator::inCollision(const Vec3d& position, double yaw_rad) const {

@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
+#include <tuple>
 
 #include "bubble/core/error.hpp"
 #include "bubble/trajectory/collision_validator.hpp"
@@ -126,4 +129,57 @@ TEST(CollisionValidator, RejectsBadParams) {
   P.box_half_extents_m = Vec3d(0.1, 0, 0.1);
   EXPECT_THROW(P.validate(), bubble::InvalidArgument);
   EXPECT_THROW(bt::CollisionValidator({}, 0.0), bubble::InvalidArgument);
+}
+
+TEST(CollisionValidator, RemovedCellsAgreeWithAFreshValidatorAndBruteForce) {
+  // Random cells added and removed in small batches (the per-scan path that
+  // updates inner nodes eagerly) and in one large batch (lazy path): every
+  // query agrees with a validator built from the surviving cells and with a
+  // brute-force sphere-vs-box test.
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> u(-3.0, 3.0);
+  const double res = 0.2, r = 0.3;
+  const auto snap = [&](double v) { return (std::floor(v / res) + 0.5) * res; };
+  std::vector<Vec3d> cells;
+  for (int i = 0; i < 1500; ++i) cells.emplace_back(snap(u(rng)), snap(u(rng)), snap(u(rng)));
+  std::sort(cells.begin(), cells.end(), [](const Vec3d& a, const Vec3d& b) {
+    return std::tie(a.x(), a.y(), a.z()) < std::tie(b.x(), b.y(), b.z());
+  });
+  cells.erase(std::unique(cells.begin(), cells.end()), cells.end());
+  bt::CollisionValidatorParams P;
+  P.vehicle_radius_m = r;
+  for (const bool small_batches : {true, false}) {
+    bt::CollisionValidator gate(cells, res, P);
+    std::vector<Vec3d> keep, gone;
+    for (std::size_t i = 0; i < cells.size(); ++i) (i % 3 == 0 ? gone : keep).push_back(cells[i]);
+    gone.emplace_back(100.0, 100.0, 100.0);  // never held: ignored
+    if (small_batches) {
+      for (std::size_t i = 0; i < gone.size(); i += 7)
+        gate.removeOccupied(std::vector<Vec3d>(gone.begin() + static_cast<std::ptrdiff_t>(i),
+                                               gone.begin() + static_cast<std::ptrdiff_t>(std::min(i + 7, gone.size()))));
+    } else {
+      gate.removeOccupied(gone);
+    }
+    gate.removeOccupied({Vec3d(std::nan(""), 0.0, 0.0)});
+    EXPECT_EQ(gate.droppedCount(), 1u);
+    EXPECT_EQ(gate.occupiedCount(), keep.size());
+    const bt::CollisionValidator fresh(keep, res, P);
+    // Every removed cell's centre is free unless a kept cell is within r.
+    int hits = 0, checked = 0;
+    for (int k = 0; k < 1500; ++k) {
+      const Vec3d p = k < 300 ? gone[static_cast<std::size_t>(k) % (gone.size() - 1)] : Vec3d(u(rng), u(rng), u(rng));
+      double best = 1e9;
+      for (const Vec3d& c : keep) {
+        const Vec3d d = ((p - c).cwiseAbs() - Vec3d::Constant(res / 2)).cwiseMax(0.0);
+        best = std::min(best, d.norm());
+      }
+      if (std::abs(best - r) < 1e-3) continue;
+      ++checked;
+      hits += best < r;
+      EXPECT_EQ(gate.inCollision(p), best < r) << (small_batches ? "small" : "large") << " " << p.transpose();
+      EXPECT_EQ(gate.inCollision(p), fresh.inCollision(p));
+    }
+    EXPECT_GT(hits, 100);
+    EXPECT_GT(checked - hits, 100);
+  }
 }

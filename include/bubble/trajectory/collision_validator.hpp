@@ -5,6 +5,7 @@
 //
 //   bubble::trajectory::CollisionValidator gate(occupied_cell_centres, 0.1);
 //   gate.addOccupied(newly_occupied_centres);        // incremental map updates
+//   gate.removeOccupied(newly_freed_centres);
 //   if (auto t = gate.firstCollisionTime(traj)) replan_before(*t);
 //
 // Independent of the corridor: it checks the real shape against the real
@@ -55,6 +56,10 @@ class CollisionValidator {
 
   /// Marks more cells occupied (incremental map update).
   void addOccupied(const std::vector<Vec3d>& occupied_cell_centres);
+  /// Marks cells free again (an occupied cell the map now sees as free);
+  /// cells the validator does not hold as occupied are ignored. Non-finite
+  /// centres are dropped and counted.
+  void removeOccupied(const std::vector<Vec3d>& freed_cell_centres);
 
   /// First sampled time in [t_begin, duration] at which the vehicle shape
   /// touches an occupied cell; nullopt when none (or the trajectory is
