@@ -237,6 +237,13 @@ struct AtspSolver::Impl {
   double eps = 0.0;
   int k = 0;
   std::vector<int> cand;  // n * k out-candidates, smallest AP reduced cost first
+  std::vector<double> candCost;  // D(i, cand[i * k + r]), contiguous for the hot loops
+  // Smallest cost among the first k (minOut) and the first k2 (minInner)
+  // candidates of each node: a gain bound that skips a whole candidate loop
+  // when no candidate can give a positive partial gain (exact pruning: the
+  // loop would have rejected every candidate).
+  std::vector<double> minOut, minInner;
+  double maxRem = 0.0;  // largest entry of rem[0], rem[1]
   std::vector<double> u, v;  // assignment duals
 
   std::vector<int> tour, pos, best, runBest;
@@ -371,6 +378,17 @@ struct AtspSolver::Impl {
       }
       for (int r = 0; r < k; ++r) cand[static_cast<std::size_t>(i) * k + r] = top[r].j;
     }
+    candCost.resize(cand.size());
+    minOut.assign(n, std::numeric_limits<double>::infinity());
+    minInner.assign(n, std::numeric_limits<double>::infinity());
+    for (int i = 0; i < n; ++i) {
+      for (int r = 0; r < k; ++r) {
+        const double c = D(i, cand[static_cast<std::size_t>(i) * k + r]);
+        candCost[static_cast<std::size_t>(i) * k + r] = c;
+        minOut[i] = std::min(minOut[i], c);
+        if (r < k2) minInner[i] = std::min(minInner[i], c);
+      }
+    }
   }
 
   void setTour(const std::vector<int>& order) {
@@ -498,15 +516,18 @@ struct AtspSolver::Impl {
       double bestOpen = eps;
       int bb = -1, bb2 = -1, bc = -1, bc2 = -1;
       bool bestIsRev = false;
+      // Every move of this step needs G - D(t1, x) > eps for a candidate x.
+      if (G - minOut[t1] <= eps) break;
       const int base = pos[t2];
       const int* ct1 = &cand[static_cast<std::size_t>(t1) * k];
+      const double* cc1 = &candCost[static_cast<std::size_t>(t1) * k];
       if (chain_reversals) {
         // 2-opt step: new edge t1 -> b, the segment t2..b reversed, pending
         // edge t2 -> b2 (b2 = succ b). Exact gain in O(1) from prefix sums.
         for (int r1 = 0; r1 < k; ++r1) {
           const int b = ct1[r1];
           if (b == t2) continue;
-          const double g1 = G - D(t1, b);
+          const double g1 = G - cc1[r1];
           if (g1 <= eps) continue;
           const int b2 = succ(b);
           if (isAdded(b, b2)) continue;
@@ -523,17 +544,19 @@ struct AtspSolver::Impl {
       }
       for (int r1 = 0; r1 < k; ++r1) {
         const int b2 = ct1[r1];
-        const double g1 = G - D(t1, b2);
+        const double g1 = G - cc1[r1];
         if (g1 <= eps) continue;
         if (b2 == t2) continue;
         const int b = pred(b2);
         if (isAdded(b, b2)) continue;
         const int r_b2 = wrap(pos[b2] - base);
         const double g1b = g1 + D(b, b2);
+        if (g1b - minInner[b] <= eps) continue;  // no c2 gives g2 > eps
         const int* cb = &cand[static_cast<std::size_t>(b) * k];
+        const double* ccb = &candCost[static_cast<std::size_t>(b) * k];
         for (int r2 = 0; r2 < k2; ++r2) {
           const int c2 = cb[r2];
-          const double g2 = g1b - D(b, c2);
+          const double g2 = g1b - ccb[r2];
           if (g2 <= eps) continue;
           if (c2 == b2) continue;
           const int c = pred(c2);
@@ -653,6 +676,8 @@ struct AtspSolver::Impl {
         rem[L - 2][q] = D(a, a2) + D(e, e2) - D(a, e2) + segDiff(pa2, q);
       }
     }
+    maxRem = -std::numeric_limits<double>::infinity();
+    for (int q = 0; q < n; ++q) maxRem = std::max({maxRem, rem[0][q], rem[1][q]});
     rem_version = tour_version;
   }
 
@@ -664,10 +689,13 @@ struct AtspSolver::Impl {
       if (rem_version != tour_version) removalGains();
       int p2 = succ(p);
       double keep = D(p, p2);
+      // g1 = rem + keep - D(p, e) must exceed eps for some candidate e.
+      if (maxRem + keep - minOut[p] <= eps) continue;
       const int* cp = &cand[static_cast<std::size_t>(p) * k];
+      const double* ccp = &candCost[static_cast<std::size_t>(p) * k];
       for (int r = 0; r < k; ++r) {
         const int e = cp[r];
-        const double g0 = keep - D(p, e);
+        const double g0 = keep - ccp[r];
         const int pe = pos[e];
         for (int L = 2; L <= maxL; ++L) {
           const double g1 = rem[L - 2][pe] + g0;
