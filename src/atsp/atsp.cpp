@@ -54,6 +54,8 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(max_stall_trials >= 0, "AtspParams.max_stall_trials", max_stall_trials);
   BUBBLE_CHECK_PARAM(restart_stall_trials >= 0, "AtspParams.restart_stall_trials",
                      restart_stall_trials);
+  BUBBLE_CHECK_PARAM(restart_noise >= 0.0 && std::isfinite(restart_noise), "AtspParams.restart_noise",
+                     restart_noise);
   BUBBLE_CHECK_PARAM(time_limit_s > 0.0 && !std::isnan(time_limit_s), "AtspParams.time_limit_s",
                      time_limit_s);
   BUBBLE_CHECK_PARAM(exact_max_n >= 0 && exact_max_n <= 16, "AtspParams.exact_max_n", exact_max_n);
@@ -403,9 +405,12 @@ struct AtspSolver::Impl {
   /// McGeoch report greedy as the best cheap start for ATSP local search.
   ///
   /// Edges are ranked by AP reduced cost. With `noise`, each key gets a random
-  /// addition of up to the mean candidate reduced cost: a different but still
-  /// good start for every restart.
-  void construct(Rng* noise) {
+  /// addition of up to `amplitude` times the mean candidate reduced cost: a
+  /// different but still good start for every restart. Deep basins of the
+  /// iterated search are entered from the unperturbed greedy tour (the same
+  /// wrong local optimum for every seed on the hard n = 30 instances), so the
+  /// restarts need starts that differ by more than a few edges.
+  void construct(Rng* noise, double amplitude = 0.0) {
     std::vector<std::pair<double, int>> edges;
     edges.reserve(static_cast<std::size_t>(n) * k);
     double mean = 0.0;
@@ -418,7 +423,9 @@ struct AtspSolver::Impl {
       }
     mean /= static_cast<double>(edges.size());
     if (noise) {
-      for (auto& e : edges) e.first += mean * static_cast<double>(noise->next() >> 11) * 0x1.0p-53;
+      for (auto& e : edges) {
+        e.first += amplitude * mean * static_cast<double>(noise->next() >> 11) * 0x1.0p-53;
+      }
     }
     std::sort(edges.begin(), edges.end());
     std::vector<int> nxt(n, -1), prv(n, -1), tail_of(n), head_of(n);
@@ -800,8 +807,15 @@ struct AtspSolver::Impl {
         prm.max_trials > 0 ? prm.max_trials
                            : std::max<long long>(prm.min_auto_trials,
                                                  static_cast<long long>(prm.trials_per_node) * n);
+    // Automatic restart interval: max(50, 2n) for long searches (TSPLIB
+    // budgets), but at least ~8 runs for a small budget: with 200 trials at
+    // n = 30 a restart after 25 stalled trials reaches the best-known tour on
+    // 97% of instances against 95% with the interval 60 (docs/benchmarks.md).
     const int restartAfter =
-        prm.restart_stall_trials > 0 ? prm.restart_stall_trials : std::max(50, 2 * n);
+        prm.restart_stall_trials > 0
+            ? prm.restart_stall_trials
+            : static_cast<int>(std::min<long long>(std::max(50, 2 * n),
+                                                   std::max<long long>(25, trials / 8)));
     int stall = 0, runStall = 0;
     res.trials = 1;
     for (long long t = 1; t < trials; ++t) {
@@ -811,7 +825,7 @@ struct AtspSolver::Impl {
       if (runStall >= restartAfter) {
         // The run is stuck in a deep basin that local kicks do not leave:
         // start a new run from a randomised greedy tour (LKH's RUNS).
-        construct(&rng);
+        construct(&rng, prm.restart_noise);
         for (int p = 0; p < n; ++p) push(tour[p]);
         ++res.restarts;
         runStall = 0;

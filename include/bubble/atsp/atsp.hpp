@@ -55,8 +55,12 @@ struct AtspParams {
   /// Stop after this many consecutive trials without improvement; 0 = never.
   int max_stall_trials = 0;
   /// Start a new run (randomised greedy tour) after this many trials without
-  /// improving the current run; 0 = automatic, max(50, 2n).
+  /// improving the current run; 0 = automatic, min(max(50, 2n), max(25, T/8))
+  /// for a budget of T trials (frequent restarts pay off on small budgets).
   int restart_stall_trials = 0;
+  /// [0, inf) randomisation of a restart's greedy tour: each candidate edge's
+  /// key gets up to restart_noise x the mean candidate reduced cost added.
+  double restart_noise = 3.0;
   /// Wall-clock budget of one solve, seconds (> 0). On expiry: Timeout + best tour.
   double time_limit_s = 10.0;
   std::uint64_t seed = 1;         ///< every random choice derives from this
