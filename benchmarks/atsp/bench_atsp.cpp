@@ -8,12 +8,14 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <limits>
 #include <numeric>
 #include <string>
 #include <vector>
 
 #include "bubble/atsp/atsp.hpp"
 #include "bubble/atsp/tsplib.hpp"
+#include "baseline_s2/atsp_s2.hpp"
 #include "instances.hpp"
 
 namespace ba = bubble::atsp;
@@ -115,6 +117,84 @@ void BM_OpenRandom(benchmark::State& state) {
 BENCHMARK(BM_OpenRandom)
     ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 120, 1})->Args({30, 150, 1})
     ->Args({30, 180, 1})->Args({30, 200, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
+    ->Iterations(1)->Unit(benchmark::kMillisecond);
+
+// The n = 30 target counted robustly: 100 instances x 6 seeds (600 solves per
+// row), best-known = best of two 20,000-trial runs (other seeds), computed once
+// per n and shared by the rows. Each solve of this solver is followed by the
+// same solve with the named baseline bubble::atsp_s2 (the session-2 solver,
+// benchmarks/atsp/baseline_s2), so both medians come from the same moments of a
+// shared machine. range(0) = n, range(1) = this solver's max_trials,
+// range(2) = the baseline's max_trials; max_depth 1 for both.
+struct BestKnown { int n = 0; std::vector<double> cost; };
+const std::vector<double>& bestKnown(int n, int count) {
+  static std::vector<BestKnown> cache;  // benchmark-local; the library keeps no state
+  for (const BestKnown& b : cache)
+    if (b.n == n && static_cast<int>(b.cost.size()) == count) return b.cost;
+  BestKnown b;
+  b.n = n;
+  for (int i = 0; i < count; ++i) {
+    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
+    double best = std::numeric_limits<double>::infinity();
+    for (std::uint64_t seed : {99u, 98u}) {
+      ba::AtspParams lp;
+      lp.max_trials = 20000;
+      lp.seed = seed;
+      best = std::min(best, ba::solveOpenTour(c, 0, lp).cost);
+    }
+    b.cost.push_back(best);
+  }
+  cache.push_back(b);
+  return cache.back().cost;
+}
+
+void BM_OpenSeedsVsBaseline(benchmark::State& state) {
+  const int n = static_cast<int>(state.range(0));
+  const int count = 100, seeds = 6;
+  const std::vector<double>& best = bestKnown(n, count);
+  std::vector<double> t_new, t_old;
+  std::vector<int> hits_new(seeds, 0), hits_old(seeds, 0);
+  int beat = 0;
+  for (auto _ : state) {
+    for (int i = 0; i < count; ++i) {
+      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
+      for (int s = 0; s < seeds; ++s) {
+        ba::AtspParams p;
+        p.max_trials = static_cast<int>(state.range(1));
+        p.max_depth = 1;
+        p.seed = static_cast<std::uint64_t>(s + 1);
+        const double c0 = cpuSeconds();
+        const ba::TourResult r = ba::solveOpenTour(c, 0, p);
+        const double c1 = cpuSeconds();
+        bubble::atsp_s2::AtspParams q;
+        q.max_trials = static_cast<int>(state.range(2));
+        q.max_depth = 1;
+        q.seed = p.seed;
+        const bubble::atsp_s2::TourResult o = bubble::atsp_s2::solveOpenTour(c, 0, q);
+        t_new.push_back(c1 - c0);
+        t_old.push_back(cpuSeconds() - c1);
+        hits_new[s] += r.cost <= best[i] + 1e-9;
+        hits_old[s] += o.cost <= best[i] + 1e-9;
+        beat += r.cost < best[i] - 1e-9 || o.cost < best[i] - 1e-9;
+      }
+    }
+  }
+  auto pct = [&](const std::vector<int>& h) {
+    return 100.0 * std::accumulate(h.begin(), h.end(), 0) / (count * seeds);
+  };
+  state.counters["solves"] = count * seeds;
+  state.counters["new_median_ms"] = median(t_new) * 1e3;
+  state.counters["new_pct_at_best"] = pct(hits_new);
+  state.counters["new_worst_seed_pct"] = *std::min_element(hits_new.begin(), hits_new.end());
+  state.counters["base_median_ms"] = median(t_old) * 1e3;
+  state.counters["base_pct_at_best"] = pct(hits_old);
+  state.counters["base_worst_seed_pct"] = *std::min_element(hits_old.begin(), hits_old.end());
+  state.counters["time_ratio"] = median(t_new) / median(t_old);
+  state.counters["beat_best_known"] = beat;  // > 0 would mean the reference is weak
+}
+BENCHMARK(BM_OpenSeedsVsBaseline)
+    ->Args({30, 150, 150})->Args({30, 200, 200})->Args({30, 175, 225})->Args({30, 210, 250})
+    ->Args({20, 140, 140})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // Named baseline for speed: Held–Karp on the same n = 12 open instances; the

@@ -246,6 +246,11 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
   p = {};
   p.max_trials = -1;
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.max_trials"));
+  p = {};
+  p.restart_noise = -0.5;
+  EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.restart_noise"));
+  p.restart_noise = std::nan("");
+  EXPECT_TRUE(throwsWith([&] { ba::AtspSolver s(p); }, "AtspParams.restart_noise"));
   EXPECT_TRUE(throwsWith([] { ba::solveClosedTourExact(Eigen::MatrixXd::Zero(21, 21)); }, "costs"));
   EXPECT_TRUE(throwsWith([&] { ba::closedTourCost(c, {0, 1, 2, 3, 3}); }, "order"));
 }

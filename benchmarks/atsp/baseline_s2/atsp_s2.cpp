@@ -1,3 +1,6 @@
+// NAMED BASELINE (benchmarks only): the bubble::atsp solver as of session 2
+// (main at 535eec7), unchanged except for the namespace bubble::atsp_s2, so
+// bench_atsp can time it against the current solver in the same run.
 // bubble::atsp — LKH-style iterated local search for the asymmetric TSP.
 //
 // Why directly on the directed tour rather than through the Jonker–Volgenant

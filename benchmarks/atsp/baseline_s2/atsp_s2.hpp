@@ -1,3 +1,6 @@
+// NAMED BASELINE (benchmarks only): the bubble::atsp solver as of session 2
+// (main at 535eec7), unchanged except for the namespace bubble::atsp_s2, so
+// bench_atsp can time it against the current solver in the same run.
 // bubble::atsp — asymmetric travelling salesman on a dense cost matrix.
 //
 // The global tour of Bubble Explorer (paper Sec. IV-C, as in FUEL) visits the
