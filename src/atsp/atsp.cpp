@@ -67,6 +67,15 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(!std::isnan(target_cost), "AtspParams.target_cost", target_cost);
 }
 
+AtspParams AtspParams::replanning() {
+  AtspParams p;
+  p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
+  p.trials_per_node = 7;
+  p.min_auto_trials = 100;
+  p.max_depth = 1;
+  return p;
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -808,14 +817,17 @@ struct AtspSolver::Impl {
                            : std::max<long long>(prm.min_auto_trials,
                                                  static_cast<long long>(prm.trials_per_node) * n);
     // Automatic restart interval: max(50, 2n) for long searches (TSPLIB
-    // budgets), but at least ~8 runs for a small budget: with 200 trials at
-    // n = 30 a restart after 25 stalled trials reaches the best-known tour on
-    // 97% of instances against 95% with the interval 60 (docs/benchmarks.md).
+    // budgets), but about 8 runs for a small budget, each given at least
+    // max(25, n^2/36) stalled trials (measured: 25 at n = 30, where the hard
+    // instances' tail of trials-to-best-known shrinks from 257 to ~210 trials at
+    // the 97th percentile; at n = 60 and 300 trials an interval of 37-60 lost
+    // 8-13 points of hit rate against 120, docs/benchmarks.md).
     const int restartAfter =
         prm.restart_stall_trials > 0
             ? prm.restart_stall_trials
-            : static_cast<int>(std::min<long long>(std::max(50, 2 * n),
-                                                   std::max<long long>(25, trials / 8)));
+            : static_cast<int>(std::min<long long>(
+                  std::max(50, 2 * n),
+                  std::max<long long>(std::max(25, n * n / 36), trials / 8)));
     int stall = 0, runStall = 0;
     res.trials = 1;
     for (long long t = 1; t < trials; ++t) {

@@ -259,6 +259,26 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
 // 200 trials) on near-symmetric open n = 30 instances: valid open tours, never
 // below a long run's cost (the long run is not proven optimal, so compare
 // loosely), and within 1% of it on every instance.
+// The replanning preset: valid, 7 trials per node at n = 30, open tours
+// within 1% of a long run on path-like instances.
+TEST(AtspOpen, ReplanningPreset) {
+  const ba::AtspParams p = ba::AtspParams::replanning();
+  EXPECT_NO_THROW(p.validate());
+  EXPECT_EQ(p.max_depth, 1);
+  for (int i = 0; i < 10; ++i) {
+    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(30, 3000 + i);
+    const ba::TourResult r = ba::solveOpenTour(c, 0, p);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r.trials, 210);
+    EXPECT_EQ(r.order.front(), 0);
+    ba::AtspParams lp;
+    lp.max_trials = 3000;
+    lp.seed = 7;
+    const double ref = ba::solveOpenTour(c, 0, lp).cost;
+    EXPECT_LE(r.cost, 1.01 * ref) << "instance " << i;
+  }
+}
+
 TEST(AtspOpen, FastConfigurationStaysCloseToLongRun) {
   ba::AtspParams fast;
   fast.max_trials = 200;

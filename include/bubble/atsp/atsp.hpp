@@ -55,7 +55,7 @@ struct AtspParams {
   /// Stop after this many consecutive trials without improvement; 0 = never.
   int max_stall_trials = 0;
   /// Start a new run (randomised greedy tour) after this many trials without
-  /// improving the current run; 0 = automatic, min(max(50, 2n), max(25, T/8))
+  /// improving the current run; 0 = automatic, min(max(50, 2n), max(25, n²/36, T/8))
   /// for a budget of T trials (frequent restarts pay off on small budgets).
   int restart_stall_trials = 0;
   /// [0, inf) randomisation of a restart's greedy tour: each candidate edge's
@@ -84,6 +84,13 @@ struct AtspParams {
 
   /// Throws bubble::InvalidArgument naming the field ("AtspParams.candidates").
   void validate() const;
+
+  /// Budget for a planner that solves an open tour every cycle (n ~ 10..60):
+  /// max_depth 1 and 7 trials per node (>= 100), restarts automatic
+  /// (docs/atsp.md, "Choosing a budget"); n <= exact_max_n stays exact.
+  /// At n = 30 (210 trials) 97% of path-like instances end at the best-known
+  /// tour (docs/benchmarks.md, "## atsp"). Set seed and time_limit_s as needed.
+  static AtspParams replanning();
 };
 
 struct TourResult {
