@@ -54,6 +54,8 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(max_stall_trials >= 0, "AtspParams.max_stall_trials", max_stall_trials);
   BUBBLE_CHECK_PARAM(restart_stall_trials >= 0, "AtspParams.restart_stall_trials",
                      restart_stall_trials);
+  BUBBLE_CHECK_PARAM(restart_noise >= 0.0 && std::isfinite(restart_noise), "AtspParams.restart_noise",
+                     restart_noise);
   BUBBLE_CHECK_PARAM(time_limit_s > 0.0 && !std::isnan(time_limit_s), "AtspParams.time_limit_s",
                      time_limit_s);
   BUBBLE_CHECK_PARAM(exact_max_n >= 0 && exact_max_n <= 16, "AtspParams.exact_max_n", exact_max_n);
@@ -63,6 +65,15 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(kick_window >= 4, "AtspParams.kick_window", kick_window);
   BUBBLE_CHECK_PARAM(max_depth >= 1 && max_depth <= 10, "AtspParams.max_depth", max_depth);
   BUBBLE_CHECK_PARAM(!std::isnan(target_cost), "AtspParams.target_cost", target_cost);
+}
+
+AtspParams AtspParams::replanning() {
+  AtspParams p;
+  p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
+  p.trials_per_node = 7;
+  p.min_auto_trials = 100;
+  p.max_depth = 1;
+  return p;
 }
 
 namespace {
@@ -237,6 +248,13 @@ struct AtspSolver::Impl {
   double eps = 0.0;
   int k = 0;
   std::vector<int> cand;  // n * k out-candidates, smallest AP reduced cost first
+  std::vector<double> candCost;  // D(i, cand[i * k + r]), contiguous for the hot loops
+  // Smallest cost among the first k (minOut) and the first k2 (minInner)
+  // candidates of each node: a gain bound that skips a whole candidate loop
+  // when no candidate can give a positive partial gain (exact pruning: the
+  // loop would have rejected every candidate).
+  std::vector<double> minOut, minInner;
+  double maxRem = 0.0;  // largest entry of rem[0], rem[1]
   std::vector<double> u, v;  // assignment duals
 
   std::vector<int> tour, pos, best, runBest;
@@ -371,6 +389,17 @@ struct AtspSolver::Impl {
       }
       for (int r = 0; r < k; ++r) cand[static_cast<std::size_t>(i) * k + r] = top[r].j;
     }
+    candCost.resize(cand.size());
+    minOut.assign(n, std::numeric_limits<double>::infinity());
+    minInner.assign(n, std::numeric_limits<double>::infinity());
+    for (int i = 0; i < n; ++i) {
+      for (int r = 0; r < k; ++r) {
+        const double c = D(i, cand[static_cast<std::size_t>(i) * k + r]);
+        candCost[static_cast<std::size_t>(i) * k + r] = c;
+        minOut[i] = std::min(minOut[i], c);
+        if (r < k2) minInner[i] = std::min(minInner[i], c);
+      }
+    }
   }
 
   void setTour(const std::vector<int>& order) {
@@ -385,9 +414,12 @@ struct AtspSolver::Impl {
   /// McGeoch report greedy as the best cheap start for ATSP local search.
   ///
   /// Edges are ranked by AP reduced cost. With `noise`, each key gets a random
-  /// addition of up to the mean candidate reduced cost: a different but still
-  /// good start for every restart.
-  void construct(Rng* noise) {
+  /// addition of up to `amplitude` times the mean candidate reduced cost: a
+  /// different but still good start for every restart. Deep basins of the
+  /// iterated search are entered from the unperturbed greedy tour (the same
+  /// wrong local optimum for every seed on the hard n = 30 instances), so the
+  /// restarts need starts that differ by more than a few edges.
+  void construct(Rng* noise, double amplitude = 0.0) {
     std::vector<std::pair<double, int>> edges;
     edges.reserve(static_cast<std::size_t>(n) * k);
     double mean = 0.0;
@@ -400,7 +432,9 @@ struct AtspSolver::Impl {
       }
     mean /= static_cast<double>(edges.size());
     if (noise) {
-      for (auto& e : edges) e.first += mean * static_cast<double>(noise->next() >> 11) * 0x1.0p-53;
+      for (auto& e : edges) {
+        e.first += amplitude * mean * static_cast<double>(noise->next() >> 11) * 0x1.0p-53;
+      }
     }
     std::sort(edges.begin(), edges.end());
     std::vector<int> nxt(n, -1), prv(n, -1), tail_of(n), head_of(n);
@@ -498,15 +532,18 @@ struct AtspSolver::Impl {
       double bestOpen = eps;
       int bb = -1, bb2 = -1, bc = -1, bc2 = -1;
       bool bestIsRev = false;
+      // Every move of this step needs G - D(t1, x) > eps for a candidate x.
+      if (G - minOut[t1] <= eps) break;
       const int base = pos[t2];
       const int* ct1 = &cand[static_cast<std::size_t>(t1) * k];
+      const double* cc1 = &candCost[static_cast<std::size_t>(t1) * k];
       if (chain_reversals) {
         // 2-opt step: new edge t1 -> b, the segment t2..b reversed, pending
         // edge t2 -> b2 (b2 = succ b). Exact gain in O(1) from prefix sums.
         for (int r1 = 0; r1 < k; ++r1) {
           const int b = ct1[r1];
           if (b == t2) continue;
-          const double g1 = G - D(t1, b);
+          const double g1 = G - cc1[r1];
           if (g1 <= eps) continue;
           const int b2 = succ(b);
           if (isAdded(b, b2)) continue;
@@ -523,17 +560,19 @@ struct AtspSolver::Impl {
       }
       for (int r1 = 0; r1 < k; ++r1) {
         const int b2 = ct1[r1];
-        const double g1 = G - D(t1, b2);
+        const double g1 = G - cc1[r1];
         if (g1 <= eps) continue;
         if (b2 == t2) continue;
         const int b = pred(b2);
         if (isAdded(b, b2)) continue;
         const int r_b2 = wrap(pos[b2] - base);
         const double g1b = g1 + D(b, b2);
+        if (g1b - minInner[b] <= eps) continue;  // no c2 gives g2 > eps
         const int* cb = &cand[static_cast<std::size_t>(b) * k];
+        const double* ccb = &candCost[static_cast<std::size_t>(b) * k];
         for (int r2 = 0; r2 < k2; ++r2) {
           const int c2 = cb[r2];
-          const double g2 = g1b - D(b, c2);
+          const double g2 = g1b - ccb[r2];
           if (g2 <= eps) continue;
           if (c2 == b2) continue;
           const int c = pred(c2);
@@ -653,6 +692,8 @@ struct AtspSolver::Impl {
         rem[L - 2][q] = D(a, a2) + D(e, e2) - D(a, e2) + segDiff(pa2, q);
       }
     }
+    maxRem = -std::numeric_limits<double>::infinity();
+    for (int q = 0; q < n; ++q) maxRem = std::max({maxRem, rem[0][q], rem[1][q]});
     rem_version = tour_version;
   }
 
@@ -664,10 +705,13 @@ struct AtspSolver::Impl {
       if (rem_version != tour_version) removalGains();
       int p2 = succ(p);
       double keep = D(p, p2);
+      // g1 = rem + keep - D(p, e) must exceed eps for some candidate e.
+      if (maxRem + keep - minOut[p] <= eps) continue;
       const int* cp = &cand[static_cast<std::size_t>(p) * k];
+      const double* ccp = &candCost[static_cast<std::size_t>(p) * k];
       for (int r = 0; r < k; ++r) {
         const int e = cp[r];
-        const double g0 = keep - D(p, e);
+        const double g0 = keep - ccp[r];
         const int pe = pos[e];
         for (int L = 2; L <= maxL; ++L) {
           const double g1 = rem[L - 2][pe] + g0;
@@ -772,8 +816,18 @@ struct AtspSolver::Impl {
         prm.max_trials > 0 ? prm.max_trials
                            : std::max<long long>(prm.min_auto_trials,
                                                  static_cast<long long>(prm.trials_per_node) * n);
+    // Automatic restart interval: max(50, 2n) for long searches (TSPLIB
+    // budgets), but about 8 runs for a small budget, each given at least
+    // max(25, n^2/36) stalled trials (measured: 25 at n = 30, where the hard
+    // instances' tail of trials-to-best-known shrinks from 257 to ~210 trials at
+    // the 97th percentile; at n = 60 and 300 trials an interval of 37-60 lost
+    // 8-13 points of hit rate against 120, docs/benchmarks.md).
     const int restartAfter =
-        prm.restart_stall_trials > 0 ? prm.restart_stall_trials : std::max(50, 2 * n);
+        prm.restart_stall_trials > 0
+            ? prm.restart_stall_trials
+            : static_cast<int>(std::min<long long>(
+                  std::max(50, 2 * n),
+                  std::max<long long>(std::max(25, n * n / 36), trials / 8)));
     int stall = 0, runStall = 0;
     res.trials = 1;
     for (long long t = 1; t < trials; ++t) {
@@ -783,7 +837,7 @@ struct AtspSolver::Impl {
       if (runStall >= restartAfter) {
         // The run is stuck in a deep basin that local kicks do not leave:
         // start a new run from a randomised greedy tour (LKH's RUNS).
-        construct(&rng);
+        construct(&rng, prm.restart_noise);
         for (int p = 0; p < n; ++p) push(tour[p]);
         ++res.restarts;
         runStall = 0;

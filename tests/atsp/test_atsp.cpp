@@ -246,6 +246,11 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
   p = {};
   p.max_trials = -1;
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.max_trials"));
+  p = {};
+  p.restart_noise = -0.5;
+  EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.restart_noise"));
+  p.restart_noise = std::nan("");
+  EXPECT_TRUE(throwsWith([&] { ba::AtspSolver s(p); }, "AtspParams.restart_noise"));
   EXPECT_TRUE(throwsWith([] { ba::solveClosedTourExact(Eigen::MatrixXd::Zero(21, 21)); }, "costs"));
   EXPECT_TRUE(throwsWith([&] { ba::closedTourCost(c, {0, 1, 2, 3, 3}); }, "order"));
 }
@@ -254,6 +259,26 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
 // 200 trials) on near-symmetric open n = 30 instances: valid open tours, never
 // below a long run's cost (the long run is not proven optimal, so compare
 // loosely), and within 1% of it on every instance.
+// The replanning preset: valid, 7 trials per node at n = 30, open tours
+// within 1% of a long run on path-like instances.
+TEST(AtspOpen, ReplanningPreset) {
+  const ba::AtspParams p = ba::AtspParams::replanning();
+  EXPECT_NO_THROW(p.validate());
+  EXPECT_EQ(p.max_depth, 1);
+  for (int i = 0; i < 10; ++i) {
+    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(30, 3000 + i);
+    const ba::TourResult r = ba::solveOpenTour(c, 0, p);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r.trials, 210);
+    EXPECT_EQ(r.order.front(), 0);
+    ba::AtspParams lp;
+    lp.max_trials = 3000;
+    lp.seed = 7;
+    const double ref = ba::solveOpenTour(c, 0, lp).cost;
+    EXPECT_LE(r.cost, 1.01 * ref) << "instance " << i;
+  }
+}
+
 TEST(AtspOpen, FastConfigurationStaysCloseToLongRun) {
   ba::AtspParams fast;
   fast.max_trials = 200;
