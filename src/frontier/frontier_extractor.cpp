@@ -48,6 +48,12 @@ FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const Front
   const int bc = params_.component_block_chunks;
   block_shift_ = bc == 1 ? 0 : bc == 2 ? 1 : bc == 4 ? 2 : -1;
   box_has_cells_ = kmin_.x <= kmax_.x && kmin_.y <= kmax_.y && kmin_.z <= kmax_.z;
+  // Chunks whose 16^3 cells all lie in the box: their in-box mask is all ones.
+  const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
+  for (int a = 0; a < 3; ++a) {
+    ckin_min_[a] = (kmn[a] + map::detail::kChunkMask) >> map::detail::kChunkBits;
+    ckin_max_[a] = ((kmx[a] + 1) >> map::detail::kChunkBits) - 1;
+  }
 }
 
 bool FrontierExtractor::evalFrontier(const map::OccupancyGrid::Accessor& acc, std::int32_t x, std::int32_t y,
@@ -144,6 +150,15 @@ inline bool chunkInterior(const CellKey& k) {
 constexpr std::uint64_t kLaneTop = 0x8000800080008000ull;     // z = 15 of each column
 constexpr std::uint64_t kLaneBottom = 0x0001000100010001ull;  // z = 0 of each column
 constexpr int kWords = map::detail::kChunkCells / 64;
+/// Bit count without a libgcc call (the library is built without -mpopcnt);
+/// frontier columns hold one or two bits most of the time.
+inline int popcount64(std::uint64_t v) {
+  if ((v & (v - 1)) == 0) return v != 0;
+  v = v - ((v >> 1) & 0x5555555555555555ull);
+  v = (v & 0x3333333333333333ull) + ((v >> 2) & 0x3333333333333333ull);
+  v = (v + (v >> 4)) & 0x0F0F0F0F0F0F0F0Full;
+  return static_cast<int>((v * 0x0101010101010101ull) >> 56);
+}
 }  // namespace
 
 FrontierExtractor::Mask* FrontierExtractor::storedMask(std::uint64_t packed, bool create) {
@@ -165,6 +180,11 @@ const FrontierExtractor::Mask* FrontierExtractor::findMask(std::uint64_t packed)
 }
 
 void FrontierExtractor::inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const {
+  if (cx >= ckin_min_[0] && cx <= ckin_max_[0] && cy >= ckin_min_[1] && cy <= ckin_max_[1] && cz >= ckin_min_[2] &&
+      cz <= ckin_max_[2]) {
+    out.fill(~0ull);
+    return;
+  }
   const std::int32_t base[3] = {cx * map::detail::kChunkDim, cy * map::detail::kChunkDim,
                                 cz * map::detail::kChunkDim};
   const std::int32_t kmin[3] = {kmin_.x, kmin_.y, kmin_.z}, kmax[3] = {kmax_.x, kmax_.y, kmax_.z};
@@ -203,33 +223,62 @@ void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, s
   const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
   out.fill(0);
   if (!g) return;
+  const auto whollyInBox = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    return x >= ckin_min_[0] && x <= ckin_max_[0] && y >= ckin_min_[1] && y <= ckin_max_[1] && z >= ckin_min_[2] &&
+           z <= ckin_max_[2];
+  };
   Mask box;
-  inBoxMask(cx, cy, cz, box);
+  const bool full = whollyInBox(cx, cy, cz);
+  if (!full) inBoxMask(cx, cy, cz, box);
   Mask cand;
   std::uint64_t any = 0;
-  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & box[w];
+  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & (full ? ~0ull : box[w]);
   if (any == 0) return;
-  // Unknown-and-in-box of this chunk and of its 6 face neighbours.
-  Mask u, xp, xm, yp, ym, zp, zm;
-  for (int w = 0; w < kWords; ++w) u[w] = box[w] & ~(g->free_bits[w] | g->occ_bits[w]);
-  unknownInBox(cx + 1, cy, cz, xp);
-  unknownInBox(cx - 1, cy, cz, xm);
-  unknownInBox(cx, cy + 1, cz, yp);
-  unknownInBox(cx, cy - 1, cz, ym);
-  unknownInBox(cx, cy, cz + 1, zp);
-  unknownInBox(cx, cy, cz - 1, zm);
+  // Unknown-and-in-box of this chunk, and of the face planes of its 6 face
+  // neighbours that the dilation reads (only those words are formed).
+  Mask u;
+  for (int w = 0; w < kWords; ++w) u[w] = (full ? ~0ull : box[w]) & ~(g->free_bits[w] | g->occ_bits[w]);
+  struct Nbr {
+    const map::detail::GridChunk* g = nullptr;
+    bool full = true;
+    Mask box;
+  };
+  const auto prepare = [&](std::int32_t x, std::int32_t y, std::int32_t z, Nbr& n) {
+    n.g = grid_.findChunkPacked(map::detail::packChunk(x, y, z));
+    n.full = whollyInBox(x, y, z);
+    if (!n.full) inBoxMask(x, y, z, n.box);
+  };
+  const auto unknownWord = [](const Nbr& n, int w) {
+    const std::uint64_t b = n.full ? ~0ull : n.box[w];
+    return n.g ? b & ~(n.g->free_bits[w] | n.g->occ_bits[w]) : b;
+  };
+  Nbr nb;
+  std::uint64_t xp[4], xm[4], yp[16], ym[16];
+  Mask zp, zm;
+  prepare(cx + 1, cy, cz, nb);
+  for (int j = 0; j < 4; ++j) xp[j] = unknownWord(nb, j);  // its x = 0 plane
+  prepare(cx - 1, cy, cz, nb);
+  for (int j = 0; j < 4; ++j) xm[j] = unknownWord(nb, ((kWords / 4 - 1) << 2) | j);  // its x = 15 plane
+  prepare(cx, cy + 1, cz, nb);
+  for (int x = 0; x < 16; ++x) yp[x] = unknownWord(nb, x << 2);  // y = 0 lanes
+  prepare(cx, cy - 1, cz, nb);
+  for (int x = 0; x < 16; ++x) ym[x] = unknownWord(nb, (x << 2) | 3);  // y = 15 lanes
+  prepare(cx, cy, cz + 1, nb);
+  for (int w = 0; w < kWords; ++w) zp[w] = unknownWord(nb, w) & kLaneBottom;
+  prepare(cx, cy, cz - 1, nb);
+  for (int w = 0; w < kWords; ++w) zm[w] = unknownWord(nb, w) & kLaneTop;
   for (int w = 0; w < kWords; ++w) {
     if (cand[w] == 0) continue;
     const int x = w >> 2, yg = w & 3;
     // Bit of cell c in each term = unknown at c + e (one per face direction).
-    const std::uint64_t n_zp = ((u[w] >> 1) & ~kLaneTop) | ((zp[w] & kLaneBottom) << 15);
-    const std::uint64_t n_zm = ((u[w] << 1) & ~kLaneBottom) | ((zm[w] & kLaneTop) >> 15);
-    const std::uint64_t nxt = yg < 3 ? u[w + 1] : yp[w & ~3];
-    const std::uint64_t prv = yg > 0 ? u[w - 1] : ym[w | 3];
+    const std::uint64_t n_zp = ((u[w] >> 1) & ~kLaneTop) | (zp[w] << 15);
+    const std::uint64_t n_zm = ((u[w] << 1) & ~kLaneBottom) | (zm[w] >> 15);
+    const std::uint64_t nxt = yg < 3 ? u[w + 1] : yp[x];
+    const std::uint64_t prv = yg > 0 ? u[w - 1] : ym[x];
     const std::uint64_t n_yp = (u[w] >> 16) | ((nxt & 0xFFFFull) << 48);
     const std::uint64_t n_ym = (u[w] << 16) | (prv >> 48);
-    const std::uint64_t n_xp = x < map::detail::kChunkMask ? u[w + 4] : xp[w & 3];
-    const std::uint64_t n_xm = x > 0 ? u[w - 4] : xm[((kWords / 4 - 1) << 2) | yg];
+    const std::uint64_t n_xp = x < map::detail::kChunkMask ? u[w + 4] : xp[yg];
+    const std::uint64_t n_xm = x > 0 ? u[w - 4] : xm[yg];
     out[w] = cand[w] & (n_zp | n_zm | n_yp | n_ym | n_xp | n_xm);
   }
 }
@@ -294,8 +343,8 @@ void FrontierExtractor::update(const map::MapChange& change) {
       bool changed = false;
       for (int w = 0; w < kWords; ++w) {
         if ((*old)[w] == fresh[w]) continue;
-        frontier_count_ += static_cast<std::size_t>(__builtin_popcountll(fresh[w]));
-        frontier_count_ -= static_cast<std::size_t>(__builtin_popcountll((*old)[w]));
+        frontier_count_ += static_cast<std::size_t>(popcount64(fresh[w]));
+        frontier_count_ -= static_cast<std::size_t>(popcount64((*old)[w]));
         (*old)[w] = fresh[w];
         changed = true;
       }
@@ -511,20 +560,34 @@ void FrontierExtractor::rebuildFrom(std::vector<CellKey>& seeds) {
     comp.affected = false;
     comp.cells = std::move(cells);
     comp.cluster_ids.clear();
-    if (comp.cells.size() >= params_.min_cluster_size) emitClusters(comp.cells, comp.cluster_ids);
+    if (comp.cells.size() >= params_.min_cluster_size) {
+      split_keys_.assign(comp.cells.begin(), comp.cells.end());
+      emitClusters(split_keys_, comp.cluster_ids);
+    }
   }
 }
 
 namespace {
 /// Raw integer moments of a cell set, coordinates relative to a reference
-/// cell (exact; the offsets are bounded by the box, so no overflow).
+/// cell (exact; the offsets are bounded by the box, so no overflow), and
+/// the set's key bounds.
 struct Moments {
   std::int64_t n = 0, s[3] = {0, 0, 0}, ss[6] = {0, 0, 0, 0, 0, 0};  // xx xy xz yy yz zz
+  std::int32_t lo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
+                        std::numeric_limits<std::int32_t>::max()};
+  std::int32_t hi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
+                        std::numeric_limits<std::int32_t>::min()};
   void add(std::int64_t x, std::int64_t y, std::int64_t z) {
     ++n;
     s[0] += x, s[1] += y, s[2] += z;
     ss[0] += x * x, ss[1] += x * y, ss[2] += x * z, ss[3] += y * y, ss[4] += y * z, ss[5] += z * z;
   }
+  void bound(const CellKey& k) {
+    lo[0] = std::min(lo[0], k.x), hi[0] = std::max(hi[0], k.x);
+    lo[1] = std::min(lo[1], k.y), hi[1] = std::max(hi[1], k.y);
+    lo[2] = std::min(lo[2], k.z), hi[2] = std::max(hi[2], k.z);
+  }
+  /// Sums of (this - o); bounds are not subtracted (set by the caller).
   Moments minus(const Moments& o) const {
     Moments m;
     m.n = n - o.n;
@@ -535,29 +598,62 @@ struct Moments {
 };
 }  // namespace
 
-void FrontierExtractor::emitClusters(const std::vector<CellKey>& keys, std::vector<std::uint64_t>& ids) {
+void FrontierExtractor::retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids) {
+  // clusters_ is sorted by id (new clusters get larger ids and are appended).
+  for (const std::uint64_t id : ids) {
+    dead_ids.push_back(id);
+    const auto it = std::lower_bound(clusters_.begin(), clusters_.end(), id,
+                                     [](const FrontierCluster& c, std::uint64_t v) { return c.id < v; });
+    if (it == clusters_.end() || it->id != id) continue;
+    // Keep the storage: the next cluster of similar size reuses it instead
+    // of a fresh allocation (a scan re-emits ~2e5 cells, see docs/frontier.md).
+    if (key_pool_.size() < 4096 && it->keys.capacity() > 0) {
+      it->keys.clear();
+      key_pool_.push_back(std::move(it->keys));
+    }
+    if (cell_pool_.size() < 4096 && it->cells.capacity() > 0) {
+      it->cells.clear();
+      cell_pool_.push_back(std::move(it->cells));
+    }
+  }
+}
+
+void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::uint64_t>& ids) {
   // FUEL's splitLargeFrontiers in 3-D: cut by the plane through the centroid
   // normal to the first principal axis while the extent along that axis
-  // exceeds max_cluster_extent_m. Done in place on one array: a part is a
-  // range, a cut is a stable partition (so every part stays sorted), and the
-  // moments of the two halves come out of the partition pass (the second is
-  // the difference), so each level costs one read pass plus, when it cuts,
-  // one partition pass.
-  if (keys.empty()) return;
+  // exceeds max_cluster_extent_m. One pass per level and cell: the pass
+  // projects the cells of a part, measures the extent and, speculatively,
+  // partitions them into the other of two buffers (side "a" forward from the
+  // part's start, side "b" backward from its end, so "b" lies reversed) with
+  // the moments and key bounds of both halves (b's moments are the
+  // difference). If the extent is within the limit the part stays where it
+  // was (the written copy is ignored). Every part is thus a sorted range,
+  // read forward or backward. A part whose bounding box, projected on the
+  // axis, is within the limit cannot be cut and skips the pass.
+  if (a.empty()) return;
   const double r = grid_.resolution();
-  const CellKey ref = keys.front();
-  std::vector<CellKey>& a = split_keys_;
+  const CellKey ref = a.front();
   std::vector<CellKey>& tmp = split_tmp_;
-  a.assign(keys.begin(), keys.end());
-  tmp.resize(a.size());
+  if (tmp.size() < a.size()) tmp.resize(a.size());
+  CellKey* const buf[2] = {a.data(), tmp.data()};
   Moments all;
   for (const CellKey& k : a) all.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
+  all.lo[0] = a.front().x, all.hi[0] = a.back().x;  // sorted by x first
+  for (const CellKey& k : a) {
+    all.lo[1] = std::min(all.lo[1], k.y), all.hi[1] = std::max(all.hi[1], k.y);
+    all.lo[2] = std::min(all.lo[2], k.z), all.hi[2] = std::max(all.hi[2], k.z);
+  }
   struct Part {
     std::size_t begin, end;
+    int buf;   // which buffer holds it
+    bool rev;  // stored in descending order
     Moments m;
   };
   std::vector<Part> work;
-  work.push_back(Part{0, a.size(), all});
+  work.push_back(Part{0, a.size(), 0, false, all});
+  // Box bound with a relative margin, so rounding in the projections can
+  // never give an uncut part an extent above the limit.
+  const double safe_cells = params_.max_cluster_extent_m / r * (1.0 - 1e-9);
   while (!work.empty()) {
     const Part part = work.back();
     work.pop_back();
@@ -573,8 +669,13 @@ void FrontierExtractor::emitClusters(const std::vector<CellKey>& keys, std::vect
       cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
       cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
       cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+      // Closed-form 3x3 solver: much cheaper than the iterative one, and a
+      // scan emits ~10^3 parts. Its accuracy only moves the cut plane.
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+      es.computeDirect(cov);
       axis = es.eigenvectors().col(2);  // eigenvalues ascending
+      if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
+      axis.normalize();
       // Canonical sign, so equal inputs split identically.
       int big = 0;
       for (int i = 1; i < 3; ++i)
@@ -583,62 +684,76 @@ void FrontierExtractor::emitClusters(const std::vector<CellKey>& keys, std::vect
     }
     // Projection of cell k: (k - ref - mean) . axis = k' . axis - c0.
     const double c0 = mean.dot(axis);
+    const double box_proj = std::abs(axis.x()) * (part.m.hi[0] - part.m.lo[0]) +
+                            std::abs(axis.y()) * (part.m.hi[1] - part.m.lo[1]) +
+                            std::abs(axis.z()) * (part.m.hi[2] - part.m.lo[2]);
+    const CellKey* src = buf[part.buf] + part.begin;
+    const std::ptrdiff_t step = part.rev ? -1 : 1;
+    if (part.rev) src = buf[part.buf] + part.end - 1;
+    if (n > 1 && box_proj >= safe_cells) {
+      CellKey* dst = buf[1 - part.buf];
+      std::size_t wa = part.begin, wb = part.end;
+      Moments ma, mb;
+      double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+      const CellKey* s = src;
+      for (std::size_t i = 0; i < n; ++i, s += step) {
+        const CellKey k = *s;
+        const std::int32_t dx = k.x - ref.x, dy = k.y - ref.y, dz = k.z - ref.z;
+        const double p = dx * axis.x() + dy * axis.y() + dz * axis.z() - c0;
+        pmin = std::min(pmin, p);
+        pmax = std::max(pmax, p);
+        if (p < 0.0) {
+          dst[wa++] = k;
+          ma.add(dx, dy, dz);
+          ma.bound(k);
+        } else {
+          dst[--wb] = k;
+          mb.bound(k);
+        }
+      }
+      if ((pmax - pmin) * r > params_.max_cluster_extent_m && wa > part.begin && wb < part.end) {
+        Moments rest = part.m.minus(ma);
+        std::copy(mb.lo, mb.lo + 3, rest.lo);
+        std::copy(mb.hi, mb.hi + 3, rest.hi);
+        // Push b first so a (lower side) is emitted first: deterministic order.
+        work.push_back(Part{wb, part.end, 1 - part.buf, true, rest});
+        work.push_back(Part{part.begin, wa, 1 - part.buf, false, ma});
+        continue;
+      }
+      // Within the limit (or, which cannot happen for n > 1 distinct cells,
+      // all on one side): a cluster, read from where it was.
+    }
+    // Output pass: keys, centres and the extent along the axis in one sweep,
+    // into storage recycled from retired clusters when there is some.
+    FrontierCluster fc;
+    if (!key_pool_.empty()) {
+      fc.keys = std::move(key_pool_.back());
+      key_pool_.pop_back();
+    }
+    if (!cell_pool_.empty()) {
+      fc.cells = std::move(cell_pool_.back());
+      cell_pool_.pop_back();
+    }
+    fc.keys.resize(n);
+    fc.cells.resize(n);
     double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
-    std::int32_t lo[3] = {a[part.begin].x, std::numeric_limits<std::int32_t>::max(),
-                          std::numeric_limits<std::int32_t>::max()};
-    std::int32_t hi[3] = {a[part.end - 1].x, std::numeric_limits<std::int32_t>::min(),
-                          std::numeric_limits<std::int32_t>::min()};
-    for (std::size_t i = part.begin; i < part.end; ++i) {
-      const CellKey& k = a[i];
+    CellKey* kd = fc.keys.data();
+    Vec3d* cd = fc.cells.data();
+    const CellKey* s = src;
+    for (std::size_t i = 0; i < n; ++i, s += step) {
+      const CellKey k = *s;
+      kd[i] = k;
+      cd[i] = Vec3d((k.x + 0.5) * r, (k.y + 0.5) * r, (k.z + 0.5) * r);
       const double p = (k.x - ref.x) * axis.x() + (k.y - ref.y) * axis.y() + (k.z - ref.z) * axis.z() - c0;
       pmin = std::min(pmin, p);
       pmax = std::max(pmax, p);
-      lo[1] = std::min(lo[1], k.y), hi[1] = std::max(hi[1], k.y);
-      lo[2] = std::min(lo[2], k.z), hi[2] = std::max(hi[2], k.z);
     }
-    const double extent_m = (pmax - pmin) * r;
-    if (n > 1 && extent_m > params_.max_cluster_extent_m) {
-      // Stable partition: side "a" (p < 0) to the front in place, side "b"
-      // to tmp, then b copied back behind a.
-      Moments ma;
-      std::size_t na = part.begin, nb = 0;
-      for (std::size_t i = part.begin; i < part.end; ++i) {
-        const CellKey k = a[i];
-        const std::int32_t dx = k.x - ref.x, dy = k.y - ref.y, dz = k.z - ref.z;
-        const double p = dx * axis.x() + dy * axis.y() + dz * axis.z() - c0;
-        if (p < 0.0) {
-          a[na++] = k;
-          ma.add(dx, dy, dz);
-        } else {
-          tmp[nb++] = k;
-        }
-      }
-      if (na > part.begin && nb > 0) {
-        std::copy(tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(nb),
-                  a.begin() + static_cast<std::ptrdiff_t>(na));
-        // Push b first so a (lower side) is emitted first: deterministic order.
-        work.push_back(Part{na, part.end, part.m.minus(ma)});
-        work.push_back(Part{part.begin, na, ma});
-        continue;
-      }
-      // Cannot happen for n > 1 distinct cells (the mean lies strictly inside
-      // their range along the axis), kept as a guard: restore nothing, since
-      // everything went to one side in order.
-      if (nb > 0) std::copy(tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(nb),
-                            a.begin() + static_cast<std::ptrdiff_t>(part.begin));
-    }
-    FrontierCluster fc;
-    fc.keys.assign(a.begin() + static_cast<std::ptrdiff_t>(part.begin),
-                   a.begin() + static_cast<std::ptrdiff_t>(part.end));
-    fc.cells.resize(n);
-    for (std::size_t i = 0; i < n; ++i) {
-      const CellKey& k = fc.keys[i];
-      fc.cells[i] = Vec3d((k.x + 0.5) * r, (k.y + 0.5) * r, (k.z + 0.5) * r);
-    }
+    const std::int32_t* lo = part.m.lo;
+    const std::int32_t* hi = part.m.hi;
     fc.bbox = Aabb(Vec3d(lo[0] * r, lo[1] * r, lo[2] * r), Vec3d((hi[0] + 1) * r, (hi[1] + 1) * r, (hi[2] + 1) * r));
     fc.centroid = (Vec3d(ref.x, ref.y, ref.z) + mean + Vec3d::Constant(0.5)) * r;
     fc.principal_axis = axis;
-    fc.extent_m = extent_m;
+    fc.extent_m = (pmax - pmin) * r;
     fc.id = next_id_++;
     fc.changed = true;
     ids.push_back(fc.id);
@@ -671,18 +786,24 @@ inline std::uint64_t fillRuns(std::uint64_t gen, std::uint64_t prop) {
 void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std::uint64_t>& dead_ids) {
   // Region growing on bit columns: the block's frontier cells as one word per
   // (x, y) column (bit = z), grown by word operations: a column's new cells
-  // are closed along z (fillRuns), dilated by one in z, and intersected with
-  // the 8 neighbouring columns' remaining cells (26-connectivity). Columns
-  // are scanned in (x, y) order and bits from low z, so every component comes
-  // out sorted in CellKey order without a sort.
+  // are closed along z (fillRuns, skipped when no remaining cell of the
+  // column touches them), dilated by one in z, and intersected with the 8
+  // neighbouring columns' remaining cells (26-connectivity). The column
+  // array has a one-column empty border, so neighbours need no bounds test.
+  // Seeds are taken in (x, y) column order and from low z, so components
+  // come out ordered by (first column, lowest bit): the same order as the
+  // block's stored components, which are matched by a merge.
   std::int32_t bx, by, bz;
   map::detail::unpackChunk(packed_block, bx, by, bz);
   const int kb = 1 << block_shift_;
   const int W = kb * map::detail::kChunkDim;
-  const std::size_t WW = static_cast<std::size_t>(W) * static_cast<std::size_t>(W);
+  const int P = W + 2;  // padded column rows
+  const std::size_t PP = static_cast<std::size_t>(P) * static_cast<std::size_t>(P);
   const std::uint64_t zmask = W == 64 ? ~0ull : ((1ull << W) - 1);
-  cols_.assign(WW, 0);
-  if (comp_bits_.size() != WW) comp_bits_.assign(WW, 0);
+  cols_.assign(PP, 0);
+  if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
+  const std::size_t nbw = (PP + 63) / 64;
+  if (touched_bits_.size() != nbw) touched_bits_.assign(nbw, 0);
   bool any = false;
   for (int ix = 0; ix < kb; ++ix)
     for (int iy = 0; iy < kb; ++iy)
@@ -693,24 +814,28 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           const std::uint64_t v = (*m)[w];
           if (!v) continue;
           any = true;
-          const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2));
-          const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2));
+          const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
+          const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
           for (int j = 0; j < 4; ++j) {
             const std::uint64_t seg = (v >> (16 * j)) & 0xFFFFull;
-            if (seg) cols_[x * static_cast<std::size_t>(W) + y0 + static_cast<std::size_t>(j)] |= seg << (16 * iz);
+            if (seg) cols_[x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j)] |= seg << (16 * iz);
           }
         }
       }
   std::vector<BlockComp> old;
   auto it = block_comps_.find(packed_block);
   if (it != block_comps_.end()) old.swap(it->second);
-  std::vector<bool> reused(old.size(), false);
+  std::size_t oi = 0;  // next stored component not yet matched or retired
   std::vector<BlockComp> now;
-  const std::int32_t ox = bx * W, oy = by * W, oz = bz * W;
-  for (std::size_t c0 = 0; any && c0 < WW; ++c0) {
-    while (cols_[c0]) {
-      const std::uint64_t seed = cols_[c0] & (~cols_[c0] + 1);
-      cols_[c0] &= ~seed;
+  const std::int32_t ox = bx * W - 1, oy = by * W - 1, oz = bz * W;  // -1: padding
+  const std::ptrdiff_t off[8] = {-P - 1, -P, -P + 1, -1, 1, P - 1, P, P + 1};
+  std::uint64_t* cols = cols_.data();
+  std::vector<std::uint16_t>& sc_col = scratch_col_;
+  std::vector<std::uint64_t>& sc_bits = scratch_bits_;
+  for (std::size_t c0 = static_cast<std::size_t>(P) + 1; any && c0 + static_cast<std::size_t>(P) + 1 < PP; ++c0) {
+    while (cols[c0]) {
+      const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
+      cols[c0] &= ~seed;
       touched_.clear();
       queue_.clear();
       queue_.emplace_back(static_cast<std::uint32_t>(c0), seed);
@@ -719,25 +844,22 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         const std::uint32_t ci = queue_.back().first;
         const std::uint64_t add = queue_.back().second;
         queue_.pop_back();
-        const std::uint64_t g = fillRuns(add, add | cols_[ci]);
-        cols_[ci] &= ~g;
+        std::uint64_t g = add;
+        const std::uint64_t rest = cols[ci];
+        if (rest & ((add << 1) | (add >> 1))) {
+          g = fillRuns(add, add | rest);
+          cols[ci] = rest & ~g;
+        }
         if (comp_bits_[ci] == 0) touched_.push_back(ci);
         comp_bits_[ci] |= g;
-        count += static_cast<std::size_t>(__builtin_popcountll(g));
+        count += static_cast<std::size_t>(popcount64(g));
         const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
-        const int x = static_cast<int>(ci) / W, y = static_cast<int>(ci) % W;
-        for (int dx = -1; dx <= 1; ++dx) {
-          const int nx = x + dx;
-          if (nx < 0 || nx >= W) continue;
-          for (int dy = -1; dy <= 1; ++dy) {
-            const int ny = y + dy;
-            if (ny < 0 || ny >= W || (dx == 0 && dy == 0)) continue;
-            const std::uint32_t nc = static_cast<std::uint32_t>(nx * W + ny);
-            const std::uint64_t hit = cols_[nc] & d;
-            if (hit) {
-              cols_[nc] &= ~hit;
-              queue_.emplace_back(nc, hit);
-            }
+        for (const std::ptrdiff_t o : off) {
+          const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
+          const std::uint64_t hit = cols[nc] & d;
+          if (hit) {
+            cols[nc] &= ~hit;
+            queue_.emplace_back(static_cast<std::uint32_t>(nc), hit);
           }
         }
       }
@@ -745,35 +867,49 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         for (const std::uint32_t ci : touched_) comp_bits_[ci] = 0;
         continue;
       }
-      std::sort(touched_.begin(), touched_.end());
-      std::vector<CellKey>& keys = comp_keys_;
-      keys.clear();
-      keys.reserve(count);
-      for (const std::uint32_t ci : touched_) {
-        const std::int32_t x = ox + static_cast<std::int32_t>(ci) / W, y = oy + static_cast<std::int32_t>(ci) % W;
-        for (std::uint64_t v = comp_bits_[ci]; v; v &= v - 1) keys.emplace_back(x, y, oz + __builtin_ctzll(v));
-        comp_bits_[ci] = 0;
+      // The component in column form, columns ascending (via a bitmap).
+      for (const std::uint32_t ci : touched_) touched_bits_[ci >> 6] |= 1ull << (ci & 63);
+      sc_col.clear();
+      sc_bits.clear();
+      for (std::size_t w = c0 >> 6; w < nbw; ++w) {
+        for (std::uint64_t v = touched_bits_[w]; v; v &= v - 1) {
+          const std::size_t ci = (w << 6) | static_cast<std::size_t>(__builtin_ctzll(v));
+          sc_col.push_back(static_cast<std::uint16_t>(ci));
+          sc_bits.push_back(comp_bits_[ci]);
+          comp_bits_[ci] = 0;
+        }
+        touched_bits_[w] = 0;
+        if (sc_col.size() == touched_.size()) break;
+      }
+      // Stored components ordered before this one no longer exist.
+      const auto orderKey = [](std::size_t col, std::uint64_t bits) {
+        return (static_cast<std::uint64_t>(col) << 6) | static_cast<std::uint64_t>(__builtin_ctzll(bits));
+      };
+      const std::uint64_t key = orderKey(c0, seed);
+      while (oi < old.size() && orderKey(old[oi].col.front(), old[oi].bits.front()) < key) {
+        retireClusters(old[oi].cluster_ids, dead_ids);
+        ++oi;
       }
       // Unchanged component (same cell set as before): keep its clusters.
-      bool kept = false;
-      for (std::size_t i = 0; i < old.size(); ++i) {
-        if (reused[i] || old[i].cells.size() != keys.size() || old[i].cells.front() != keys.front() ||
-            !std::equal(keys.begin(), keys.end(), old[i].cells.begin()))
-          continue;
-        reused[i] = true;
-        now.push_back(std::move(old[i]));
-        kept = true;
-        break;
+      if (oi < old.size() && old[oi].col == sc_col && old[oi].bits == sc_bits) {
+        now.push_back(std::move(old[oi]));
+        ++oi;
+        continue;
       }
-      if (kept) continue;
+      std::vector<CellKey>& keys = split_keys_;
+      keys.resize(count);
+      CellKey* kp = keys.data();
+      for (std::size_t i = 0; i < sc_col.size(); ++i) {
+        const std::int32_t x = ox + sc_col[i] / P, y = oy + sc_col[i] % P;
+        for (std::uint64_t v = sc_bits[i]; v; v &= v - 1) *kp++ = CellKey(x, y, oz + __builtin_ctzll(v));
+      }
       now.emplace_back();
+      now.back().col = sc_col;
+      now.back().bits = sc_bits;
       emitClusters(keys, now.back().cluster_ids);
-      now.back().cells = std::move(comp_keys_);  // comp_keys_ is left empty; reserved again next time
-      comp_keys_.clear();
     }
   }
-  for (std::size_t i = 0; i < old.size(); ++i)
-    if (!reused[i]) dead_ids.insert(dead_ids.end(), old[i].cluster_ids.begin(), old[i].cluster_ids.end());
+  for (; oi < old.size(); ++oi) retireClusters(old[oi].cluster_ids, dead_ids);
   if (now.empty()) {
     if (it != block_comps_.end()) block_comps_.erase(it);
   } else if (it != block_comps_.end()) {

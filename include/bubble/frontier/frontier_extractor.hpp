@@ -156,9 +156,13 @@ class FrontierExtractor {
   void rebuildFrom(std::vector<map::CellKey>& seeds);
   /// Sorts keys of in-box cells (CellKey order) via packed 63-bit integers.
   void sortKeys(std::vector<map::CellKey>& keys);
-  /// PCA split of one component (sorted keys) into clusters appended to
-  /// clusters_ with fresh ids; their ids are appended to `ids`.
-  void emitClusters(const std::vector<map::CellKey>& keys, std::vector<std::uint64_t>& ids);
+  /// PCA split of one component (sorted keys, reordered in place: the
+  /// clusters' ranges, each still sorted) into clusters appended to clusters_
+  /// with fresh ids; their ids are appended to `ids`.
+  void emitClusters(std::vector<map::CellKey>& keys, std::vector<std::uint64_t>& ids);
+  /// Marks the clusters with these ids dead (their vectors go to the pool
+  /// for reuse by emitClusters) and appends the ids to `dead_ids`.
+  void retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids);
   std::uint32_t newComponentSlot();
   /// Removes the clusters with these ids (sorted here) and records them.
   void dropClusters(std::vector<std::uint64_t>& dead_ids);
@@ -176,8 +180,11 @@ class FrontierExtractor {
 
   /// A component of the column path: its sorted cells and its clusters'
   /// ids (only components that made at least one cluster are kept).
+  /// Cells kept in column form: (padded column index, z bits), columns
+  /// ascending; equal cell sets have equal column lists.
   struct BlockComp {
-    std::vector<map::CellKey> cells;
+    std::vector<std::uint16_t> col;
+    std::vector<std::uint64_t> bits;
     std::vector<std::uint64_t> cluster_ids;
   };
 
@@ -199,8 +206,14 @@ class FrontierExtractor {
   // Column-path scratch (one block at a time).
   std::vector<std::uint64_t> cols_, comp_bits_;
   std::vector<std::uint32_t> touched_;
+  std::vector<std::uint64_t> touched_bits_;  ///< bitmap over padded columns
+  std::vector<std::uint16_t> scratch_col_;
+  std::vector<std::uint64_t> scratch_bits_;
+  std::vector<std::vector<map::CellKey>> key_pool_;  ///< retired clusters' vectors, reused
+  std::vector<std::vector<Vec3d>> cell_pool_;
+  std::int32_t ckin_min_[3] = {0, 0, 0}, ckin_max_[3] = {-1, -1, -1};  ///< chunks wholly in the box
   std::vector<std::pair<std::uint32_t, std::uint64_t>> queue_;
-  std::vector<map::CellKey> comp_keys_, split_keys_, split_tmp_;
+  std::vector<map::CellKey> split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
   std::vector<FrontierCluster> clusters_;
