@@ -568,25 +568,16 @@ void FrontierExtractor::rebuildFrom(std::vector<CellKey>& seeds) {
 }
 
 namespace {
-/// Raw integer moments of a cell set, coordinates relative to a reference
-/// cell (exact; the offsets are bounded by the box, so no overflow), and
-/// the set's key bounds.
+/// Moments of a cell set, coordinates relative to a reference cell, in
+/// doubles: integer sums stay exact below 2^53 (a block's offsets are < 64,
+/// so a block component's sums are < 2^31), and doubles keep the partition
+/// loop's accumulators in vector registers. Plus the set's key bounds.
 struct Moments {
-  std::int64_t n = 0, s[3] = {0, 0, 0}, ss[6] = {0, 0, 0, 0, 0, 0};  // xx xy xz yy yz zz
+  double n = 0, s[3] = {0, 0, 0}, ss[6] = {0, 0, 0, 0, 0, 0};  // xx xy xz yy yz zz
   std::int32_t lo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
                         std::numeric_limits<std::int32_t>::max()};
   std::int32_t hi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
                         std::numeric_limits<std::int32_t>::min()};
-  void add(std::int64_t x, std::int64_t y, std::int64_t z) {
-    ++n;
-    s[0] += x, s[1] += y, s[2] += z;
-    ss[0] += x * x, ss[1] += x * y, ss[2] += x * z, ss[3] += y * y, ss[4] += y * z, ss[5] += z * z;
-  }
-  void bound(const CellKey& k) {
-    lo[0] = std::min(lo[0], k.x), hi[0] = std::max(hi[0], k.x);
-    lo[1] = std::min(lo[1], k.y), hi[1] = std::max(hi[1], k.y);
-    lo[2] = std::min(lo[2], k.z), hi[2] = std::max(hi[2], k.z);
-  }
   /// Sums of (this - o); bounds are not subtracted (set by the caller).
   Moments minus(const Moments& o) const {
     Moments m;
@@ -594,6 +585,18 @@ struct Moments {
     for (int i = 0; i < 3; ++i) m.s[i] = s[i] - o.s[i];
     for (int i = 0; i < 6; ++i) m.ss[i] = ss[i] - o.ss[i];
     return m;
+  }
+};
+/// Accumulators of Moments in locals (so they live in registers).
+struct MomentSums {
+  double n = 0, sx = 0, sy = 0, sz = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+  void add(double x, double y, double z) {
+    n += 1.0, sx += x, sy += y, sz += z;
+    xx += x * x, xy += x * y, xz += x * z, yy += y * y, yz += y * z, zz += z * z;
+  }
+  void store(Moments& m) const {
+    m.n = n, m.s[0] = sx, m.s[1] = sy, m.s[2] = sz;
+    m.ss[0] = xx, m.ss[1] = xy, m.ss[2] = xz, m.ss[3] = yy, m.ss[4] = yz, m.ss[5] = zz;
   }
 };
 }  // namespace
@@ -637,11 +640,17 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
   if (tmp.size() < a.size()) tmp.resize(a.size());
   CellKey* const buf[2] = {a.data(), tmp.data()};
   Moments all;
-  for (const CellKey& k : a) all.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
-  all.lo[0] = a.front().x, all.hi[0] = a.back().x;  // sorted by x first
-  for (const CellKey& k : a) {
-    all.lo[1] = std::min(all.lo[1], k.y), all.hi[1] = std::max(all.hi[1], k.y);
-    all.lo[2] = std::min(all.lo[2], k.z), all.hi[2] = std::max(all.hi[2], k.z);
+  {
+    MomentSums ms;
+    std::int32_t ylo = all.lo[1], yhi = all.hi[1], zlo = all.lo[2], zhi = all.hi[2];
+    for (const CellKey& k : a) {
+      ms.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
+      ylo = std::min(ylo, k.y), yhi = std::max(yhi, k.y);
+      zlo = std::min(zlo, k.z), zhi = std::max(zhi, k.z);
+    }
+    ms.store(all);
+    all.lo[0] = a.front().x, all.hi[0] = a.back().x;  // sorted by x first
+    all.lo[1] = ylo, all.hi[1] = yhi, all.lo[2] = zlo, all.hi[2] = zhi;
   }
   struct Part {
     std::size_t begin, end;
@@ -658,7 +667,7 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     const Part part = work.back();
     work.pop_back();
     const std::size_t n = part.end - part.begin;
-    const double inv_n = 1.0 / static_cast<double>(n);
+    const double inv_n = 1.0 / part.m.n;
     const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
     Vec3d axis = Vec3d::UnitX();
     if (n > 1) {
@@ -693,31 +702,43 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     if (n > 1 && box_proj >= safe_cells) {
       CellKey* dst = buf[1 - part.buf];
       std::size_t wa = part.begin, wb = part.end;
-      Moments ma, mb;
+      MomentSums ma;
+      // Bounds in y and z per side (x bounds are the ends: parts are sorted).
+      std::int32_t aylo = std::numeric_limits<std::int32_t>::max(), ayhi = std::numeric_limits<std::int32_t>::min();
+      std::int32_t azlo = aylo, azhi = ayhi, bylo = aylo, byhi = ayhi, bzlo = aylo, bzhi = ayhi;
       double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+      const double ax = axis.x(), ay = axis.y(), az = axis.z();
       const CellKey* s = src;
       for (std::size_t i = 0; i < n; ++i, s += step) {
         const CellKey k = *s;
-        const std::int32_t dx = k.x - ref.x, dy = k.y - ref.y, dz = k.z - ref.z;
-        const double p = dx * axis.x() + dy * axis.y() + dz * axis.z() - c0;
+        const double dx = k.x - ref.x, dy = k.y - ref.y, dz = k.z - ref.z;
+        const double p = dx * ax + dy * ay + dz * az - c0;
         pmin = std::min(pmin, p);
         pmax = std::max(pmax, p);
         if (p < 0.0) {
           dst[wa++] = k;
           ma.add(dx, dy, dz);
-          ma.bound(k);
+          aylo = std::min(aylo, k.y), ayhi = std::max(ayhi, k.y);
+          azlo = std::min(azlo, k.z), azhi = std::max(azhi, k.z);
         } else {
           dst[--wb] = k;
-          mb.bound(k);
+          bylo = std::min(bylo, k.y), byhi = std::max(byhi, k.y);
+          bzlo = std::min(bzlo, k.z), bzhi = std::max(bzhi, k.z);
         }
       }
       if ((pmax - pmin) * r > params_.max_cluster_extent_m && wa > part.begin && wb < part.end) {
-        Moments rest = part.m.minus(ma);
-        std::copy(mb.lo, mb.lo + 3, rest.lo);
-        std::copy(mb.hi, mb.hi + 3, rest.hi);
+        Moments mA;
+        ma.store(mA);
+        Moments rest = part.m.minus(mA);
+        // Side a lies forward in [begin, wa), side b backward in [wb, end).
+        mA.lo[0] = dst[part.begin].x, mA.hi[0] = dst[wa - 1].x;
+        mA.lo[1] = aylo, mA.hi[1] = ayhi, mA.lo[2] = azlo, mA.hi[2] = azhi;
+        rest.lo[0] = dst[part.end - 1].x, rest.hi[0] = dst[wb].x;
+        rest.lo[1] = bylo, rest.hi[1] = byhi, rest.lo[2] = bzlo, rest.hi[2] = bzhi;
+        const Moments& ma_m = mA;
         // Push b first so a (lower side) is emitted first: deterministic order.
         work.push_back(Part{wb, part.end, 1 - part.buf, true, rest});
-        work.push_back(Part{part.begin, wa, 1 - part.buf, false, ma});
+        work.push_back(Part{part.begin, wa, 1 - part.buf, false, ma_m});
         continue;
       }
       // Within the limit (or, which cannot happen for n > 1 distinct cells,
