@@ -3,6 +3,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <limits>
 
 #include "bubble/core/error.hpp"
@@ -699,6 +700,8 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     const CellKey* src = buf[part.buf] + part.begin;
     const std::ptrdiff_t step = part.rev ? -1 : 1;
     if (part.rev) src = buf[part.buf] + part.end - 1;
+    double spec_pmin = 0.0, spec_pmax = 0.0;  // extent from a speculative pass
+    bool have_extent = false;
     if (n > 1 && box_proj >= safe_cells) {
       CellKey* dst = buf[1 - part.buf];
       std::size_t wa = part.begin, wb = part.end;
@@ -743,6 +746,7 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
       }
       // Within the limit (or, which cannot happen for n > 1 distinct cells,
       // all on one side): a cluster, read from where it was.
+      spec_pmin = pmin, spec_pmax = pmax, have_extent = true;
     }
     // Output pass: keys, centres and the extent along the axis in one sweep,
     // into storage recycled from retired clusters when there is some.
@@ -755,19 +759,29 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
       fc.cells = std::move(cell_pool_.back());
       cell_pool_.pop_back();
     }
-    fc.keys.resize(n);
-    fc.cells.resize(n);
-    double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
-    CellKey* kd = fc.keys.data();
+    if (part.rev) {
+      const std::reverse_iterator<const CellKey*> rb(buf[part.buf] + part.end), re(buf[part.buf] + part.begin);
+      fc.keys.assign(rb, re);
+    } else {
+      fc.keys.assign(buf[part.buf] + part.begin, buf[part.buf] + part.end);
+    }
+    fc.cells.resize(n);  // Vec3d's default constructor does not initialise
+    const CellKey* kd = fc.keys.data();
     Vec3d* cd = fc.cells.data();
-    const CellKey* s = src;
-    for (std::size_t i = 0; i < n; ++i, s += step) {
-      const CellKey k = *s;
-      kd[i] = k;
+    for (std::size_t i = 0; i < n; ++i) {
+      const CellKey k = kd[i];
       cd[i] = Vec3d((k.x + 0.5) * r, (k.y + 0.5) * r, (k.z + 0.5) * r);
-      const double p = (k.x - ref.x) * axis.x() + (k.y - ref.y) * axis.y() + (k.z - ref.z) * axis.z() - c0;
-      pmin = std::min(pmin, p);
-      pmax = std::max(pmax, p);
+    }
+    double pmin = spec_pmin, pmax = spec_pmax;
+    if (!have_extent) {
+      pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+      const double ax = axis.x(), ay = axis.y(), az = axis.z();
+      for (std::size_t i = 0; i < n; ++i) {
+        const CellKey k = kd[i];
+        const double p = (k.x - ref.x) * ax + (k.y - ref.y) * ay + (k.z - ref.z) * az - c0;
+        pmin = std::min(pmin, p);
+        pmax = std::max(pmax, p);
+      }
     }
     const std::int32_t* lo = part.m.lo;
     const std::int32_t* hi = part.m.hi;
@@ -825,6 +839,14 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
   const std::size_t nbw = (PP + 63) / 64;
   if (touched_bits_.size() != nbw) touched_bits_.assign(nbw, 0);
+  if (col_x_.size() != PP) {  // padded column -> (x, y), no division per column
+    col_x_.resize(PP);
+    col_y_.resize(PP);
+    for (std::size_t c = 0; c < PP; ++c) {
+      col_x_[c] = static_cast<std::uint8_t>(c / static_cast<std::size_t>(P));
+      col_y_[c] = static_cast<std::uint8_t>(c % static_cast<std::size_t>(P));
+    }
+  }
   bool any = false;
   for (int ix = 0; ix < kb; ++ix)
     for (int iy = 0; iy < kb; ++iy)
@@ -921,7 +943,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       keys.resize(count);
       CellKey* kp = keys.data();
       for (std::size_t i = 0; i < sc_col.size(); ++i) {
-        const std::int32_t x = ox + sc_col[i] / P, y = oy + sc_col[i] % P;
+        const std::int32_t x = ox + col_x_[sc_col[i]], y = oy + col_y_[sc_col[i]];
         for (std::uint64_t v = sc_bits[i]; v; v &= v - 1) *kp++ = CellKey(x, y, oz + __builtin_ctzll(v));
       }
       now.emplace_back();

@@ -208,6 +208,7 @@ class FrontierExtractor {
   std::vector<std::uint32_t> touched_;
   std::vector<std::uint64_t> touched_bits_;  ///< bitmap over padded columns
   std::vector<std::uint16_t> scratch_col_;
+  std::vector<std::uint8_t> col_x_, col_y_;  ///< padded column index -> x + 1, y + 1
   std::vector<std::uint64_t> scratch_bits_;
   std::vector<std::vector<map::CellKey>> key_pool_;  ///< retired clusters' vectors, reused
   std::vector<std::vector<Vec3d>> cell_pool_;
