@@ -848,6 +848,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     }
   }
   bool any = false;
+  std::size_t block_bits = 0;
   for (int ix = 0; ix < kb; ++ix)
     for (int iy = 0; iy < kb; ++iy)
       for (int iz = 0; iz < kb; ++iz) {
@@ -857,6 +858,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           const std::uint64_t v = (*m)[w];
           if (!v) continue;
           any = true;
+          block_bits += static_cast<std::size_t>(popcount64(v));
           const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
           const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
           for (int j = 0; j < 4; ++j) {
@@ -865,6 +867,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           }
         }
       }
+  if (queue_.size() < block_bits + 9) queue_.resize(block_bits + 9);
+  if (touched_.size() < PP) touched_.resize(PP);
   std::vector<BlockComp> old;
   auto it = block_comps_.find(packed_block);
   if (it != block_comps_.end()) old.swap(it->second);
@@ -879,39 +883,43 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     while (cols[c0]) {
       const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
       cols[c0] &= ~seed;
-      touched_.clear();
-      queue_.clear();
-      queue_.emplace_back(static_cast<std::uint32_t>(c0), seed);
+      // Branch-free pushes: a slot is always written and the top advances
+      // only for a real entry (every entry takes at least one bit out of
+      // cols, so block_bits + 9 slots suffice).
+      std::pair<std::uint32_t, std::uint64_t>* q = queue_.data();
+      std::uint32_t* tch = touched_.data();
+      std::size_t top = 0, nt = 0;
+      q[top++] = {static_cast<std::uint32_t>(c0), seed};
       std::size_t count = 0;
-      while (!queue_.empty()) {
-        const std::uint32_t ci = queue_.back().first;
-        const std::uint64_t add = queue_.back().second;
-        queue_.pop_back();
+      while (top) {
+        --top;
+        const std::uint32_t ci = q[top].first;
+        const std::uint64_t add = q[top].second;
         std::uint64_t g = add;
         const std::uint64_t rest = cols[ci];
         if (rest & ((add << 1) | (add >> 1))) {
           g = fillRuns(add, add | rest);
           cols[ci] = rest & ~g;
         }
-        if (comp_bits_[ci] == 0) touched_.push_back(ci);
+        tch[nt] = ci;
+        nt += comp_bits_[ci] == 0;
         comp_bits_[ci] |= g;
         count += static_cast<std::size_t>(popcount64(g));
         const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
         for (const std::ptrdiff_t o : off) {
           const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
           const std::uint64_t hit = cols[nc] & d;
-          if (hit) {
-            cols[nc] &= ~hit;
-            queue_.emplace_back(static_cast<std::uint32_t>(nc), hit);
-          }
+          cols[nc] &= ~hit;
+          q[top] = {static_cast<std::uint32_t>(nc), hit};
+          top += hit != 0;
         }
       }
       if (count < params_.min_cluster_size) {  // no cluster: nothing to keep
-        for (const std::uint32_t ci : touched_) comp_bits_[ci] = 0;
+        for (std::size_t i = 0; i < nt; ++i) comp_bits_[tch[i]] = 0;
         continue;
       }
       // The component in column form, columns ascending (via a bitmap).
-      for (const std::uint32_t ci : touched_) touched_bits_[ci >> 6] |= 1ull << (ci & 63);
+      for (std::size_t i = 0; i < nt; ++i) touched_bits_[tch[i] >> 6] |= 1ull << (tch[i] & 63);
       sc_col.clear();
       sc_bits.clear();
       for (std::size_t w = c0 >> 6; w < nbw; ++w) {
@@ -922,7 +930,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           comp_bits_[ci] = 0;
         }
         touched_bits_[w] = 0;
-        if (sc_col.size() == touched_.size()) break;
+        if (sc_col.size() == nt) break;
       }
       // Stored components ordered before this one no longer exist.
       const auto orderKey = [](std::size_t col, std::uint64_t bits) {
