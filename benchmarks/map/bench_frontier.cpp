@@ -2,6 +2,9 @@
 // incremental path) vs recomputeAll (from scratch) on the same map, same run.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <ctime>
+
 #include "avia_scene.hpp"
 #include "bubble/frontier/frontier_extractor.hpp"
 #include "bubble/map/occupancy_grid.hpp"
@@ -105,16 +108,58 @@ void BM_FrontierClusterQuality(benchmark::State& st) {
   st.counters["clusters_lt50"] = static_cast<double>(small);
 }
 
+double threadCpuSeconds() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+/// The figure, made robust to a loaded machine: along the 16-scan
+/// path at free range state.range(0) m (0 = 30 m), each scan's update() is
+/// run 7 times on copies of the extractor (same state, same MapChange) and
+/// its thread-CPU minimum kept; counters: median and mean over the scans of
+/// those minima [ms]. (Copies are made outside the timed call; the extractor
+/// that walks the path is updated once per scan as usual.)
+void BM_FrontierUpdate_PerScanMin(benchmark::State& st) {
+  const auto& sc = scans();
+  std::vector<double> best_ms;
+  for (auto _ : st) {
+    bubble::map::OccupancyGrid grid(gridParams(static_cast<double>(st.range(0))));
+    bubble::frontier::FrontierExtractor fe(grid, params());
+    bubble::map::MapChange ch;
+    for (const auto& s : sc) {
+      grid.integrate(s, ch);
+      double best = 1e30;
+      for (int r = 0; r < 7; ++r) {
+        bubble::frontier::FrontierExtractor copy(fe);
+        const double t0 = threadCpuSeconds();
+        copy.update(ch);
+        best = std::min(best, threadCpuSeconds() - t0);
+      }
+      fe.update(ch);
+      best_ms.push_back(best * 1e3);
+    }
+  }
+  std::vector<double> sorted = best_ms;
+  std::sort(sorted.begin(), sorted.end());
+  double sum = 0;
+  for (const double v : sorted) sum += v;
+  const std::size_t m = sorted.size();
+  st.counters["median_scan_ms"] = m % 2 ? sorted[m / 2] : 0.5 * (sorted[m / 2 - 1] + sorted[m / 2]);
+  st.counters["mean_scan_ms"] = sum / static_cast<double>(m);
+}
+
 }  // namespace
 
+BENCHMARK(BM_FrontierUpdate_PerScanMin)->Arg(0)->Arg(10)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK(BM_FrontierClusterQuality)
     ->ArgsProduct({{10, 0}, {0, 1, 2, 4}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
-BENCHMARK(BM_FrontierUpdate_Incremental)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
-BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
-BENCHMARK(BM_FrontierUpdate_Incremental_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
-BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
-BENCHMARK(BM_FrontierUpdate_FromScratch)->Unit(benchmark::kMillisecond)->Iterations(16)->Repetitions(3);
+BENCHMARK(BM_FrontierUpdate_Incremental)->Unit(benchmark::kMillisecond)->Iterations(16);
+BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10)->Unit(benchmark::kMillisecond)->Iterations(16);
+BENCHMARK(BM_FrontierUpdate_Incremental_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16);
+BENCHMARK(BM_FrontierUpdate_Incremental_FreeRange10_Block)->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(16);
+BENCHMARK(BM_FrontierUpdate_FromScratch)->Unit(benchmark::kMillisecond)->Iterations(16);
 
 BENCHMARK_MAIN();
