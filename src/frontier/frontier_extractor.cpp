@@ -212,13 +212,6 @@ void FrontierExtractor::inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t
   }
 }
 
-void FrontierExtractor::unknownInBox(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const {
-  inBoxMask(cx, cy, cz, out);
-  const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
-  if (!g) return;  // never touched: all unknown
-  for (int w = 0; w < kWords; ++w) out[w] &= ~(g->free_bits[w] | g->occ_bits[w]);
-}
-
 void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz,
                                              Mask& out) const {
   const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));

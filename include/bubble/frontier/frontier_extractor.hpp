@@ -173,7 +173,6 @@ class FrontierExtractor {
   using Mask = map::detail::ChunkMask;
   /// Frontier mask of chunk (cx, cy, cz) from the grid's state bits.
   void computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
-  void unknownInBox(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   void inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   Mask* storedMask(std::uint64_t packed, bool create);
   const Mask* findMask(std::uint64_t packed) const;
