@@ -698,39 +698,47 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     if (n > 1 && box_proj >= safe_cells) {
       CellKey* dst = buf[1 - part.buf];
       std::size_t wa = part.begin, wb = part.end;
-      MomentSums ma;
-      // Bounds in y and z per side (x bounds are the ends: parts are sorted).
-      std::int32_t aylo = std::numeric_limits<std::int32_t>::max(), ayhi = std::numeric_limits<std::int32_t>::min();
-      std::int32_t azlo = aylo, azhi = ayhi, bylo = aylo, byhi = ayhi, bzlo = aylo, bzhi = ayhi;
       double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
       const double ax = axis.x(), ay = axis.y(), az = axis.z();
+      // Lean loop (project, extent, partition); the halves' moments and
+      // bounds are summed afterwards, only when the part is cut, in two
+      // branch-free reductions (fewer live values: no register spills).
       const CellKey* s = src;
       for (std::size_t i = 0; i < n; ++i, s += step) {
         const CellKey k = *s;
-        const double dx = k.x - ref.x, dy = k.y - ref.y, dz = k.z - ref.z;
-        const double p = dx * ax + dy * ay + dz * az - c0;
+        const double p = (k.x - ref.x) * ax + (k.y - ref.y) * ay + (k.z - ref.z) * az - c0;
         pmin = std::min(pmin, p);
         pmax = std::max(pmax, p);
-        if (p < 0.0) {
+        if (p < 0.0)
           dst[wa++] = k;
-          ma.add(dx, dy, dz);
-          aylo = std::min(aylo, k.y), ayhi = std::max(ayhi, k.y);
-          azlo = std::min(azlo, k.z), azhi = std::max(azhi, k.z);
-        } else {
+        else
           dst[--wb] = k;
-          bylo = std::min(bylo, k.y), byhi = std::max(byhi, k.y);
-          bzlo = std::min(bzlo, k.z), bzhi = std::max(bzhi, k.z);
-        }
       }
       if ((pmax - pmin) * r > params_.max_cluster_extent_m && wa > part.begin && wb < part.end) {
+        MomentSums ma;
+        std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+        std::int32_t zlo = ylo, zhi = yhi;
+        for (std::size_t i = part.begin; i < wa; ++i) {
+          const CellKey k = dst[i];
+          ma.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
+          ylo = std::min(ylo, k.y), yhi = std::max(yhi, k.y);
+          zlo = std::min(zlo, k.z), zhi = std::max(zhi, k.z);
+        }
         Moments mA;
         ma.store(mA);
         Moments rest = part.m.minus(mA);
         // Side a lies forward in [begin, wa), side b backward in [wb, end).
         mA.lo[0] = dst[part.begin].x, mA.hi[0] = dst[wa - 1].x;
-        mA.lo[1] = aylo, mA.hi[1] = ayhi, mA.lo[2] = azlo, mA.hi[2] = azhi;
+        mA.lo[1] = ylo, mA.hi[1] = yhi, mA.lo[2] = zlo, mA.hi[2] = zhi;
+        ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+        zlo = ylo, zhi = yhi;
+        for (std::size_t i = wb; i < part.end; ++i) {
+          const CellKey k = dst[i];
+          ylo = std::min(ylo, k.y), yhi = std::max(yhi, k.y);
+          zlo = std::min(zlo, k.z), zhi = std::max(zhi, k.z);
+        }
         rest.lo[0] = dst[part.end - 1].x, rest.hi[0] = dst[wb].x;
-        rest.lo[1] = bylo, rest.hi[1] = byhi, rest.lo[2] = bzlo, rest.hi[2] = bzhi;
+        rest.lo[1] = ylo, rest.hi[1] = yhi, rest.lo[2] = zlo, rest.hi[2] = zhi;
         const Moments& ma_m = mA;
         // Push b first so a (lower side) is emitted first: deterministic order.
         work.push_back(Part{wb, part.end, 1 - part.buf, true, rest});
