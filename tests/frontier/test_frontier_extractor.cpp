@@ -51,6 +51,37 @@ std::vector<CellKey> bruteFrontier(const OccupancyGrid& g, const Aabb& box) {
   return out;
 }
 
+/// Every field of a cluster agrees with its keys (the update recycles the
+/// storage of retired clusters and emits split parts read backwards, so
+/// check what it wrote, not only the key sets).
+void expectConsistentCluster(const FrontierCluster& c, double res, double max_extent_m) {
+  ASSERT_EQ(c.keys.size(), c.cells.size());
+  ASSERT_FALSE(c.keys.empty());
+  EXPECT_TRUE(std::is_sorted(c.keys.begin(), c.keys.end()));
+  EXPECT_TRUE(std::adjacent_find(c.keys.begin(), c.keys.end()) == c.keys.end());
+  Vec3d mean = Vec3d::Zero(), lo = Vec3d::Constant(1e300), hi = Vec3d::Constant(-1e300);
+  for (std::size_t i = 0; i < c.keys.size(); ++i) {
+    const CellKey& k = c.keys[i];
+    const Vec3d centre((k.x + 0.5) * res, (k.y + 0.5) * res, (k.z + 0.5) * res);
+    EXPECT_LT((c.cells[i] - centre).norm(), 1e-9);
+    mean += centre;
+    lo = lo.cwiseMin(centre), hi = hi.cwiseMax(centre);
+  }
+  mean /= static_cast<double>(c.keys.size());
+  EXPECT_LT((c.centroid - mean).norm(), 1e-9);
+  EXPECT_LT((c.bbox.min - (lo - Vec3d::Constant(0.5 * res))).norm(), 1e-9);
+  EXPECT_LT((c.bbox.max - (hi + Vec3d::Constant(0.5 * res))).norm(), 1e-9);
+  double pmin = 1e300, pmax = -1e300;
+  for (const Vec3d& q : c.cells) {
+    pmin = std::min(pmin, (q - mean).dot(c.principal_axis));
+    pmax = std::max(pmax, (q - mean).dot(c.principal_axis));
+  }
+  EXPECT_NEAR(c.extent_m, pmax - pmin, 1e-6);
+  if (c.keys.size() > 1) {
+    EXPECT_LE(c.extent_m, max_extent_m + 1e-9);
+  }
+}
+
 std::multiset<std::vector<CellKey>> clusterSets(const FrontierExtractor& fe) {
   std::multiset<std::vector<CellKey>> s;
   for (const FrontierCluster& c : fe.clusters()) s.insert(c.keys);
@@ -133,6 +164,7 @@ TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
       EXPECT_EQ(inc.frontierCellCount(), brute.size());
       for (const CellKey& k : brute) EXPECT_TRUE(inc.isFrontier(k));
       ASSERT_EQ(clusterSets(inc), clusterSets(oracle)) << "seed " << seed << " scan " << s;
+      for (const FrontierCluster& c : inc.clusters()) expectConsistentCluster(c, g.resolution(), fp.max_cluster_extent_m);
       max_clusters = std::max(max_clusters, inc.clusters().size());
       // Ids unique and ascending.
       for (std::size_t i = 1; i < inc.clusters().size(); ++i)
