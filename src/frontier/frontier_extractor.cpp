@@ -438,7 +438,18 @@ void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
 void FrontierExtractor::recomputeAll() {
   timings_.clear();
   Stopwatch sw;
-  for (const FrontierCluster& c : clusters_) removed_ids_.push_back(c.id);
+  for (FrontierCluster& c : clusters_) {
+    removed_ids_.push_back(c.id);
+    // Keep the storage for the clusters about to be emitted (as update does).
+    if (key_pool_.size() < 4096 && c.keys.capacity() > 0) {
+      c.keys.clear();
+      key_pool_.push_back(std::move(c.keys));
+    }
+    if (cell_pool_.size() < 4096 && c.cells.capacity() > 0) {
+      c.cells.clear();
+      cell_pool_.push_back(std::move(c.cells));
+    }
+  }
   clusters_.clear();
   components_.clear();
   free_slots_.clear();
