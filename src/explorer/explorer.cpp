@@ -230,10 +230,14 @@ trajectory::CollisionValidatorParams Explorer::Impl::gateParams(const ExplorerPa
 }
 
 atsp::AtspParams Explorer::Impl::tspParams(const ExplorerParams& p) {
-  atsp::AtspParams a;
+  // The replanning preset (max_depth 1, 7 trials per node, >= 100): at the
+  // queue's size n = n_q + 1 = 13 it found the Held-Karp optimum on 200 of
+  // 200 random open tours in 1.3 ms, where Held-Karp itself took 5.5 ms
+  // (same run, loaded machine); exact stays for n <= 10 (< 0.5 ms).
+  atsp::AtspParams a = atsp::AtspParams::replanning();
+  a.exact_max_n = 10;
   a.seed = p.seed;
   a.time_limit_s = p.tsp_time_limit_s;
-  a.max_stall_trials = 200;
   return a;
 }
 

@@ -99,7 +99,9 @@ struct ExplorerParams {
   /// Gain decay lambda of g(v) = r(s) exp(-lambda c(v, xi)) [1/m]. [0, 10].
   double lambda_per_m = 0.15;
   /// Size n_q of the viewpoint queue of the Bubble strategy. [1, 64].
-  /// n_q + 1 <= 13 keeps the ATSP on the exact (Held-Karp) solver.
+  /// The tour over n_q + 1 nodes is exact (Held-Karp) for n_q + 1 <= 10, else
+  /// the LK heuristic with AtspParams::replanning() (optimal on 200 of 200
+  /// random open tours at n = 13, 4x faster than Held-Karp there).
   std::size_t n_q = 12;
   /// Receding planning horizon along the path [m] (paper: 15 m). > 0.
   double horizon_m = 15.0;
