@@ -9,6 +9,9 @@
 #include <system_error>
 #include <thread>
 
+#include <new>
+
+#include <sys/mman.h>
 #include <time.h>
 
 #include "bubble/core/error.hpp"
@@ -29,6 +32,82 @@ constexpr std::uint8_t kFree = static_cast<std::uint8_t>(CellState::Free);
 constexpr std::uint8_t kOcc = static_cast<std::uint8_t>(CellState::Occupied);
 }  // namespace
 
+// ---- chunk storage --------------------------------------------------------------
+
+namespace detail {
+
+namespace {
+constexpr std::size_t kHugePage = std::size_t{2} << 20;
+constexpr std::size_t kFirstSlabChunks = 16;
+/// From this size on a slab is 2 MiB aligned and asks for huge pages.
+constexpr std::size_t kHugeSlabBytes = std::size_t{4} << 20;
+}  // namespace
+
+void ChunkPool::swap(ChunkPool& o) noexcept {
+  slabs_.swap(o.slabs_);
+  std::swap(cur_, o.cur_);
+  std::swap(left_, o.left_);
+  std::swap(mapped_, o.mapped_);
+}
+
+void ChunkPool::release() {
+  for (const Slab& s : slabs_) munmap(s.base, s.bytes);
+  slabs_.clear();
+  cur_ = nullptr;
+  left_ = 0;
+  mapped_ = 0;
+}
+
+void ChunkPool::newSlab(std::size_t min_chunks) {
+  // Geometric growth: 16, 32, ... chunks, then 4 MiB slabs (~440 chunks).
+  std::size_t chunks = slabs_.empty() ? kFirstSlabChunks : 2 * (slabs_.back().bytes / sizeof(GridChunk));
+  chunks = std::max(chunks, min_chunks);
+  std::size_t bytes = chunks * sizeof(GridChunk);
+  const bool huge = bytes >= kHugeSlabBytes;
+  if (huge) bytes = std::max(kHugeSlabBytes, (bytes + kHugePage - 1) / kHugePage * kHugePage);
+  if (slabs_.capacity() == slabs_.size()) slabs_.reserve(2 * slabs_.size() + 8);  // push_back below cannot throw
+  void* base = nullptr;
+  if (huge) {
+    // Over-map by one huge page and trim to a 2 MiB aligned range.
+    const std::size_t span = bytes + kHugePage;
+    void* raw = mmap(nullptr, span, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (raw == MAP_FAILED) throw std::bad_alloc();
+    const std::uintptr_t r = reinterpret_cast<std::uintptr_t>(raw);
+    const std::uintptr_t a = (r + kHugePage - 1) & ~(static_cast<std::uintptr_t>(kHugePage) - 1);
+    if (a > r) munmap(raw, a - r);
+    if (a + bytes < r + span) munmap(reinterpret_cast<void*>(a + bytes), r + span - (a + bytes));
+    base = reinterpret_cast<void*>(a);
+#ifdef MADV_HUGEPAGE
+    madvise(base, bytes, MADV_HUGEPAGE);  // advisory: without THP the slab is simply 4 KiB pages
+#endif
+  } else {
+    base = mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (base == MAP_FAILED) throw std::bad_alloc();
+  }
+  slabs_.push_back(Slab{base, bytes});
+  mapped_ += bytes;
+  cur_ = static_cast<unsigned char*>(base);
+  left_ = bytes / sizeof(GridChunk);
+}
+
+void ChunkPool::reserve(std::size_t n) {
+  if (left_ < n) newSlab(n);
+}
+
+GridChunk* ChunkPool::allocate() {
+  if (left_ == 0) newSlab(1);
+  // The slab's pages are fresh anonymous memory, i.e. zero: default
+  // initialisation leaves the cell words and masks as they are (zero =
+  // Unknown, no stamp) and sets the other fields to their defaults, so the
+  // chunk is not written here (its pages fault in when the DDA gets there).
+  GridChunk* c = new (cur_) GridChunk;
+  cur_ += sizeof(GridChunk);
+  --left_;
+  return c;
+}
+
+}  // namespace detail
+
 // ---- integration working memory ---------------------------------------------
 
 namespace detail {
@@ -42,10 +121,39 @@ struct IntRay {
   bool skip_first;    ///< the start cell is the hit cell (it got its hit)
 };
 
-/// DDA state of a far-half ray that reached the split plane; the near half
-/// resumes it exactly where it stopped (same DDA, same termination run).
+/// The DDA of integrate() in scalar form: the same cell sequence as Dda
+/// (same start values, same axis choice including ties), but the three axes
+/// are separate variables so that the walk keeps them in registers and each
+/// axis has its own straight-line step code; Dda's per-axis `remaining`
+/// test is folded into t = +inf once an axis has no cells left, which makes
+/// the axis choice two comparisons (ties go to the lower axis, as in Dda).
+struct Walk {
+  std::int32_t kx, ky, kz;     ///< current cell
+  int sx, sy, sz;              ///< step per axis (-1, 0, 1)
+  double tx, ty, tz;           ///< next boundary per axis, +inf when the axis is done
+  double dx, dy, dz;           ///< parameter advance per cell
+  std::int64_t rx, ry, rz;     ///< cells left per axis
+  std::int64_t total;          ///< cells left after the current one
+
+  Walk() = default;
+  Walk(const Vec3d& a, const Vec3d& b, double inv_res) {
+    const Dda d(a, b, inv_res);
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    kx = d.key[0], ky = d.key[1], kz = d.key[2];
+    sx = d.step[0], sy = d.step[1], sz = d.step[2];
+    rx = d.remaining[0], ry = d.remaining[1], rz = d.remaining[2];
+    tx = rx > 0 ? d.t_max[0] : inf;
+    ty = ry > 0 ? d.t_max[1] : inf;
+    tz = rz > 0 ? d.t_max[2] : inf;
+    dx = d.t_delta[0], dy = d.t_delta[1], dz = d.t_delta[2];
+    total = d.total;
+  }
+};
+
+/// Walk state of a far-half ray that reached the split plane; the near half
+/// resumes it exactly where it stopped (same walk, same termination run).
 struct Remainder {
-  Dda dda{Vec3d::Zero(), Vec3d::Zero(), 1.0};
+  Walk walk;
   int run = 0;
   bool valid = false;
 };
@@ -57,7 +165,8 @@ struct Remainder {
 struct HalfWorker {
   // Per scan, set by integrateImpl.
   const ChunkTable* table = nullptr;
-  const std::vector<std::unique_ptr<GridChunk>>* chunks = nullptr;
+  const std::vector<GridChunk*>* chunks = nullptr;
+  ChunkPool* pool = nullptr;  ///< where this half's new chunks come from
   MapChange* out = nullptr;
   std::uint16_t stamp = 0;
   std::uint64_t scan = 0;
@@ -66,7 +175,7 @@ struct HalfWorker {
   int early = 0;
 
   // Results.
-  std::vector<std::unique_ptr<GridChunk>> fresh;  ///< created by this half, in creation order
+  std::vector<GridChunk*> fresh;  ///< created by this half, in creation order
   std::vector<std::uint64_t> fresh_keys;
   ChunkTable fresh_table;
   std::int32_t mn[3], mx[3];
@@ -99,21 +208,17 @@ struct HalfWorker {
     GridChunk* c = nullptr;
     std::uint32_t i = table->find(packed);
     if (i != ChunkTable::kNone) {
-      c = (*chunks)[i].get();
+      c = (*chunks)[i];
     } else {
       i = fresh_table.find(packed);
       if (i != ChunkTable::kNone) {
-        c = fresh[i].get();
+        c = fresh[i];
       } else {
-        auto nc = std::make_unique<GridChunk>();
-        std::memset(nc->cell, 0, sizeof(nc->cell));
-        std::memset(nc->free_bits, 0, sizeof(nc->free_bits));
-        std::memset(nc->occ_bits, 0, sizeof(nc->occ_bits));
-        nc->stamp_since = scan;
-        unpackChunk(packed, nc->cx, nc->cy, nc->cz);
-        c = nc.get();
+        c = pool->allocate();
+        c->stamp_since = scan;
+        unpackChunk(packed, c->cx, c->cy, c->cz);
         fresh_table.insert(packed, static_cast<std::uint32_t>(fresh.size()));
-        fresh.push_back(std::move(nc));
+        fresh.push_back(c);
         fresh_keys.push_back(packed);
       }
     }
@@ -166,53 +271,77 @@ struct HalfWorker {
     if (!stamped(c, li)) update(c, li, q_hit);
   }
 
-  /// Walks `dda` from its current cell towards the sensor, clearing cells
+  /// Walks `w` from its current cell towards the sensor, clearing cells
   /// not yet updated by this scan, until the sensor cell or early
   /// termination (returns false), or, with kStopAtPlane, until the step
-  /// that crosses the split plane (returns true; `dda` then sits on the
+  /// that crosses the split plane (returns true; `w` then sits on the
   /// first near-side cell, not yet visited). `run` carries the early
   /// termination count across the stop.
   template <bool kStopAtPlane>
-  bool trace(Dda& dda_io, bool skip, int& run_io, int axis, std::int32_t plane, bool far_is_above) {
-    static constexpr int kStride[3] = {1 << (2 * kChunkBits), 1 << kChunkBits, 1};
-    // Local copies: the loop calls out (vector growth), so state behind a
-    // reference would be reloaded and stored at every step.
-    Dda dda = dda_io;
+  bool trace(Walk& w_io, bool skip, int& run_io, int axis, std::int32_t plane, bool far_is_above) {
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    // Everything in locals: the loop calls out (vector growth), so state
+    // behind a reference would be reloaded and stored at every step.
+    Walk w = w_io;
     int run = run_io;
-    int l[3] = {dda.key[0] & kChunkMask, dda.key[1] & kChunkMask, dda.key[2] & kChunkMask};
-    GridChunk* c = enter(chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
-    int li = localIndex(l[0], l[1], l[2]);
+    const int early_n = early;
+    int lx = w.kx & kChunkMask, ly = w.ky & kChunkMask, lz = w.kz & kChunkMask;
+    GridChunk* c = enter(chunkOfKey(w.kx, w.ky, w.kz));
+    int li = localIndex(lx, ly, lz);
+    const int stride_x = w.sx * (1 << (2 * kChunkBits)), stride_y = w.sy * (1 << kChunkBits), stride_z = w.sz;
     std::size_t n = 0;
     bool stopped = false;
     while (true) {
       ++n;
       if (!skip) {
         if (stamped(c, li)) {
-          if (early > 0 && ++run >= early) break;
+          if (early_n > 0 && ++run >= early_n) break;
         } else {
           run = 0;
           update(c, li, q_miss);
         }
       }
       skip = false;
-      if (dda.done()) break;
-      const int ax = dda.advance();
-      if (kStopAtPlane && ax == axis && (far_is_above ? dda.key[ax] < plane : dda.key[ax] >= plane)) {
-        stopped = true;
-        break;
-      }
-      l[ax] += dda.step[ax];
-      if (static_cast<unsigned>(l[ax]) > static_cast<unsigned>(kChunkMask)) {
-        l[ax] &= kChunkMask;
-        c = enter(chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
-        li = localIndex(l[0], l[1], l[2]);
+      if (w.total == 0) break;
+      --w.total;
+      int l;  // the stepped axis' new local coordinate
+      if (w.tx <= w.ty && w.tx <= w.tz) {
+        w.kx += w.sx;
+        w.tx = --w.rx > 0 ? w.tx + w.dx : inf;
+        if (kStopAtPlane && axis == 0 && (far_is_above ? w.kx < plane : w.kx >= plane)) {
+          stopped = true;
+          break;
+        }
+        l = lx += w.sx;
+        li += stride_x;
+      } else if (w.ty <= w.tz) {
+        w.ky += w.sy;
+        w.ty = --w.ry > 0 ? w.ty + w.dy : inf;
+        if (kStopAtPlane && axis == 1 && (far_is_above ? w.ky < plane : w.ky >= plane)) {
+          stopped = true;
+          break;
+        }
+        l = ly += w.sy;
+        li += stride_y;
       } else {
-        li += dda.step[ax] * kStride[ax];
+        w.kz += w.sz;
+        w.tz = --w.rz > 0 ? w.tz + w.dz : inf;
+        if (kStopAtPlane && axis == 2 && (far_is_above ? w.kz < plane : w.kz >= plane)) {
+          stopped = true;
+          break;
+        }
+        l = lz += w.sz;
+        li += stride_z;
+      }
+      if (static_cast<unsigned>(l) > static_cast<unsigned>(kChunkMask)) {
+        lx &= kChunkMask, ly &= kChunkMask, lz &= kChunkMask;
+        c = enter(chunkOfKey(w.kx, w.ky, w.kz));
+        li = localIndex(lx, ly, lz);
       }
     }
     visits += n;
     if (stopped) {
-      dda_io = dda;
+      w_io = w;
       run_io = run;
     }
     return stopped;
@@ -222,7 +351,11 @@ struct HalfWorker {
 struct IntegrateScratch {
   std::vector<IntRay> rays;                 ///< finite rays, input order
   std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | ray index
-  std::vector<std::uint32_t> far_rays, near_rays, far_hits, near_hits;  ///< in processing order
+  /// Copies of the rays and hit keys of each half in processing order: read
+  /// sequentially (through the index order, the ray loads were ~10% of a
+  /// half's time in cache misses).
+  std::vector<IntRay> far_rays, near_rays;
+  std::vector<CellKey> far_hits, near_hits;
   std::vector<Remainder> rem;               ///< per far ray
   MapChange far_change;                     ///< the far half's records, appended after the near half's
   HalfWorker near_w, far_w;
@@ -305,7 +438,8 @@ OccupancyGrid::OccupancyGrid(const OccupancyGrid& o)
       q_occ_(o.q_occ_),
       scan_count_(o.scan_count_) {
   chunks_.reserve(o.chunks_.size());
-  for (const auto& c : o.chunks_) chunks_.push_back(std::make_unique<detail::GridChunk>(*c));
+  pools_[0].reserve(o.chunks_.size());
+  for (const detail::GridChunk* c : o.chunks_) chunks_.push_back(new (pools_[0].allocate()) detail::GridChunk(*c));
 }
 
 OccupancyGrid& OccupancyGrid::operator=(const OccupancyGrid& o) {
@@ -403,17 +537,15 @@ OccupancyGrid::RayHit OccupancyGrid::castRay(const Vec3d& from, const Vec3d& to,
 
 detail::GridChunk* OccupancyGrid::chunkForWrite(std::uint64_t packed) {
   std::uint32_t i = table_.find(packed);
-  if (i != detail::ChunkTable::kNone) return chunks_[i].get();
-  auto c = std::make_unique<detail::GridChunk>();
-  std::memset(c->cell, 0, sizeof(c->cell));
-  std::memset(c->free_bits, 0, sizeof(c->free_bits));
-  std::memset(c->occ_bits, 0, sizeof(c->occ_bits));
+  if (i != detail::ChunkTable::kNone) return chunks_[i];
+  if (chunks_.capacity() == chunks_.size()) chunks_.reserve(2 * chunks_.size() + 16);
+  detail::GridChunk* c = pools_[0].allocate();
   c->stamp_since = scan_count_;
   detail::unpackChunk(packed, c->cx, c->cy, c->cz);
   i = static_cast<std::uint32_t>(chunks_.size());
-  chunks_.push_back(std::move(c));
   table_.insert(packed, i);
-  return chunks_.back().get();
+  chunks_.push_back(c);
+  return c;
 }
 
 void OccupancyGrid::setCellState(const CellKey& k, CellState s) {
@@ -449,7 +581,8 @@ void OccupancyGrid::setCellLogOdds(const CellKey& k, float lo) {
 }
 
 std::size_t OccupancyGrid::memoryBytes() const {
-  return chunks_.size() * (sizeof(detail::GridChunk) + sizeof(void*)) + table_.memoryBytes() + sizeof(*this);
+  return pools_[0].memoryBytes() + pools_[1].memoryBytes() + chunks_.capacity() * sizeof(void*) +
+         table_.memoryBytes() + sizeof(*this);
 }
 
 Aabb OccupancyGrid::knownBounds() const {
@@ -479,6 +612,12 @@ Aabb OccupancyGrid::knownBounds() const {
 
 void OccupancyGrid::clear() {
   chunks_.clear();
+  pools_[0].release();
+  pools_[1].release();
+  if (scratch_) {
+    scratch_->near_w.fresh.clear();
+    scratch_->far_w.fresh.clear();
+  }
   table_.clear();
   known_cells_ = 0;
   scan_count_ = 0;
@@ -685,8 +824,8 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   for (const std::uint64_t w : S.order) {
     const std::uint32_t i = static_cast<std::uint32_t>(w & 0xffffffffu);
     const detail::IntRay& r = S.rays[i];
-    (isFar(r.start_key) ? S.far_rays : S.near_rays).push_back(i);
-    if (r.has_hit) (isFar(r.hit_key) ? S.far_hits : S.near_hits).push_back(i);
+    (isFar(r.start_key) ? S.far_rays : S.near_rays).push_back(r);
+    if (r.has_hit) (isFar(r.hit_key) ? S.far_hits : S.near_hits).push_back(r.hit_key);
   }
   S.rem.resize(S.far_rays.size());
 
@@ -702,6 +841,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     detail::HalfWorker& hw = *workers[w];
     hw.table = &table_;
     hw.chunks = &chunks_;
+    hw.pool = &pools_[w];
     hw.out = outs[w];
     hw.stamp = stamp;
     hw.scan = scan_count_;
@@ -721,13 +861,13 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   const auto runFar = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.far_w;
-    for (const std::uint32_t i : S.far_hits) hw.hit(S.rays[i].hit_key);
+    for (const CellKey& k : S.far_hits) hw.hit(k);
     for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
-      const detail::IntRay& r = S.rays[S.far_rays[j]];
+      const detail::IntRay& r = S.far_rays[j];
       detail::Remainder& rm = S.rem[j];
-      rm.dda = detail::Dda(r.start, o, inv_res_);
+      rm.walk = detail::Walk(r.start, o, inv_res_);
       rm.run = 0;
-      rm.valid = hw.trace<true>(rm.dda, r.skip_first, rm.run, split_axis, plane, far_is_above);
+      rm.valid = hw.trace<true>(rm.walk, r.skip_first, rm.run, split_axis, plane, far_is_above);
       far_done.store(j + 1, std::memory_order_release);
     }
     change.cpu.far_half_s = threadCpuSeconds() - t0;
@@ -735,12 +875,11 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   const auto runNear = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.near_w;
-    for (const std::uint32_t i : S.near_hits) hw.hit(S.rays[i].hit_key);
-    for (const std::uint32_t i : S.near_rays) {
-      const detail::IntRay& r = S.rays[i];
-      detail::Dda dda(r.start, o, inv_res_);
+    for (const CellKey& k : S.near_hits) hw.hit(k);
+    for (const detail::IntRay& r : S.near_rays) {
+      detail::Walk walk(r.start, o, inv_res_);
       int run = 0;
-      hw.trace<false>(dda, r.skip_first, run, 0, 0, false);
+      hw.trace<false>(walk, r.skip_first, run, 0, 0, false);
     }
     // The far rays' near-side remainders, in far order, as the far half
     // releases them.
@@ -748,7 +887,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
       while (far_done.load(std::memory_order_acquire) <= j) std::this_thread::yield();
       if (far_failed.load(std::memory_order_acquire)) break;
       detail::Remainder& rm = S.rem[j];
-      if (rm.valid) hw.trace<false>(rm.dda, false, rm.run, 0, 0, false);
+      if (rm.valid) hw.trace<false>(rm.walk, false, rm.run, 0, 0, false);
     }
     change.cpu.near_half_s = threadCpuSeconds() - t0;
   };
@@ -789,7 +928,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   for (detail::HalfWorker* hw : workers) {
     for (std::size_t i = 0; i < hw->fresh.size(); ++i) {
       table_.insert(hw->fresh_keys[i], static_cast<std::uint32_t>(chunks_.size()));
-      chunks_.push_back(std::move(hw->fresh[i]));
+      chunks_.push_back(hw->fresh[i]);
     }
     hw->fresh.clear();
     known_cells_ += hw->known_delta;

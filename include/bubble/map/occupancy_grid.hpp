@@ -173,7 +173,7 @@ struct IntegrateScratch;
 /// memory access: bits 0-1 state, bits 2-7 scan stamp (1..63; which scan last
 /// updated it), bits 8-15 log-odds as signed 8-bit fixed point.
 constexpr int kChunkWords = kChunkCells / 64;
-struct GridChunk {
+struct alignas(64) GridChunk {
   std::uint16_t cell[kChunkCells];
   /// State bitmasks, bit i of the 4096 = cell with localIndex i (word i >> 6):
   /// Free and Occupied (Unknown = neither). They let the frontier extractor
@@ -200,6 +200,54 @@ inline void setStateBits(GridChunk& c, int li, std::uint8_t s) {
   c.free_bits[w] = (c.free_bits[w] & ~b) | (s == 1 ? b : 0ull);
   c.occ_bits[w] = (c.occ_bits[w] & ~b) | (s == 2 ? b : 0ull);
 }
+
+/// Chunk storage: chunks are carved from anonymous memory slabs (mmap) that
+/// the pool owns, instead of one heap allocation each. Why: in new space a
+/// scan creates ~500 chunks (~5 MB), and one malloc + memset + ~3 page
+/// faults per chunk cost about as much as ray-casting into it. Fresh
+/// anonymous pages are zero, so a new chunk needs no memset, and slabs from
+/// 4 MiB on are 2 MiB aligned and marked for transparent huge pages, so the
+/// kernel faults them in 2 MiB at a time. Slabs grow geometrically (16
+/// chunks first) so that a small grid stays small. Chunks are never freed
+/// one by one; release() unmaps everything. Not thread-safe: integrate()
+/// gives each half its own pool.
+class ChunkPool {
+ public:
+  ChunkPool() = default;
+  ChunkPool(const ChunkPool&) = delete;
+  ChunkPool& operator=(const ChunkPool&) = delete;
+  ChunkPool(ChunkPool&& o) noexcept { swap(o); }
+  ChunkPool& operator=(ChunkPool&& o) noexcept {
+    if (this != &o) {
+      release();
+      swap(o);
+    }
+    return *this;
+  }
+  ~ChunkPool() { release(); }
+
+  /// A zeroed chunk (all cells Unknown, stamps 0; fields at their defaults).
+  /// Throws std::bad_alloc when the system is out of memory.
+  GridChunk* allocate();
+  /// Makes room for n chunks in one slab (used by copies).
+  void reserve(std::size_t n);
+  /// Unmaps all slabs (every chunk handed out becomes invalid).
+  void release();
+  /// Bytes mapped.
+  std::size_t memoryBytes() const { return mapped_; }
+
+ private:
+  void swap(ChunkPool& o) noexcept;
+  void newSlab(std::size_t min_chunks);
+  struct Slab {
+    void* base;
+    std::size_t bytes;
+  };
+  std::vector<Slab> slabs_;
+  unsigned char* cur_ = nullptr;  ///< next free chunk in the current slab
+  std::size_t left_ = 0;          ///< chunks left in the current slab
+  std::size_t mapped_ = 0;
+};
 }  // namespace detail
 
 class OccupancyGrid {
@@ -345,17 +393,22 @@ class OccupancyGrid {
   }
   const detail::GridChunk* findChunkPacked(std::uint64_t packed) const {
     const std::uint32_t i = table_.find(packed);
-    return i == detail::ChunkTable::kNone ? nullptr : chunks_[i].get();
+    return i == detail::ChunkTable::kNone ? nullptr : chunks_[i];
   }
 
  private:
   detail::GridChunk* chunkForWrite(std::uint64_t packed);
+  detail::GridChunk* newChunk(detail::ChunkPool& pool, std::uint64_t packed) const;
   void integrateImpl(const PointCloud& cloud, MapChange& change);
 
   OccupancyGridParams params_;
   double inv_res_ = 10.0;
   float l_hit_ = 0, l_miss_ = 0, l_min_ = 0, l_max_ = 0, l_occ_ = 0;
-  std::vector<std::unique_ptr<detail::GridChunk>> chunks_;
+  /// The chunks in creation order (chunks_[table_.find(key)]); they live in
+  /// pools_ (pool 0: direct writes, copies and the near half; pool 1: the
+  /// far half, see integrate()).
+  std::vector<detail::GridChunk*> chunks_;
+  detail::ChunkPool pools_[2];
   detail::ChunkTable table_;
   std::size_t known_cells_ = 0;
   float scale_ = 1.0f;  ///< log-odds -> fixed point
@@ -412,7 +465,7 @@ void OccupancyGrid::forEachCellInBox(const Aabb& box, F&& fn) const {
     // deterministic order.
     std::vector<const detail::GridChunk*> order;
     order.reserve(chunks_.size());
-    for (const auto& c : chunks_) order.push_back(c.get());
+    for (const detail::GridChunk* c : chunks_) order.push_back(c);
     std::sort(order.begin(), order.end(), [](const detail::GridChunk* a, const detail::GridChunk* b) {
       if (a->cx != b->cx) return a->cx < b->cx;
       if (a->cy != b->cy) return a->cy < b->cy;
