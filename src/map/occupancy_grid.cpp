@@ -132,8 +132,7 @@ struct Walk {
   int sx, sy, sz;              ///< step per axis (-1, 0, 1)
   double tx, ty, tz;           ///< next boundary per axis, +inf when the axis is done
   double dx, dy, dz;           ///< parameter advance per cell
-  std::int64_t rx, ry, rz;     ///< cells left per axis
-  std::int64_t total;          ///< cells left after the current one
+  std::int64_t rx, ry, rz;     ///< cells left per axis (all 0: the current cell is the last)
 
   Walk() = default;
   Walk(const Vec3d& a, const Vec3d& b, double inv_res) {
@@ -146,7 +145,6 @@ struct Walk {
     ty = ry > 0 ? d.t_max[1] : inf;
     tz = rz > 0 ? d.t_max[2] : inf;
     dx = d.t_delta[0], dy = d.t_delta[1], dz = d.t_delta[2];
-    total = d.total;
   }
 };
 
@@ -203,8 +201,16 @@ struct HalfWorker {
   }
 
   GridChunk* enter(std::uint64_t packed) {
+    const Slot& s = cache[static_cast<std::size_t>((packed * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits))];
+    if (__builtin_expect(s.key == packed, 1)) return s.chunk;
+    return enterSlow(packed);
+  }
+
+  /// enter() past the pointer cache. Out of line (as is recordChange): the
+  /// walk loop then makes no call on its common path, so its DDA state stays
+  /// in registers instead of being spilled around possible calls.
+  __attribute__((noinline)) GridChunk* enterSlow(std::uint64_t packed) {
     Slot& s = cache[static_cast<std::size_t>((packed * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits))];
-    if (s.key == packed) return s.chunk;
     GridChunk* c = nullptr;
     std::uint32_t i = table->find(packed);
     if (i != ChunkTable::kNone) {
@@ -243,11 +249,15 @@ struct HalfWorker {
     const std::uint8_t now = q > q_occ ? kOcc : kFree;
     c->cell[li] = static_cast<std::uint16_t>(
         (static_cast<std::uint16_t>(static_cast<std::uint8_t>(static_cast<std::int8_t>(q))) << 8) | stamp | now);
+    if (__builtin_expect(now != old, 0)) recordChange(c, li, old, now);
+  }
+
+  /// The bookkeeping of a state change (counts, state masks, MapChange).
+  __attribute__((noinline)) void recordChange(GridChunk* c, int li, std::uint8_t old, std::uint8_t now) {
     if (old == kUnknown) {
       ++c->known;
       ++known_delta;
     }
-    if (now == old) return;
     setStateBits(*c, li, now);
     if (c->change_scan != scan) {
       c->change_scan = scan;
@@ -280,15 +290,23 @@ struct HalfWorker {
   template <bool kStopAtPlane>
   bool trace(Walk& w_io, bool skip, int& run_io, int axis, std::int32_t plane, bool far_is_above) {
     constexpr double inf = std::numeric_limits<double>::infinity();
-    // Everything in locals: the loop calls out (vector growth), so state
-    // behind a reference would be reloaded and stored at every step.
-    Walk w = w_io;
+    constexpr int kX = 1 << (2 * kChunkBits), kY = 1 << kChunkBits;  // local index strides
+    constexpr std::uint64_t kCx = 1ull << 42, kCy = 1ull << 21, kField = (1ull << 21) - 1;  // packChunk fields
+    // Everything in locals (registers): the cell is tracked as (packed chunk,
+    // local index) only; keys are rebuilt at a plane stop. The plane lies on
+    // a chunk boundary, so it can only be crossed when the walk changes chunk.
+    double tx = w_io.tx, ty = w_io.ty, tz = w_io.tz;
+    const double dx = w_io.dx, dy = w_io.dy, dz = w_io.dz;
+    std::int64_t rx = w_io.rx, ry = w_io.ry, rz = w_io.rz;
+    const int sx = w_io.sx, sy = w_io.sy, sz = w_io.sz;
     int run = run_io;
     const int early_n = early;
-    int lx = w.kx & kChunkMask, ly = w.ky & kChunkMask, lz = w.kz & kChunkMask;
-    GridChunk* c = enter(chunkOfKey(w.kx, w.ky, w.kz));
-    int li = localIndex(lx, ly, lz);
-    const int stride_x = w.sx * (1 << (2 * kChunkBits)), stride_y = w.sy * (1 << kChunkBits), stride_z = w.sz;
+    std::uint64_t ck = chunkOfKey(w_io.kx, w_io.ky, w_io.kz);
+    int li = localIndexOfKey(w_io.kx, w_io.ky, w_io.kz);
+    GridChunk* c = enter(ck);
+    // Packed field of the first chunk beyond the plane, on the near side.
+    const std::uint64_t plane_field = static_cast<std::uint64_t>((plane >> kChunkBits) + (1 << 20));
+    const auto crossed = [&](std::uint64_t field) { return far_is_above ? field < plane_field : field >= plane_field; };
     std::size_t n = 0;
     bool stopped = false;
     while (true) {
@@ -302,46 +320,60 @@ struct HalfWorker {
         }
       }
       skip = false;
-      if (w.total == 0) break;
-      --w.total;
-      int l;  // the stepped axis' new local coordinate
-      if (w.tx <= w.ty && w.tx <= w.tz) {
-        w.kx += w.sx;
-        w.tx = --w.rx > 0 ? w.tx + w.dx : inf;
-        if (kStopAtPlane && axis == 0 && (far_is_above ? w.kx < plane : w.kx >= plane)) {
-          stopped = true;
-          break;
+      if (tx <= ty && tx <= tz) {
+        if (tx == inf) break;  // every axis done: that was the last cell
+        tx = --rx > 0 ? tx + dx : inf;
+        const int nli = li + sx * kX;
+        if (static_cast<unsigned>(nli) >= static_cast<unsigned>(kChunkCells)) {
+          li = nli & (kChunkCells - 1);
+          ck = sx > 0 ? ck + kCx : ck - kCx;
+          if (kStopAtPlane && axis == 0 && crossed(ck >> 42)) {
+            stopped = true;
+            break;
+          }
+          c = enter(ck);
+        } else {
+          li = nli;
         }
-        l = lx += w.sx;
-        li += stride_x;
-      } else if (w.ty <= w.tz) {
-        w.ky += w.sy;
-        w.ty = --w.ry > 0 ? w.ty + w.dy : inf;
-        if (kStopAtPlane && axis == 1 && (far_is_above ? w.ky < plane : w.ky >= plane)) {
-          stopped = true;
-          break;
+      } else if (ty <= tz) {
+        ty = --ry > 0 ? ty + dy : inf;
+        const int nli = li + sy * kY;
+        if ((nli ^ li) & ~(kX - 1)) {  // y left 0..15: the x field changed
+          li = (li & ~(kX - kY)) | (nli & (kX - kY));
+          ck = sy > 0 ? ck + kCy : ck - kCy;
+          if (kStopAtPlane && axis == 1 && crossed((ck >> 21) & kField)) {
+            stopped = true;
+            break;
+          }
+          c = enter(ck);
+        } else {
+          li = nli;
         }
-        l = ly += w.sy;
-        li += stride_y;
       } else {
-        w.kz += w.sz;
-        w.tz = --w.rz > 0 ? w.tz + w.dz : inf;
-        if (kStopAtPlane && axis == 2 && (far_is_above ? w.kz < plane : w.kz >= plane)) {
-          stopped = true;
-          break;
+        tz = --rz > 0 ? tz + dz : inf;
+        const int nli = li + sz;
+        if ((nli ^ li) & ~(kY - 1)) {  // z left 0..15
+          li = (li & ~(kY - 1)) | (nli & (kY - 1));
+          ck = sz > 0 ? ck + 1 : ck - 1;
+          if (kStopAtPlane && axis == 2 && crossed(ck & kField)) {
+            stopped = true;
+            break;
+          }
+          c = enter(ck);
+        } else {
+          li = nli;
         }
-        l = lz += w.sz;
-        li += stride_z;
-      }
-      if (static_cast<unsigned>(l) > static_cast<unsigned>(kChunkMask)) {
-        lx &= kChunkMask, ly &= kChunkMask, lz &= kChunkMask;
-        c = enter(chunkOfKey(w.kx, w.ky, w.kz));
-        li = localIndex(lx, ly, lz);
       }
     }
     visits += n;
     if (stopped) {
-      w_io = w;
+      std::int32_t cx, cy, cz;
+      unpackChunk(ck, cx, cy, cz);
+      w_io.kx = cx * kChunkDim + (li >> (2 * kChunkBits));
+      w_io.ky = cy * kChunkDim + ((li >> kChunkBits) & kChunkMask);
+      w_io.kz = cz * kChunkDim + (li & kChunkMask);
+      w_io.tx = tx, w_io.ty = ty, w_io.tz = tz;
+      w_io.rx = rx, w_io.ry = ry, w_io.rz = rz;
       run_io = run;
     }
     return stopped;
