@@ -381,7 +381,7 @@ struct HalfWorker {
 };
 
 struct IntegrateScratch {
-  std::vector<IntRay> rays;                 ///< finite rays, input order
+  std::vector<IntRay> rays;                 ///< every 16th finite ray, input order (split estimate)
   std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | ray index
   /// Copies of the rays and hit keys of each half in processing order: read
   /// sequentially (through the index order, the ray loads were ~10% of a
@@ -752,29 +752,34 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
 
   // Rays: end points within max range are hits; beyond the free-space range a
   // ray clears only its first free_r metres (its cut start cell is a free
-  // cell); beyond max range no hit is marked.
-  S.rays.clear();
-  S.order.clear();
-  S.rays.reserve(cloud.points.size());
-  S.order.reserve(cloud.points.size());
-  for (const Vec3f& pf : cloud.points) {
-    if (!pf.allFinite()) {
-      ++change.points_dropped_nonfinite;
-      continue;
-    }
-    ++change.points_integrated;
-    const Vec3d p = pf.cast<double>();
-    const Vec3d d = p - o;
-    const double dist = d.norm();
+  // cell); beyond max range no hit is marked. This pass only computes the
+  // direction keys (and keeps every 16th ray for the split estimate); the
+  // rays themselves are built after the sort, in processing order, from the
+  // cloud (12 bytes a point) instead of being gathered from a 56-byte ray
+  // array in sorted order (that gather cost ~1 ms a scan in cache misses).
+  const auto makeRay = [&](const Vec3d& p, const Vec3d& d, double dist) {
     detail::IntRay r;
     r.has_hit = dist <= max_r;
-    if (!r.has_hit) ++change.points_beyond_range;
     r.start = dist > free_r ? Vec3d(o + d * (free_r / dist)) : p;
     r.start_key = coordToKey(r.start);
     r.hit_key = r.has_hit ? coordToKey(p) : r.start_key;
     r.skip_first = r.has_hit && dist <= free_r;
-    S.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | S.rays.size());
-    S.rays.push_back(r);
+    return r;
+  };
+  S.rays.clear();  // the estimate's sample
+  S.order.clear();
+  S.order.reserve(cloud.points.size());
+  for (std::size_t i = 0; i < cloud.points.size(); ++i) {
+    const Vec3f& pf = cloud.points[i];
+    if (!pf.allFinite()) {
+      ++change.points_dropped_nonfinite;
+      continue;
+    }
+    const Vec3d p = pf.cast<double>();
+    const Vec3d d = p - o;
+    if ((change.points_integrated & 15) == 0) S.rays.push_back(makeRay(p, d, d.norm()));
+    ++change.points_integrated;
+    S.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | i);
   }
   radixSortByKey(S.order, S.tmp);
 
@@ -803,7 +808,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     for (const std::uint64_t w : bins) occupied += static_cast<std::size_t>(__builtin_popcountll(w));
     const double sr = 4.0 * M_PI * static_cast<double>(std::max<std::size_t>(occupied, 1)) / (6.0 * 1024.0);
     r0 = std::max(params_.resolution_m,
-                  params_.resolution_m * std::sqrt(static_cast<double>(S.rays.size()) / sr));
+                  params_.resolution_m * std::sqrt(static_cast<double>(S.order.size()) / sr));
   }
   const auto W = [r0](double r) { return r < r0 ? r * r / (2.0 * r0) : r0 / 2.0 + (r - r0); };
   constexpr int kMaxK = 24;
@@ -813,8 +818,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
   const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits, ok.z >> detail::kChunkBits};
   const double res = params_.resolution_m;
-  for (std::size_t i = 0; i < S.rays.size(); i += 16) {
-    const detail::IntRay& ray = S.rays[i];
+  for (const detail::IntRay& ray : S.rays) {
     const Vec3d d = ray.start - o;
     const double len = d.norm();
     if (!(len > 0.0)) continue;
@@ -854,8 +858,11 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
 
   S.far_rays.clear(), S.near_rays.clear(), S.far_hits.clear(), S.near_hits.clear();
   for (const std::uint64_t w : S.order) {
-    const std::uint32_t i = static_cast<std::uint32_t>(w & 0xffffffffu);
-    const detail::IntRay& r = S.rays[i];
+    const Vec3d p = cloud.points[static_cast<std::uint32_t>(w & 0xffffffffu)].cast<double>();
+    const Vec3d d = p - o;
+    const double dist = d.norm();
+    const detail::IntRay r = makeRay(p, d, dist);
+    if (!r.has_hit) ++change.points_beyond_range;
     (isFar(r.start_key) ? S.far_rays : S.near_rays).push_back(r);
     if (r.has_hit) (isFar(r.hit_key) ? S.far_hits : S.near_hits).push_back(r.hit_key);
   }

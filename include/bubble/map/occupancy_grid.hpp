@@ -56,6 +56,7 @@
 
 #include "bubble/core/types.hpp"
 #include "bubble/map/detail/chunk_table.hpp"
+#include "bubble/map/detail/dda.hpp"
 
 namespace bubble {
 namespace map {
@@ -277,9 +278,9 @@ class OccupancyGrid {
   /// Cell holding `p` (floor(p / res)). `p` must be finite and within range;
   /// use coordToKeyChecked for untrusted input.
   CellKey coordToKey(const Vec3d& p) const {
-    return CellKey(static_cast<std::int32_t>(std::floor(p.x() * inv_res_)),
-                   static_cast<std::int32_t>(std::floor(p.y() * inv_res_)),
-                   static_cast<std::int32_t>(std::floor(p.z() * inv_res_)));
+    return CellKey(static_cast<std::int32_t>(detail::floorToInt(p.x() * inv_res_)),
+                   static_cast<std::int32_t>(detail::floorToInt(p.y() * inv_res_)),
+                   static_cast<std::int32_t>(detail::floorToInt(p.z() * inv_res_)));
   }
   /// False (key untouched) when `p` is not finite or outside the key range.
   bool coordToKeyChecked(const Vec3d& p, CellKey& key) const;

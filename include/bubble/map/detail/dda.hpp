@@ -17,6 +17,15 @@ namespace bubble {
 namespace map {
 namespace detail {
 
+/// floor(v) as an integer, for |v| < 2^62. Same value as
+/// static_cast<std::int64_t>(std::floor(v)), but inline: without SSE4.1
+/// (the x86-64 baseline) std::floor is a libm call, and integrate() needs
+/// 12 of them per ray.
+inline std::int64_t floorToInt(double v) {
+  const std::int64_t i = static_cast<std::int64_t>(v);  // truncates towards zero
+  return i - (static_cast<double>(i) > v ? 1 : 0);
+}
+
 struct Dda {
   std::int32_t key[3];
   int step[3];
@@ -33,8 +42,8 @@ struct Dda {
     for (int i = 0; i < 3; ++i) {
       const double A = a[i] * inv_res, B = b[i] * inv_res;
       const double D = B - A;
-      const std::int64_t ka = static_cast<std::int64_t>(std::floor(A));
-      const std::int64_t kb = static_cast<std::int64_t>(std::floor(B));
+      const std::int64_t ka = floorToInt(A);
+      const std::int64_t kb = floorToInt(B);
       key[i] = static_cast<std::int32_t>(ka);
       if (kb > ka) {
         step[i] = 1;
