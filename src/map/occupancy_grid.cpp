@@ -380,15 +380,25 @@ struct HalfWorker {
   }
 };
 
-struct IntegrateScratch {
-  std::vector<IntRay> rays;                 ///< every 16th finite ray, input order (split estimate)
-  std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | ray index
+/// The preparation of a scan is done in two parts (the first and second half
+/// of the cloud, then of the sorted rays), run on both threads when
+/// num_threads = 2; the parts' lists are consumed part 0 first, so the
+/// processing order is the same either way.
+struct PrepPart {
+  std::vector<std::uint64_t> order;  ///< (direction key << 32) | point index, input order
+  std::vector<IntRay> sample;        ///< rays of the points with index % 16 == 0 (split estimate)
+  std::size_t dropped = 0, beyond = 0;
   /// Copies of the rays and hit keys of each half in processing order: read
-  /// sequentially (through the index order, the ray loads were ~10% of a
+  /// sequentially (through an index order, the ray loads were ~10% of a
   /// half's time in cache misses).
   std::vector<IntRay> far_rays, near_rays;
   std::vector<CellKey> far_hits, near_hits;
-  std::vector<Remainder> rem;               ///< per far ray
+};
+
+struct IntegrateScratch {
+  std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | point index
+  PrepPart part[2];
+  std::vector<Remainder> rem;               ///< per far ray (part 0's, then part 1's)
   MapChange far_change;                     ///< the far half's records, appended after the near half's
   HalfWorker near_w, far_w;
 };
@@ -752,11 +762,12 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
 
   // Rays: end points within max range are hits; beyond the free-space range a
   // ray clears only its first free_r metres (its cut start cell is a free
-  // cell); beyond max range no hit is marked. This pass only computes the
-  // direction keys (and keeps every 16th ray for the split estimate); the
-  // rays themselves are built after the sort, in processing order, from the
-  // cloud (12 bytes a point) instead of being gathered from a 56-byte ray
-  // array in sorted order (that gather cost ~1 ms a scan in cache misses).
+  // cell); beyond max range no hit is marked. The first pass (phase A) only
+  // computes the direction keys (and every 16th ray for the split
+  // estimate); the rays themselves are built after the sort (phase C), in
+  // processing order, from the cloud (12 bytes a point) instead of being
+  // gathered from a 56-byte ray array in sorted order (~1 ms a scan in cache
+  // misses). Both phases come in two parts, on two threads when asked.
   const auto makeRay = [&](const Vec3d& p, const Vec3d& d, double dist) {
     detail::IntRay r;
     r.has_hit = dist <= max_r;
@@ -766,22 +777,26 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     r.skip_first = r.has_hit && dist <= free_r;
     return r;
   };
-  S.rays.clear();  // the estimate's sample
-  S.order.clear();
-  S.order.reserve(cloud.points.size());
-  for (std::size_t i = 0; i < cloud.points.size(); ++i) {
-    const Vec3f& pf = cloud.points[i];
-    if (!pf.allFinite()) {
-      ++change.points_dropped_nonfinite;
-      continue;
+  const std::size_t n_points = cloud.points.size();
+  const auto phaseA = [&](int part) {
+    detail::PrepPart& P = S.part[part];
+    P.order.clear();
+    P.sample.clear();
+    P.dropped = 0;
+    const std::size_t b = part == 0 ? 0 : n_points / 2, e = part == 0 ? n_points / 2 : n_points;
+    P.order.reserve(e - b);
+    for (std::size_t i = b; i < e; ++i) {
+      const Vec3f& pf = cloud.points[i];
+      if (!pf.allFinite()) {
+        ++P.dropped;
+        continue;
+      }
+      const Vec3d p = pf.cast<double>();
+      const Vec3d d = p - o;
+      if ((i & 15) == 0) P.sample.push_back(makeRay(p, d, d.norm()));
+      P.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | i);
     }
-    const Vec3d p = pf.cast<double>();
-    const Vec3d d = p - o;
-    if ((change.points_integrated & 15) == 0) S.rays.push_back(makeRay(p, d, d.norm()));
-    ++change.points_integrated;
-    S.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | i);
-  }
-  radixSortByKey(S.order, S.tmp);
+  };
 
   // Split plane: a chunk boundary on one axis (within max range of the
   // sensor) that best balances the estimated cost of the far side against
@@ -793,136 +808,159 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   // w(r) = min(1, r / r0) (cumulative W below; a quadratic ramp, the solid
   // angle argument, put too little on the near side: measured 12.6 vs 15.7
   // ms halves). r0 is estimated from the rays per steradian (occupied bins
-  // of a coarse direction map). Every 16th ray is enough for the estimate.
+  // of a coarse direction map). Every 16th point is enough for the estimate.
   // The split depends only on the scan, never on num_threads.
-  double r0 = 1.0;
-  {
-    std::vector<std::uint64_t>& bins = S.tmp;
-    bins.assign(6 * 1024 / 64, 0);
-    for (const std::uint64_t w : S.order) {
-      const std::uint32_t key = static_cast<std::uint32_t>(w >> 32);
-      const std::uint32_t b = ((key >> 20) << 10) | ((key >> 10) & 0x3ffu);  // face, 32 x 32 Morton bins
-      bins[b >> 6] |= 1ull << (b & 63);
-    }
-    std::size_t occupied = 0;
-    for (const std::uint64_t w : bins) occupied += static_cast<std::size_t>(__builtin_popcountll(w));
-    const double sr = 4.0 * M_PI * static_cast<double>(std::max<std::size_t>(occupied, 1)) / (6.0 * 1024.0);
-    r0 = std::max(params_.resolution_m,
-                  params_.resolution_m * std::sqrt(static_cast<double>(S.order.size()) / sr));
-  }
-  const auto W = [r0](double r) { return r < r0 ? r * r / (2.0 * r0) : r0 / 2.0 + (r - r0); };
-  constexpr int kMaxK = 24;
-  const int K = std::min(kMaxK, static_cast<int>(std::ceil(max_r * inv_res_ / detail::kChunkDim)) + 2);
-  double far_est[3][2 * kMaxK + 1] = {};
-  double total_est = 0.0;
-  const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
-  const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits, ok.z >> detail::kChunkBits};
+  int split_axis = 0;
+  std::int32_t plane = 0;
+  bool far_is_above = true;
   const double res = params_.resolution_m;
-  for (const detail::IntRay& ray : S.rays) {
-    const Vec3d d = ray.start - o;
-    const double len = d.norm();
-    if (!(len > 0.0)) continue;
-    const double wl = W(len) * (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / len;  // x cells per metre
-    total_est += wl;
-    const std::int32_t kv[3] = {ray.start_key.x, ray.start_key.y, ray.start_key.z};
-    for (int a = 0; a < 3; ++a) {
-      const std::int32_t e = kv[a];
-      if (e == okv[a] || std::abs(d[a]) < 1e-12) continue;
-      const auto farCost = [&](std::int32_t B) {  // cost of the part beyond the plane at cell boundary B
-        const double rc = len * std::min(1.0, std::max(0.0, (B * res - o[a]) / d[a]));
-        return (W(len) - W(rc)) * wl / W(len);
-      };
-      if (e > okv[a]) {  // boundaries B = (oc + k) * 16 with ok < B <= e, k >= 1
-        const int kmax = std::min(K, (e >> detail::kChunkBits) - ocv[a]);
-        for (int kk = 1; kk <= kmax; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
-      } else {  // boundaries e < B <= ok, k <= 0
-        const int kmin = std::max(-K + 1, (e >> detail::kChunkBits) + 1 - ocv[a]);
-        for (int kk = kmin; kk <= 0; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+  const auto decideSplit = [&] {
+    S.order.clear();
+    append(S.order, S.part[0].order);
+    append(S.order, S.part[1].order);
+    change.points_dropped_nonfinite = S.part[0].dropped + S.part[1].dropped;
+    change.points_integrated = S.order.size();
+    radixSortByKey(S.order, S.tmp);
+    double r0 = 1.0;
+    {
+      std::vector<std::uint64_t>& bins = S.tmp;
+      bins.assign(6 * 1024 / 64, 0);
+      for (const std::uint64_t w : S.order) {
+        const std::uint32_t key = static_cast<std::uint32_t>(w >> 32);
+        const std::uint32_t b = ((key >> 20) << 10) | ((key >> 10) & 0x3ffu);  // face, 32 x 32 Morton bins
+        bins[b >> 6] |= 1ull << (b & 63);
       }
+      std::size_t occupied = 0;
+      for (const std::uint64_t w : bins) occupied += static_cast<std::size_t>(__builtin_popcountll(w));
+      const double sr = 4.0 * M_PI * static_cast<double>(std::max<std::size_t>(occupied, 1)) / (6.0 * 1024.0);
+      r0 = std::max(res, res * std::sqrt(static_cast<double>(S.order.size()) / sr));
     }
-  }
-  int split_axis = 0, split_k = 1;
-  double best = std::numeric_limits<double>::infinity();
-  for (int a = 0; a < 3; ++a)
-    for (int kk = -K + 1; kk <= K; ++kk) {
-      const double f = far_est[a][kk + kMaxK];
-      const double cost = std::max(f, total_est - f);
-      if (cost < best) best = cost, split_axis = a, split_k = kk;
-    }
-  const std::int32_t plane = (ocv[split_axis] + split_k) * detail::kChunkDim;
-  const bool far_is_above = split_k >= 1;
+    const auto W = [r0](double r) { return r < r0 ? r * r / (2.0 * r0) : r0 / 2.0 + (r - r0); };
+    constexpr int kMaxK = 24;
+    const int K = std::min(kMaxK, static_cast<int>(std::ceil(max_r * inv_res_ / detail::kChunkDim)) + 2);
+    double far_est[3][2 * kMaxK + 1] = {};
+    double total_est = 0.0;
+    const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
+    const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits,
+                                 ok.z >> detail::kChunkBits};
+    for (const detail::PrepPart& P : S.part)
+      for (const detail::IntRay& ray : P.sample) {
+        const Vec3d d = ray.start - o;
+        const double len = d.norm();
+        if (!(len > 0.0)) continue;
+        const double wl = W(len) * (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / len;  // x cells per metre
+        total_est += wl;
+        const std::int32_t kv[3] = {ray.start_key.x, ray.start_key.y, ray.start_key.z};
+        for (int a = 0; a < 3; ++a) {
+          const std::int32_t e = kv[a];
+          if (e == okv[a] || std::abs(d[a]) < 1e-12) continue;
+          const auto farCost = [&](std::int32_t B) {  // cost of the part beyond the plane at cell boundary B
+            const double rc = len * std::min(1.0, std::max(0.0, (B * res - o[a]) / d[a]));
+            return (W(len) - W(rc)) * wl / W(len);
+          };
+          if (e > okv[a]) {  // boundaries B = (oc + k) * 16 with ok < B <= e, k >= 1
+            const int kmax = std::min(K, (e >> detail::kChunkBits) - ocv[a]);
+            for (int kk = 1; kk <= kmax; ++kk)
+              far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+          } else {  // boundaries e < B <= ok, k <= 0
+            const int kmin = std::max(-K + 1, (e >> detail::kChunkBits) + 1 - ocv[a]);
+            for (int kk = kmin; kk <= 0; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+          }
+        }
+      }
+    int split_k = 1;
+    double best = std::numeric_limits<double>::infinity();
+    for (int a = 0; a < 3; ++a)
+      for (int kk = -K + 1; kk <= K; ++kk) {
+        const double f = far_est[a][kk + kMaxK];
+        const double cost = std::max(f, total_est - f);
+        if (cost < best) best = cost, split_axis = a, split_k = kk;
+      }
+    plane = (ocv[split_axis] + split_k) * detail::kChunkDim;
+    far_is_above = split_k >= 1;
+  };
   const auto isFar = [&](const CellKey& k) {
     const std::int32_t v = split_axis == 0 ? k.x : split_axis == 1 ? k.y : k.z;
     return far_is_above ? v >= plane : v < plane;
   };
-
-  S.far_rays.clear(), S.near_rays.clear(), S.far_hits.clear(), S.near_hits.clear();
-  for (const std::uint64_t w : S.order) {
-    const Vec3d p = cloud.points[static_cast<std::uint32_t>(w & 0xffffffffu)].cast<double>();
-    const Vec3d d = p - o;
-    const double dist = d.norm();
-    const detail::IntRay r = makeRay(p, d, dist);
-    if (!r.has_hit) ++change.points_beyond_range;
-    (isFar(r.start_key) ? S.far_rays : S.near_rays).push_back(r);
-    if (r.has_hit) (isFar(r.hit_key) ? S.far_hits : S.near_hits).push_back(r.hit_key);
-  }
-  S.rem.resize(S.far_rays.size());
+  const auto phaseC = [&](int part) {
+    detail::PrepPart& P = S.part[part];
+    P.far_rays.clear(), P.near_rays.clear(), P.far_hits.clear(), P.near_hits.clear();
+    P.beyond = 0;
+    const std::size_t m = S.order.size();
+    const std::size_t b = part == 0 ? 0 : m / 2, e = part == 0 ? m / 2 : m;
+    for (std::size_t j = b; j < e; ++j) {
+      const Vec3d p = cloud.points[static_cast<std::uint32_t>(S.order[j] & 0xffffffffu)].cast<double>();
+      const Vec3d d = p - o;
+      const detail::IntRay r = makeRay(p, d, d.norm());
+      if (!r.has_hit) ++P.beyond;
+      (isFar(r.start_key) ? P.far_rays : P.near_rays).push_back(r);
+      if (r.has_hit) (isFar(r.hit_key) ? P.far_hits : P.near_hits).push_back(r.hit_key);
+    }
+  };
 
   const std::uint16_t stamp = static_cast<std::uint16_t>(((scan_count_ % detail::kStampPeriod) + 1) << 2);
   MapChange& fc = S.far_change;
-  fc.changed_cells.clear();
-  fc.newly_occupied.clear();
-  fc.newly_freed.clear();
-  fc.changed_chunks.clear();
   detail::HalfWorker* workers[2] = {&S.near_w, &S.far_w};
   MapChange* outs[2] = {&change, &fc};
-  for (int w = 0; w < 2; ++w) {
-    detail::HalfWorker& hw = *workers[w];
-    hw.table = &table_;
-    hw.chunks = &chunks_;
-    hw.pool = &pools_[w];
-    hw.out = outs[w];
-    hw.stamp = stamp;
-    hw.scan = scan_count_;
-    hw.q_hit = q_hit_, hw.q_miss = q_miss_, hw.q_min = q_min_, hw.q_max = q_max_, hw.q_occ = q_occ_;
-    hw.res = params_.resolution_m;
-    hw.early = params_.early_termination_cells;
-    hw.begin();
-  }
+  // After both phase C parts: remainder slots, the two halves' set-up.
+  const auto finishPrepare = [&] {
+    change.points_beyond_range = S.part[0].beyond + S.part[1].beyond;
+    S.rem.resize(S.part[0].far_rays.size() + S.part[1].far_rays.size());
+    fc.changed_cells.clear();
+    fc.newly_occupied.clear();
+    fc.newly_freed.clear();
+    fc.changed_chunks.clear();
+    for (int w = 0; w < 2; ++w) {
+      detail::HalfWorker& hw = *workers[w];
+      hw.table = &table_;
+      hw.chunks = &chunks_;
+      hw.pool = &pools_[w];
+      hw.out = outs[w];
+      hw.stamp = stamp;
+      hw.scan = scan_count_;
+      hw.q_hit = q_hit_, hw.q_miss = q_miss_, hw.q_min = q_min_, hw.q_max = q_max_, hw.q_occ = q_occ_;
+      hw.res = params_.resolution_m;
+      hw.early = params_.early_termination_cells;
+      hw.begin();
+    }
+  };
 
   // Hits first on each side, so that a hit takes precedence over any miss of
   // the same scan (OctoMap's rule) and rays passing through another ray's end
   // cell do not clear it: a side's hit cells are all on that side.
   std::atomic<std::size_t> far_done{0};
-  std::atomic<bool> far_failed{false};  // the far half threw (bad_alloc): stop, rethrow after join
-  const double t_prepared = threadCpuSeconds();
-  change.cpu.prepare_s = t_prepared - t_start;
+  std::atomic<bool> far_failed{false};  // the worker threw (bad_alloc): stop, rethrow after join
   const auto runFar = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.far_w;
-    for (const CellKey& k : S.far_hits) hw.hit(k);
-    for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
-      const detail::IntRay& r = S.far_rays[j];
-      detail::Remainder& rm = S.rem[j];
-      rm.walk = detail::Walk(r.start, o, inv_res_);
-      rm.run = 0;
-      rm.valid = hw.trace<true>(rm.walk, r.skip_first, rm.run, split_axis, plane, far_is_above);
-      far_done.store(j + 1, std::memory_order_release);
-    }
+    for (const detail::PrepPart& P : S.part)
+      for (const CellKey& k : P.far_hits) hw.hit(k);
+    std::size_t j = 0;
+    for (const detail::PrepPart& P : S.part)
+      for (const detail::IntRay& r : P.far_rays) {
+        detail::Remainder& rm = S.rem[j];
+        rm.walk = detail::Walk(r.start, o, inv_res_);
+        rm.run = 0;
+        rm.valid = hw.trace<true>(rm.walk, r.skip_first, rm.run, split_axis, plane, far_is_above);
+        far_done.store(++j, std::memory_order_release);
+      }
     change.cpu.far_half_s = threadCpuSeconds() - t0;
   };
   const auto runNear = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.near_w;
-    for (const CellKey& k : S.near_hits) hw.hit(k);
-    for (const detail::IntRay& r : S.near_rays) {
-      detail::Walk walk(r.start, o, inv_res_);
-      int run = 0;
-      hw.trace<false>(walk, r.skip_first, run, 0, 0, false);
-    }
+    for (const detail::PrepPart& P : S.part)
+      for (const CellKey& k : P.near_hits) hw.hit(k);
+    for (const detail::PrepPart& P : S.part)
+      for (const detail::IntRay& r : P.near_rays) {
+        detail::Walk walk(r.start, o, inv_res_);
+        int run = 0;
+        hw.trace<false>(walk, r.skip_first, run, 0, 0, false);
+      }
     // The far rays' near-side remainders, in far order, as the far half
     // releases them.
-    for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
+    for (std::size_t j = 0; j < S.rem.size(); ++j) {
       while (far_done.load(std::memory_order_acquire) <= j) std::this_thread::yield();
       if (far_failed.load(std::memory_order_acquire)) break;
       detail::Remainder& rm = S.rem[j];
@@ -930,33 +968,77 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     }
     change.cpu.near_half_s = threadCpuSeconds() - t0;
   };
+
+  // Two threads: the worker runs phase A and C part 1, then the far half;
+  // this thread part 0, the split, then the near half. Progress flags:
+  // main_stage 1 = split decided, 2 = set-up done (far half may start), -1 =
+  // this thread failed; worker_stage 1 = phase A done, 2 = phase C done.
+  std::atomic<int> main_stage{0}, worker_stage{0};
   std::exception_ptr err;
   std::thread t;
-  if (params_.num_threads >= 2 && !S.far_rays.empty() && !S.near_rays.empty()) {
+  if (params_.num_threads >= 2 && n_points >= 2) {
     try {
       t = std::thread([&] {
+        const auto waitMain = [&](int stage) {
+          int s;
+          while ((s = main_stage.load(std::memory_order_acquire)) < stage && s >= 0) std::this_thread::yield();
+          return s >= 0;
+        };
         try {
+          phaseA(1);
+          worker_stage.store(1, std::memory_order_release);
+          if (!waitMain(1)) return;
+          phaseC(1);
+          worker_stage.store(2, std::memory_order_release);
+          if (!waitMain(2)) return;
           runFar();
         } catch (...) {
           err = std::current_exception();
           far_failed.store(true, std::memory_order_release);
-          far_done.store(S.far_rays.size(), std::memory_order_release);
+          far_done.store(std::numeric_limits<std::size_t>::max(), std::memory_order_release);
         }
       });
     } catch (const std::system_error&) {
-      // No thread available: run the halves in turn (same result).
+      // No thread available: run everything here (same result).
     }
   }
   if (t.joinable()) {
+    const auto waitWorker = [&](int stage) {
+      while (worker_stage.load(std::memory_order_acquire) < stage && !far_failed.load(std::memory_order_acquire))
+        std::this_thread::yield();
+      return !far_failed.load(std::memory_order_acquire);
+    };
+    bool ok_run = true;
     try {
-      runNear();
+      phaseA(0);
+      ok_run = waitWorker(1);
+      if (ok_run) {
+        decideSplit();
+        main_stage.store(1, std::memory_order_release);
+        phaseC(0);
+        ok_run = waitWorker(2);
+      }
+      if (ok_run) {
+        finishPrepare();
+        change.cpu.prepare_s = threadCpuSeconds() - t_start;
+        main_stage.store(2, std::memory_order_release);
+        runNear();
+      }
     } catch (...) {
+      main_stage.store(-1, std::memory_order_release);
       t.join();
       throw;
     }
     t.join();
     if (err) std::rethrow_exception(err);
   } else {
+    phaseA(0);
+    phaseA(1);
+    decideSplit();
+    phaseC(0);
+    phaseC(1);
+    finishPrepare();
+    change.cpu.prepare_s = threadCpuSeconds() - t_start;
     runFar();
     runNear();
   }
