@@ -181,7 +181,7 @@ struct HalfWorker {
 
   /// Direct-mapped chunk pointer cache in front of the hash tables: with
   /// coherent ray order most chunk entries hit it (16 KiB, stays in L1/L2).
-  static constexpr int kCacheBits = 10;
+  static constexpr int kCacheBits = 12;
   struct Slot {
     std::uint64_t key;
     GridChunk* chunk;
@@ -380,10 +380,13 @@ struct HalfWorker {
   }
 };
 
-/// The preparation of a scan is done in two parts (the first and second half
-/// of the cloud, then of the sorted rays), run on both threads when
-/// num_threads = 2; the parts' lists are consumed part 0 first, so the
-/// processing order is the same either way.
+/// The preparation of a scan is done in kPrepBlocks blocks (ranges of the
+/// cloud, then of the sorted rays) that both threads claim when
+/// num_threads = 2 (claiming, not a fixed half each, so that a thread the
+/// shared machine has descheduled does not hold up the other); the blocks'
+/// lists are consumed in block order, so the processing order is the same
+/// either way.
+constexpr int kPrepBlocks = 8;
 struct PrepPart {
   std::vector<std::uint64_t> order;  ///< (direction key << 32) | point index, input order
   std::vector<IntRay> sample;        ///< rays of the points with index % 16 == 0 (split estimate)
@@ -397,7 +400,7 @@ struct PrepPart {
 
 struct IntegrateScratch {
   std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | point index
-  PrepPart part[2];
+  PrepPart part[kPrepBlocks];
   std::vector<Remainder> rem;               ///< per far ray (part 0's, then part 1's)
   MapChange far_change;                     ///< the far half's records, appended after the near half's
   HalfWorker near_w, far_w;
@@ -778,12 +781,13 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     return r;
   };
   const std::size_t n_points = cloud.points.size();
+  constexpr int kBlocks = detail::kPrepBlocks;
   const auto phaseA = [&](int part) {
     detail::PrepPart& P = S.part[part];
     P.order.clear();
     P.sample.clear();
     P.dropped = 0;
-    const std::size_t b = part == 0 ? 0 : n_points / 2, e = part == 0 ? n_points / 2 : n_points;
+    const std::size_t b = n_points * part / kBlocks, e = n_points * (part + 1) / kBlocks;
     P.order.reserve(e - b);
     for (std::size_t i = b; i < e; ++i) {
       const Vec3f& pf = cloud.points[i];
@@ -816,9 +820,11 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   const double res = params_.resolution_m;
   const auto decideSplit = [&] {
     S.order.clear();
-    append(S.order, S.part[0].order);
-    append(S.order, S.part[1].order);
-    change.points_dropped_nonfinite = S.part[0].dropped + S.part[1].dropped;
+    change.points_dropped_nonfinite = 0;
+    for (const detail::PrepPart& P : S.part) {
+      append(S.order, P.order);
+      change.points_dropped_nonfinite += P.dropped;
+    }
     change.points_integrated = S.order.size();
     radixSortByKey(S.order, S.tmp);
     double r0 = 1.0;
@@ -888,7 +894,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     P.far_rays.clear(), P.near_rays.clear(), P.far_hits.clear(), P.near_hits.clear();
     P.beyond = 0;
     const std::size_t m = S.order.size();
-    const std::size_t b = part == 0 ? 0 : m / 2, e = part == 0 ? m / 2 : m;
+    const std::size_t b = m * part / kBlocks, e = m * (part + 1) / kBlocks;
     for (std::size_t j = b; j < e; ++j) {
       const Vec3d p = cloud.points[static_cast<std::uint32_t>(S.order[j] & 0xffffffffu)].cast<double>();
       const Vec3d d = p - o;
@@ -905,8 +911,13 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   MapChange* outs[2] = {&change, &fc};
   // After both phase C parts: remainder slots, the two halves' set-up.
   const auto finishPrepare = [&] {
-    change.points_beyond_range = S.part[0].beyond + S.part[1].beyond;
-    S.rem.resize(S.part[0].far_rays.size() + S.part[1].far_rays.size());
+    change.points_beyond_range = 0;
+    std::size_t n_far = 0;
+    for (const detail::PrepPart& P : S.part) {
+      change.points_beyond_range += P.beyond;
+      n_far += P.far_rays.size();
+    }
+    S.rem.resize(n_far);
     fc.changed_cells.clear();
     fc.newly_occupied.clear();
     fc.newly_freed.clear();
@@ -969,11 +980,26 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     change.cpu.near_half_s = threadCpuSeconds() - t0;
   };
 
-  // Two threads: the worker runs phase A and C part 1, then the far half;
-  // this thread part 0, the split, then the near half. Progress flags:
-  // main_stage 1 = split decided, 2 = set-up done (far half may start), -1 =
-  // this thread failed; worker_stage 1 = phase A done, 2 = phase C done.
-  std::atomic<int> main_stage{0}, worker_stage{0};
+  // Blocks of phases A and C are claimed by whichever thread is free.
+  std::atomic<int> a_next{0}, a_done{0}, c_next{0}, c_done{0};
+  const auto claimA = [&] {
+    for (int b; (b = a_next.fetch_add(1, std::memory_order_relaxed)) < kBlocks;) {
+      phaseA(b);
+      a_done.fetch_add(1, std::memory_order_release);
+    }
+  };
+  const auto claimC = [&] {
+    for (int b; (b = c_next.fetch_add(1, std::memory_order_relaxed)) < kBlocks;) {
+      phaseC(b);
+      c_done.fetch_add(1, std::memory_order_release);
+    }
+  };
+
+  // Two threads: both claim phase A blocks; this thread decides the split
+  // (main_stage 1), both claim phase C blocks, this thread sets the halves
+  // up (main_stage 2), then the worker runs the far half and this thread the
+  // near half. main_stage -1: this thread failed, the worker stops.
+  std::atomic<int> main_stage{0};
   std::exception_ptr err;
   std::thread t;
   if (params_.num_threads >= 2 && n_points >= 2) {
@@ -985,11 +1011,9 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
           return s >= 0;
         };
         try {
-          phaseA(1);
-          worker_stage.store(1, std::memory_order_release);
+          claimA();
           if (!waitMain(1)) return;
-          phaseC(1);
-          worker_stage.store(2, std::memory_order_release);
+          claimC();
           if (!waitMain(2)) return;
           runFar();
         } catch (...) {
@@ -1003,26 +1027,23 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     }
   }
   if (t.joinable()) {
-    const auto waitWorker = [&](int stage) {
-      while (worker_stage.load(std::memory_order_acquire) < stage && !far_failed.load(std::memory_order_acquire))
+    const auto waitBlocks = [&](const std::atomic<int>& done) {
+      while (done.load(std::memory_order_acquire) < kBlocks && !far_failed.load(std::memory_order_acquire))
         std::this_thread::yield();
       return !far_failed.load(std::memory_order_acquire);
     };
-    bool ok_run = true;
     try {
-      phaseA(0);
-      ok_run = waitWorker(1);
-      if (ok_run) {
+      claimA();
+      if (waitBlocks(a_done)) {
         decideSplit();
         main_stage.store(1, std::memory_order_release);
-        phaseC(0);
-        ok_run = waitWorker(2);
-      }
-      if (ok_run) {
-        finishPrepare();
-        change.cpu.prepare_s = threadCpuSeconds() - t_start;
-        main_stage.store(2, std::memory_order_release);
-        runNear();
+        claimC();
+        if (waitBlocks(c_done)) {
+          finishPrepare();
+          change.cpu.prepare_s = threadCpuSeconds() - t_start;
+          main_stage.store(2, std::memory_order_release);
+          runNear();
+        }
       }
     } catch (...) {
       main_stage.store(-1, std::memory_order_release);
@@ -1032,11 +1053,9 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     t.join();
     if (err) std::rethrow_exception(err);
   } else {
-    phaseA(0);
-    phaseA(1);
+    claimA();
     decideSplit();
-    phaseC(0);
-    phaseC(1);
+    claimC();
     finishPrepare();
     change.cpu.prepare_s = threadCpuSeconds() - t_start;
     runFar();
