@@ -41,6 +41,7 @@ constexpr std::size_t kHugePage = std::size_t{2} << 20;
 constexpr std::size_t kFirstSlabChunks = 16;
 /// From this size on a slab is 2 MiB aligned and asks for huge pages.
 constexpr std::size_t kHugeSlabBytes = std::size_t{4} << 20;
+constexpr std::size_t kMaxSlabBytes = std::size_t{16} << 20;
 }  // namespace
 
 void ChunkPool::swap(ChunkPool& o) noexcept {
@@ -59,9 +60,10 @@ void ChunkPool::release() {
 }
 
 void ChunkPool::newSlab(std::size_t min_chunks) {
-  // Geometric growth: 16, 32, ... chunks, then 4 MiB slabs (~440 chunks).
+  // Geometric growth from 16 chunks, capped at 16 MiB slabs (~1800 chunks)
+  // so that the unused tail of the last slab stays bounded.
   std::size_t chunks = slabs_.empty() ? kFirstSlabChunks : 2 * (slabs_.back().bytes / sizeof(GridChunk));
-  chunks = std::max(chunks, min_chunks);
+  chunks = std::max(std::min(chunks, kMaxSlabBytes / sizeof(GridChunk)), min_chunks);
   std::size_t bytes = chunks * sizeof(GridChunk);
   const bool huge = bytes >= kHugeSlabBytes;
   if (huge) bytes = std::max(kHugeSlabBytes, (bytes + kHugePage - 1) / kHugePage * kHugePage);

@@ -234,8 +234,9 @@ class ChunkPool {
   void reserve(std::size_t n);
   /// Unmaps all slabs (every chunk handed out becomes invalid).
   void release();
-  /// Bytes mapped.
-  std::size_t memoryBytes() const { return mapped_; }
+  /// Bytes of the slabs in use (mapped, less the untouched tail of the
+  /// current slab, which holds no physical pages beyond one huge page).
+  std::size_t memoryBytes() const { return mapped_ - left_ * sizeof(GridChunk); }
 
  private:
   void swap(ChunkPool& o) noexcept;
