@@ -162,7 +162,7 @@ struct Remainder {
 /// reads the grid's chunk table (not modified while the halves run) and keeps
 /// the chunks it creates to itself until the merge, so two halves can run on
 /// two threads without locks.
-struct HalfWorker {
+struct alignas(64) HalfWorker {  // aligned: the two halves' workers sit side by side and run on two threads
   // Per scan, set by integrateImpl.
   const ChunkTable* table = nullptr;
   const std::vector<GridChunk*>* chunks = nullptr;
