@@ -956,8 +956,11 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
         rm.walk = detail::Walk(r.start, o, inv_res_);
         rm.run = 0;
         rm.valid = hw.trace<true>(rm.walk, r.skip_first, rm.run, split_axis, plane, far_is_above);
-        far_done.store(++j, std::memory_order_release);
+        // Released in batches of 32: a store per ray would bounce the
+        // counter's cache line between the two threads 10^4 times a scan.
+        if ((++j & 31) == 0) far_done.store(j, std::memory_order_release);
       }
+    far_done.store(j, std::memory_order_release);
     change.cpu.far_half_s = threadCpuSeconds() - t0;
   };
   const auto runNear = [&] {
@@ -973,9 +976,12 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
       }
     // The far rays' near-side remainders, in far order, as the far half
     // releases them.
+    std::size_t avail = 0;  // remainders known to be released
     for (std::size_t j = 0; j < S.rem.size(); ++j) {
-      while (far_done.load(std::memory_order_acquire) <= j) std::this_thread::yield();
-      if (far_failed.load(std::memory_order_acquire)) break;
+      if (j >= avail) {
+        while ((avail = far_done.load(std::memory_order_acquire)) <= j) std::this_thread::yield();
+        if (far_failed.load(std::memory_order_acquire)) break;
+      }
       detail::Remainder& rm = S.rem[j];
       if (rm.valid) hw.trace<false>(rm.walk, false, rm.run, 0, 0, false);
     }
