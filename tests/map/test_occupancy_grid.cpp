@@ -716,3 +716,58 @@ TEST(OccupancyGrid, EarlyStopUpdatesASubsetOfTheExactCellsWithTheSameValues) {
     }
   }
 }
+
+TEST(OccupancyGrid, ChunkSlabsSurviveGrowthCopyMoveAndClear) {
+  // 1500 chunks: past the geometric slabs into the 2 MiB-aligned huge-page
+  // ones. Copies are deep, moves keep every chunk address valid, clear()
+  // releases the slabs, and the grid integrates (on two threads) afterwards.
+  OccupancyGridParams p;
+  p.num_threads = 2;
+  OccupancyGrid g(p);
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> off(0, 15);
+  std::vector<CellKey> keys;
+  for (int cx = 0; cx < 15; ++cx)
+    for (int cy = 0; cy < 10; ++cy)
+      for (int cz = 0; cz < 10; ++cz) {
+        keys.emplace_back(cx * 16 + off(rng) - 128, cy * 16 + off(rng) - 80, cz * 16 + off(rng) - 80);
+        g.setCellState(keys.back(), (cx + cy + cz) % 2 ? CellState::Occupied : CellState::Free);
+      }
+  ASSERT_EQ(g.chunkCount(), 1500u);
+  ASSERT_EQ(g.knownCellCount(), 1500u);
+  const std::size_t chunk_bytes = sizeof(bubble::map::detail::GridChunk);
+  EXPECT_GE(g.memoryBytes(), 1500 * chunk_bytes);
+  EXPECT_LT(g.memoryBytes(), 2 * 1500 * chunk_bytes + (4u << 20));
+  const Snapshot before = snapshot(g);
+  for (const auto* c : {g.findChunk(keys.front()), g.findChunk(keys.back())})
+    EXPECT_EQ(reinterpret_cast<std::uintptr_t>(c) % 64, 0u);
+
+  OccupancyGrid copy = g;
+  EXPECT_EQ(snapshot(copy), before);
+  copy.setCellState(keys[7], CellState::Unknown);
+  EXPECT_EQ(snapshot(g), before);  // deep
+  OccupancyGrid moved = std::move(copy);
+  EXPECT_EQ(moved.knownCellCount(), 1499u);
+  EXPECT_TRUE(moved.isUnknown(keys[7]));
+  EXPECT_EQ(moved.state(keys[8]), before.at(keys[8]));
+
+  // Integrate into the moved grid and into a reference built the same way
+  // on one thread: identical results (the moved grid's scratch and pools
+  // must follow it).
+  OccupancyGridParams p1 = p;
+  p1.num_threads = 1;
+  OccupancyGrid ref(p1);
+  for (const auto& [k, s] : snapshot(moved)) ref.setCellState(k, s);
+  const PointCloud scan = bubble::test::roomScan(kLo, kHi, kOrigin, 3000, 5);
+  const MapChange a = moved.integrate(scan);
+  const MapChange b = ref.integrate(scan);
+  EXPECT_EQ(a.changed_cells, b.changed_cells);
+  EXPECT_EQ(snapshot(moved), snapshot(ref));
+
+  g.clear();
+  EXPECT_EQ(g.chunkCount(), 0u);
+  EXPECT_LT(g.memoryBytes(), 1u << 20);
+  const MapChange c = g.integrate(scan);
+  EXPECT_FALSE(c.empty());
+  EXPECT_GT(g.knownCellCount(), 0u);
+}
