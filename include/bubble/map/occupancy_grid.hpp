@@ -11,7 +11,8 @@
 // open-addressing hash table, so memory follows what was observed (2 bytes per
 // cell of a touched chunk: state, scan stamp and 8-bit fixed-point log-odds in
 // one word), not the bounding box; keys span +-2^23 cells per axis (+-838 km
-// at 0.1 m).
+// at 0.1 m). Chunks are carved from mmap'ed slabs (detail::ChunkPool), so
+// their addresses are stable until clear().
 //
 // Log-odds update as in OctoMap (Hornung et al., Auton. Robots 2013): each
 // scan updates each cell at most once, a hit taking precedence over a miss,
