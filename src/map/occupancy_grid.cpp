@@ -9,6 +9,9 @@
 #include <system_error>
 #include <thread>
 
+#include <new>
+
+#include <sys/mman.h>
 #include <time.h>
 
 #include "bubble/core/error.hpp"
@@ -29,6 +32,84 @@ constexpr std::uint8_t kFree = static_cast<std::uint8_t>(CellState::Free);
 constexpr std::uint8_t kOcc = static_cast<std::uint8_t>(CellState::Occupied);
 }  // namespace
 
+// ---- chunk storage --------------------------------------------------------------
+
+namespace detail {
+
+namespace {
+constexpr std::size_t kHugePage = std::size_t{2} << 20;
+constexpr std::size_t kFirstSlabChunks = 16;
+/// From this size on a slab is 2 MiB aligned and asks for huge pages.
+constexpr std::size_t kHugeSlabBytes = std::size_t{4} << 20;
+constexpr std::size_t kMaxSlabBytes = std::size_t{16} << 20;
+}  // namespace
+
+void ChunkPool::swap(ChunkPool& o) noexcept {
+  slabs_.swap(o.slabs_);
+  std::swap(cur_, o.cur_);
+  std::swap(left_, o.left_);
+  std::swap(mapped_, o.mapped_);
+}
+
+void ChunkPool::release() {
+  for (const Slab& s : slabs_) munmap(s.base, s.bytes);
+  slabs_.clear();
+  cur_ = nullptr;
+  left_ = 0;
+  mapped_ = 0;
+}
+
+void ChunkPool::newSlab(std::size_t min_chunks) {
+  // Geometric growth from 16 chunks, capped at 16 MiB slabs (~1800 chunks)
+  // so that the unused tail of the last slab stays bounded.
+  std::size_t chunks = slabs_.empty() ? kFirstSlabChunks : 2 * (slabs_.back().bytes / sizeof(GridChunk));
+  chunks = std::max(std::min(chunks, kMaxSlabBytes / sizeof(GridChunk)), min_chunks);
+  std::size_t bytes = chunks * sizeof(GridChunk);
+  const bool huge = bytes >= kHugeSlabBytes;
+  if (huge) bytes = std::max(kHugeSlabBytes, (bytes + kHugePage - 1) / kHugePage * kHugePage);
+  if (slabs_.capacity() == slabs_.size()) slabs_.reserve(2 * slabs_.size() + 8);  // push_back below cannot throw
+  void* base = nullptr;
+  if (huge) {
+    // Over-map by one huge page and trim to a 2 MiB aligned range.
+    const std::size_t span = bytes + kHugePage;
+    void* raw = mmap(nullptr, span, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (raw == MAP_FAILED) throw std::bad_alloc();
+    const std::uintptr_t r = reinterpret_cast<std::uintptr_t>(raw);
+    const std::uintptr_t a = (r + kHugePage - 1) & ~(static_cast<std::uintptr_t>(kHugePage) - 1);
+    if (a > r) munmap(raw, a - r);
+    if (a + bytes < r + span) munmap(reinterpret_cast<void*>(a + bytes), r + span - (a + bytes));
+    base = reinterpret_cast<void*>(a);
+#ifdef MADV_HUGEPAGE
+    madvise(base, bytes, MADV_HUGEPAGE);  // advisory: without THP the slab is simply 4 KiB pages
+#endif
+  } else {
+    base = mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (base == MAP_FAILED) throw std::bad_alloc();
+  }
+  slabs_.push_back(Slab{base, bytes});
+  mapped_ += bytes;
+  cur_ = static_cast<unsigned char*>(base);
+  left_ = bytes / sizeof(GridChunk);
+}
+
+void ChunkPool::reserve(std::size_t n) {
+  if (left_ < n) newSlab(n);
+}
+
+GridChunk* ChunkPool::allocate() {
+  if (left_ == 0) newSlab(1);
+  // The slab's pages are fresh anonymous memory, i.e. zero: default
+  // initialisation leaves the cell words and masks as they are (zero =
+  // Unknown, no stamp) and sets the other fields to their defaults, so the
+  // chunk is not written here (its pages fault in when the DDA gets there).
+  GridChunk* c = new (cur_) GridChunk;
+  cur_ += sizeof(GridChunk);
+  --left_;
+  return c;
+}
+
+}  // namespace detail
+
 // ---- integration working memory ---------------------------------------------
 
 namespace detail {
@@ -42,10 +123,37 @@ struct IntRay {
   bool skip_first;    ///< the start cell is the hit cell (it got its hit)
 };
 
-/// DDA state of a far-half ray that reached the split plane; the near half
-/// resumes it exactly where it stopped (same DDA, same termination run).
+/// The DDA of integrate() in scalar form: the same cell sequence as Dda
+/// (same start values, same axis choice including ties), but the three axes
+/// are separate variables so that the walk keeps them in registers and each
+/// axis has its own straight-line step code; Dda's per-axis `remaining`
+/// test is folded into t = +inf once an axis has no cells left, which makes
+/// the axis choice two comparisons (ties go to the lower axis, as in Dda).
+struct Walk {
+  std::int32_t kx, ky, kz;     ///< current cell
+  int sx, sy, sz;              ///< step per axis (-1, 0, 1)
+  double tx, ty, tz;           ///< next boundary per axis, +inf when the axis is done
+  double dx, dy, dz;           ///< parameter advance per cell
+  std::int64_t rx, ry, rz;     ///< cells left per axis (all 0: the current cell is the last)
+
+  Walk() = default;
+  Walk(const Vec3d& a, const Vec3d& b, double inv_res) {
+    const Dda d(a, b, inv_res);
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    kx = d.key[0], ky = d.key[1], kz = d.key[2];
+    sx = d.step[0], sy = d.step[1], sz = d.step[2];
+    rx = d.remaining[0], ry = d.remaining[1], rz = d.remaining[2];
+    tx = rx > 0 ? d.t_max[0] : inf;
+    ty = ry > 0 ? d.t_max[1] : inf;
+    tz = rz > 0 ? d.t_max[2] : inf;
+    dx = d.t_delta[0], dy = d.t_delta[1], dz = d.t_delta[2];
+  }
+};
+
+/// Walk state of a far-half ray that reached the split plane; the near half
+/// resumes it exactly where it stopped (same walk, same termination run).
 struct Remainder {
-  Dda dda{Vec3d::Zero(), Vec3d::Zero(), 1.0};
+  Walk walk;
   int run = 0;
   bool valid = false;
 };
@@ -54,10 +162,11 @@ struct Remainder {
 /// reads the grid's chunk table (not modified while the halves run) and keeps
 /// the chunks it creates to itself until the merge, so two halves can run on
 /// two threads without locks.
-struct HalfWorker {
+struct alignas(64) HalfWorker {  // aligned: the two halves' workers sit side by side and run on two threads
   // Per scan, set by integrateImpl.
   const ChunkTable* table = nullptr;
-  const std::vector<std::unique_ptr<GridChunk>>* chunks = nullptr;
+  const std::vector<GridChunk*>* chunks = nullptr;
+  ChunkPool* pool = nullptr;  ///< where this half's new chunks come from
   MapChange* out = nullptr;
   std::uint16_t stamp = 0;
   std::uint64_t scan = 0;
@@ -66,7 +175,7 @@ struct HalfWorker {
   int early = 0;
 
   // Results.
-  std::vector<std::unique_ptr<GridChunk>> fresh;  ///< created by this half, in creation order
+  std::vector<GridChunk*> fresh;  ///< created by this half, in creation order
   std::vector<std::uint64_t> fresh_keys;
   ChunkTable fresh_table;
   std::int32_t mn[3], mx[3];
@@ -74,7 +183,7 @@ struct HalfWorker {
 
   /// Direct-mapped chunk pointer cache in front of the hash tables: with
   /// coherent ray order most chunk entries hit it (16 KiB, stays in L1/L2).
-  static constexpr int kCacheBits = 10;
+  static constexpr int kCacheBits = 12;
   struct Slot {
     std::uint64_t key;
     GridChunk* chunk;
@@ -94,26 +203,30 @@ struct HalfWorker {
   }
 
   GridChunk* enter(std::uint64_t packed) {
+    const Slot& s = cache[static_cast<std::size_t>((packed * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits))];
+    if (__builtin_expect(s.key == packed, 1)) return s.chunk;
+    return enterSlow(packed);
+  }
+
+  /// enter() past the pointer cache. Out of line (as is recordChange): the
+  /// walk loop then makes no call on its common path, so its DDA state stays
+  /// in registers instead of being spilled around possible calls.
+  __attribute__((noinline)) GridChunk* enterSlow(std::uint64_t packed) {
     Slot& s = cache[static_cast<std::size_t>((packed * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits))];
-    if (s.key == packed) return s.chunk;
     GridChunk* c = nullptr;
     std::uint32_t i = table->find(packed);
     if (i != ChunkTable::kNone) {
-      c = (*chunks)[i].get();
+      c = (*chunks)[i];
     } else {
       i = fresh_table.find(packed);
       if (i != ChunkTable::kNone) {
-        c = fresh[i].get();
+        c = fresh[i];
       } else {
-        auto nc = std::make_unique<GridChunk>();
-        std::memset(nc->cell, 0, sizeof(nc->cell));
-        std::memset(nc->free_bits, 0, sizeof(nc->free_bits));
-        std::memset(nc->occ_bits, 0, sizeof(nc->occ_bits));
-        nc->stamp_since = scan;
-        unpackChunk(packed, nc->cx, nc->cy, nc->cz);
-        c = nc.get();
+        c = pool->allocate();
+        c->stamp_since = scan;
+        unpackChunk(packed, c->cx, c->cy, c->cz);
         fresh_table.insert(packed, static_cast<std::uint32_t>(fresh.size()));
-        fresh.push_back(std::move(nc));
+        fresh.push_back(c);
         fresh_keys.push_back(packed);
       }
     }
@@ -138,11 +251,15 @@ struct HalfWorker {
     const std::uint8_t now = q > q_occ ? kOcc : kFree;
     c->cell[li] = static_cast<std::uint16_t>(
         (static_cast<std::uint16_t>(static_cast<std::uint8_t>(static_cast<std::int8_t>(q))) << 8) | stamp | now);
+    if (__builtin_expect(now != old, 0)) recordChange(c, li, old, now);
+  }
+
+  /// The bookkeeping of a state change (counts, state masks, MapChange).
+  __attribute__((noinline)) void recordChange(GridChunk* c, int li, std::uint8_t old, std::uint8_t now) {
     if (old == kUnknown) {
       ++c->known;
       ++known_delta;
     }
-    if (now == old) return;
     setStateBits(*c, li, now);
     if (c->change_scan != scan) {
       c->change_scan = scan;
@@ -166,64 +283,127 @@ struct HalfWorker {
     if (!stamped(c, li)) update(c, li, q_hit);
   }
 
-  /// Walks `dda` from its current cell towards the sensor, clearing cells
+  /// Walks `w` from its current cell towards the sensor, clearing cells
   /// not yet updated by this scan, until the sensor cell or early
   /// termination (returns false), or, with kStopAtPlane, until the step
-  /// that crosses the split plane (returns true; `dda` then sits on the
+  /// that crosses the split plane (returns true; `w` then sits on the
   /// first near-side cell, not yet visited). `run` carries the early
   /// termination count across the stop.
   template <bool kStopAtPlane>
-  bool trace(Dda& dda_io, bool skip, int& run_io, int axis, std::int32_t plane, bool far_is_above) {
-    static constexpr int kStride[3] = {1 << (2 * kChunkBits), 1 << kChunkBits, 1};
-    // Local copies: the loop calls out (vector growth), so state behind a
-    // reference would be reloaded and stored at every step.
-    Dda dda = dda_io;
+  bool trace(Walk& w_io, bool skip, int& run_io, int axis, std::int32_t plane, bool far_is_above) {
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    constexpr int kX = 1 << (2 * kChunkBits), kY = 1 << kChunkBits;  // local index strides
+    constexpr std::uint64_t kCx = 1ull << 42, kCy = 1ull << 21, kField = (1ull << 21) - 1;  // packChunk fields
+    // Everything in locals (registers): the cell is tracked as (packed chunk,
+    // local index) only; keys are rebuilt at a plane stop. The plane lies on
+    // a chunk boundary, so it can only be crossed when the walk changes chunk.
+    double tx = w_io.tx, ty = w_io.ty, tz = w_io.tz;
+    const double dx = w_io.dx, dy = w_io.dy, dz = w_io.dz;
+    std::int64_t rx = w_io.rx, ry = w_io.ry, rz = w_io.rz;
+    const int sx = w_io.sx, sy = w_io.sy, sz = w_io.sz;
     int run = run_io;
-    int l[3] = {dda.key[0] & kChunkMask, dda.key[1] & kChunkMask, dda.key[2] & kChunkMask};
-    GridChunk* c = enter(chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
-    int li = localIndex(l[0], l[1], l[2]);
+    const int early_n = early;
+    std::uint64_t ck = chunkOfKey(w_io.kx, w_io.ky, w_io.kz);
+    int li = localIndexOfKey(w_io.kx, w_io.ky, w_io.kz);
+    GridChunk* c = enter(ck);
+    // Packed field of the first chunk beyond the plane, on the near side.
+    const std::uint64_t plane_field = static_cast<std::uint64_t>((plane >> kChunkBits) + (1 << 20));
+    const auto crossed = [&](std::uint64_t field) { return far_is_above ? field < plane_field : field >= plane_field; };
     std::size_t n = 0;
     bool stopped = false;
     while (true) {
       ++n;
       if (!skip) {
         if (stamped(c, li)) {
-          if (early > 0 && ++run >= early) break;
+          if (early_n > 0 && ++run >= early_n) break;
         } else {
           run = 0;
           update(c, li, q_miss);
         }
       }
       skip = false;
-      if (dda.done()) break;
-      const int ax = dda.advance();
-      if (kStopAtPlane && ax == axis && (far_is_above ? dda.key[ax] < plane : dda.key[ax] >= plane)) {
-        stopped = true;
-        break;
-      }
-      l[ax] += dda.step[ax];
-      if (static_cast<unsigned>(l[ax]) > static_cast<unsigned>(kChunkMask)) {
-        l[ax] &= kChunkMask;
-        c = enter(chunkOfKey(dda.key[0], dda.key[1], dda.key[2]));
-        li = localIndex(l[0], l[1], l[2]);
+      if (tx <= ty && tx <= tz) {
+        if (tx == inf) break;  // every axis done: that was the last cell
+        tx = --rx > 0 ? tx + dx : inf;
+        const int nli = li + sx * kX;
+        if (static_cast<unsigned>(nli) >= static_cast<unsigned>(kChunkCells)) {
+          li = nli & (kChunkCells - 1);
+          ck = sx > 0 ? ck + kCx : ck - kCx;
+          if (kStopAtPlane && axis == 0 && crossed(ck >> 42)) {
+            stopped = true;
+            break;
+          }
+          c = enter(ck);
+        } else {
+          li = nli;
+        }
+      } else if (ty <= tz) {
+        ty = --ry > 0 ? ty + dy : inf;
+        const int nli = li + sy * kY;
+        if ((nli ^ li) & ~(kX - 1)) {  // y left 0..15: the x field changed
+          li = (li & ~(kX - kY)) | (nli & (kX - kY));
+          ck = sy > 0 ? ck + kCy : ck - kCy;
+          if (kStopAtPlane && axis == 1 && crossed((ck >> 21) & kField)) {
+            stopped = true;
+            break;
+          }
+          c = enter(ck);
+        } else {
+          li = nli;
+        }
       } else {
-        li += dda.step[ax] * kStride[ax];
+        tz = --rz > 0 ? tz + dz : inf;
+        const int nli = li + sz;
+        if ((nli ^ li) & ~(kY - 1)) {  // z left 0..15
+          li = (li & ~(kY - 1)) | (nli & (kY - 1));
+          ck = sz > 0 ? ck + 1 : ck - 1;
+          if (kStopAtPlane && axis == 2 && crossed(ck & kField)) {
+            stopped = true;
+            break;
+          }
+          c = enter(ck);
+        } else {
+          li = nli;
+        }
       }
     }
     visits += n;
     if (stopped) {
-      dda_io = dda;
+      std::int32_t cx, cy, cz;
+      unpackChunk(ck, cx, cy, cz);
+      w_io.kx = cx * kChunkDim + (li >> (2 * kChunkBits));
+      w_io.ky = cy * kChunkDim + ((li >> kChunkBits) & kChunkMask);
+      w_io.kz = cz * kChunkDim + (li & kChunkMask);
+      w_io.tx = tx, w_io.ty = ty, w_io.tz = tz;
+      w_io.rx = rx, w_io.ry = ry, w_io.rz = rz;
       run_io = run;
     }
     return stopped;
   }
 };
 
+/// The preparation of a scan is done in kPrepBlocks blocks (ranges of the
+/// cloud, then of the sorted rays) that both threads claim when
+/// num_threads = 2 (claiming, not a fixed half each, so that a thread the
+/// shared machine has descheduled does not hold up the other); the blocks'
+/// lists are consumed in block order, so the processing order is the same
+/// either way.
+constexpr int kPrepBlocks = 8;
+struct PrepPart {
+  std::vector<std::uint64_t> order;  ///< (direction key << 32) | point index, input order
+  std::vector<IntRay> sample;        ///< rays of the points with index % 16 == 0 (split estimate)
+  std::size_t dropped = 0, beyond = 0;
+  /// Copies of the rays and hit keys of each half in processing order: read
+  /// sequentially (through an index order, the ray loads were ~10% of a
+  /// half's time in cache misses).
+  std::vector<IntRay> far_rays, near_rays;
+  std::vector<CellKey> far_hits, near_hits;
+};
+
 struct IntegrateScratch {
-  std::vector<IntRay> rays;                 ///< finite rays, input order
-  std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | ray index
-  std::vector<std::uint32_t> far_rays, near_rays, far_hits, near_hits;  ///< in processing order
-  std::vector<Remainder> rem;               ///< per far ray
+  std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | point index
+  PrepPart part[kPrepBlocks];
+  std::vector<Remainder> rem;               ///< per far ray (part 0's, then part 1's)
   MapChange far_change;                     ///< the far half's records, appended after the near half's
   HalfWorker near_w, far_w;
 };
@@ -305,7 +485,8 @@ OccupancyGrid::OccupancyGrid(const OccupancyGrid& o)
       q_occ_(o.q_occ_),
       scan_count_(o.scan_count_) {
   chunks_.reserve(o.chunks_.size());
-  for (const auto& c : o.chunks_) chunks_.push_back(std::make_unique<detail::GridChunk>(*c));
+  pools_[0].reserve(o.chunks_.size());
+  for (const detail::GridChunk* c : o.chunks_) chunks_.push_back(new (pools_[0].allocate()) detail::GridChunk(*c));
 }
 
 OccupancyGrid& OccupancyGrid::operator=(const OccupancyGrid& o) {
@@ -403,17 +584,15 @@ OccupancyGrid::RayHit OccupancyGrid::castRay(const Vec3d& from, const Vec3d& to,
 
 detail::GridChunk* OccupancyGrid::chunkForWrite(std::uint64_t packed) {
   std::uint32_t i = table_.find(packed);
-  if (i != detail::ChunkTable::kNone) return chunks_[i].get();
-  auto c = std::make_unique<detail::GridChunk>();
-  std::memset(c->cell, 0, sizeof(c->cell));
-  std::memset(c->free_bits, 0, sizeof(c->free_bits));
-  std::memset(c->occ_bits, 0, sizeof(c->occ_bits));
+  if (i != detail::ChunkTable::kNone) return chunks_[i];
+  if (chunks_.capacity() == chunks_.size()) chunks_.reserve(2 * chunks_.size() + 16);
+  detail::GridChunk* c = pools_[0].allocate();
   c->stamp_since = scan_count_;
   detail::unpackChunk(packed, c->cx, c->cy, c->cz);
   i = static_cast<std::uint32_t>(chunks_.size());
-  chunks_.push_back(std::move(c));
   table_.insert(packed, i);
-  return chunks_.back().get();
+  chunks_.push_back(c);
+  return c;
 }
 
 void OccupancyGrid::setCellState(const CellKey& k, CellState s) {
@@ -449,7 +628,8 @@ void OccupancyGrid::setCellLogOdds(const CellKey& k, float lo) {
 }
 
 std::size_t OccupancyGrid::memoryBytes() const {
-  return chunks_.size() * (sizeof(detail::GridChunk) + sizeof(void*)) + table_.memoryBytes() + sizeof(*this);
+  return pools_[0].memoryBytes() + pools_[1].memoryBytes() + chunks_.capacity() * sizeof(void*) +
+         table_.memoryBytes() + sizeof(*this);
 }
 
 Aabb OccupancyGrid::knownBounds() const {
@@ -479,6 +659,12 @@ Aabb OccupancyGrid::knownBounds() const {
 
 void OccupancyGrid::clear() {
   chunks_.clear();
+  pools_[0].release();
+  pools_[1].release();
+  if (scratch_) {
+    scratch_->near_w.fresh.clear();
+    scratch_->far_w.fresh.clear();
+  }
   table_.clear();
   known_cells_ = 0;
   scan_count_ = 0;
@@ -581,31 +767,42 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
 
   // Rays: end points within max range are hits; beyond the free-space range a
   // ray clears only its first free_r metres (its cut start cell is a free
-  // cell); beyond max range no hit is marked.
-  S.rays.clear();
-  S.order.clear();
-  S.rays.reserve(cloud.points.size());
-  S.order.reserve(cloud.points.size());
-  for (const Vec3f& pf : cloud.points) {
-    if (!pf.allFinite()) {
-      ++change.points_dropped_nonfinite;
-      continue;
-    }
-    ++change.points_integrated;
-    const Vec3d p = pf.cast<double>();
-    const Vec3d d = p - o;
-    const double dist = d.norm();
+  // cell); beyond max range no hit is marked. The first pass (phase A) only
+  // computes the direction keys (and every 16th ray for the split
+  // estimate); the rays themselves are built after the sort (phase C), in
+  // processing order, from the cloud (12 bytes a point) instead of being
+  // gathered from a 56-byte ray array in sorted order (~1 ms a scan in cache
+  // misses). Both phases come in two parts, on two threads when asked.
+  const auto makeRay = [&](const Vec3d& p, const Vec3d& d, double dist) {
     detail::IntRay r;
     r.has_hit = dist <= max_r;
-    if (!r.has_hit) ++change.points_beyond_range;
     r.start = dist > free_r ? Vec3d(o + d * (free_r / dist)) : p;
     r.start_key = coordToKey(r.start);
     r.hit_key = r.has_hit ? coordToKey(p) : r.start_key;
     r.skip_first = r.has_hit && dist <= free_r;
-    S.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | S.rays.size());
-    S.rays.push_back(r);
-  }
-  radixSortByKey(S.order, S.tmp);
+    return r;
+  };
+  const std::size_t n_points = cloud.points.size();
+  constexpr int kBlocks = detail::kPrepBlocks;
+  const auto phaseA = [&](int part) {
+    detail::PrepPart& P = S.part[part];
+    P.order.clear();
+    P.sample.clear();
+    P.dropped = 0;
+    const std::size_t b = n_points * part / kBlocks, e = n_points * (part + 1) / kBlocks;
+    P.order.reserve(e - b);
+    for (std::size_t i = b; i < e; ++i) {
+      const Vec3f& pf = cloud.points[i];
+      if (!pf.allFinite()) {
+        ++P.dropped;
+        continue;
+      }
+      const Vec3d p = pf.cast<double>();
+      const Vec3d d = p - o;
+      if ((i & 15) == 0) P.sample.push_back(makeRay(p, d, d.norm()));
+      P.order.push_back((static_cast<std::uint64_t>(directionKey(d)) << 32) | i);
+    }
+  };
 
   // Split plane: a chunk boundary on one axis (within max range of the
   // sensor) that best balances the estimated cost of the far side against
@@ -617,168 +814,258 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   // w(r) = min(1, r / r0) (cumulative W below; a quadratic ramp, the solid
   // angle argument, put too little on the near side: measured 12.6 vs 15.7
   // ms halves). r0 is estimated from the rays per steradian (occupied bins
-  // of a coarse direction map). Every 16th ray is enough for the estimate.
+  // of a coarse direction map). Every 16th point is enough for the estimate.
   // The split depends only on the scan, never on num_threads.
-  double r0 = 1.0;
-  {
-    std::vector<std::uint64_t>& bins = S.tmp;
-    bins.assign(6 * 1024 / 64, 0);
-    for (const std::uint64_t w : S.order) {
-      const std::uint32_t key = static_cast<std::uint32_t>(w >> 32);
-      const std::uint32_t b = ((key >> 20) << 10) | ((key >> 10) & 0x3ffu);  // face, 32 x 32 Morton bins
-      bins[b >> 6] |= 1ull << (b & 63);
-    }
-    std::size_t occupied = 0;
-    for (const std::uint64_t w : bins) occupied += static_cast<std::size_t>(__builtin_popcountll(w));
-    const double sr = 4.0 * M_PI * static_cast<double>(std::max<std::size_t>(occupied, 1)) / (6.0 * 1024.0);
-    r0 = std::max(params_.resolution_m,
-                  params_.resolution_m * std::sqrt(static_cast<double>(S.rays.size()) / sr));
-  }
-  const auto W = [r0](double r) { return r < r0 ? r * r / (2.0 * r0) : r0 / 2.0 + (r - r0); };
-  constexpr int kMaxK = 24;
-  const int K = std::min(kMaxK, static_cast<int>(std::ceil(max_r * inv_res_ / detail::kChunkDim)) + 2);
-  double far_est[3][2 * kMaxK + 1] = {};
-  double total_est = 0.0;
-  const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
-  const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits, ok.z >> detail::kChunkBits};
+  int split_axis = 0;
+  std::int32_t plane = 0;
+  bool far_is_above = true;
   const double res = params_.resolution_m;
-  for (std::size_t i = 0; i < S.rays.size(); i += 16) {
-    const detail::IntRay& ray = S.rays[i];
-    const Vec3d d = ray.start - o;
-    const double len = d.norm();
-    if (!(len > 0.0)) continue;
-    const double wl = W(len) * (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / len;  // x cells per metre
-    total_est += wl;
-    const std::int32_t kv[3] = {ray.start_key.x, ray.start_key.y, ray.start_key.z};
-    for (int a = 0; a < 3; ++a) {
-      const std::int32_t e = kv[a];
-      if (e == okv[a] || std::abs(d[a]) < 1e-12) continue;
-      const auto farCost = [&](std::int32_t B) {  // cost of the part beyond the plane at cell boundary B
-        const double rc = len * std::min(1.0, std::max(0.0, (B * res - o[a]) / d[a]));
-        return (W(len) - W(rc)) * wl / W(len);
-      };
-      if (e > okv[a]) {  // boundaries B = (oc + k) * 16 with ok < B <= e, k >= 1
-        const int kmax = std::min(K, (e >> detail::kChunkBits) - ocv[a]);
-        for (int kk = 1; kk <= kmax; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
-      } else {  // boundaries e < B <= ok, k <= 0
-        const int kmin = std::max(-K + 1, (e >> detail::kChunkBits) + 1 - ocv[a]);
-        for (int kk = kmin; kk <= 0; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+  const auto decideSplit = [&] {
+    S.order.clear();
+    change.points_dropped_nonfinite = 0;
+    for (const detail::PrepPart& P : S.part) {
+      append(S.order, P.order);
+      change.points_dropped_nonfinite += P.dropped;
+    }
+    change.points_integrated = S.order.size();
+    radixSortByKey(S.order, S.tmp);
+    double r0 = 1.0;
+    {
+      std::vector<std::uint64_t>& bins = S.tmp;
+      bins.assign(6 * 1024 / 64, 0);
+      for (const std::uint64_t w : S.order) {
+        const std::uint32_t key = static_cast<std::uint32_t>(w >> 32);
+        const std::uint32_t b = ((key >> 20) << 10) | ((key >> 10) & 0x3ffu);  // face, 32 x 32 Morton bins
+        bins[b >> 6] |= 1ull << (b & 63);
       }
+      std::size_t occupied = 0;
+      for (const std::uint64_t w : bins) occupied += static_cast<std::size_t>(__builtin_popcountll(w));
+      const double sr = 4.0 * M_PI * static_cast<double>(std::max<std::size_t>(occupied, 1)) / (6.0 * 1024.0);
+      r0 = std::max(res, res * std::sqrt(static_cast<double>(S.order.size()) / sr));
     }
-  }
-  int split_axis = 0, split_k = 1;
-  double best = std::numeric_limits<double>::infinity();
-  for (int a = 0; a < 3; ++a)
-    for (int kk = -K + 1; kk <= K; ++kk) {
-      const double f = far_est[a][kk + kMaxK];
-      const double cost = std::max(f, total_est - f);
-      if (cost < best) best = cost, split_axis = a, split_k = kk;
-    }
-  const std::int32_t plane = (ocv[split_axis] + split_k) * detail::kChunkDim;
-  const bool far_is_above = split_k >= 1;
+    const auto W = [r0](double r) { return r < r0 ? r * r / (2.0 * r0) : r0 / 2.0 + (r - r0); };
+    constexpr int kMaxK = 24;
+    const int K = std::min(kMaxK, static_cast<int>(std::ceil(max_r * inv_res_ / detail::kChunkDim)) + 2);
+    double far_est[3][2 * kMaxK + 1] = {};
+    double total_est = 0.0;
+    const std::int32_t okv[3] = {ok.x, ok.y, ok.z};
+    const std::int32_t ocv[3] = {ok.x >> detail::kChunkBits, ok.y >> detail::kChunkBits,
+                                 ok.z >> detail::kChunkBits};
+    for (const detail::PrepPart& P : S.part)
+      for (const detail::IntRay& ray : P.sample) {
+        const Vec3d d = ray.start - o;
+        const double len = d.norm();
+        if (!(len > 0.0)) continue;
+        const double wl = W(len) * (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / len;  // x cells per metre
+        total_est += wl;
+        const std::int32_t kv[3] = {ray.start_key.x, ray.start_key.y, ray.start_key.z};
+        for (int a = 0; a < 3; ++a) {
+          const std::int32_t e = kv[a];
+          if (e == okv[a] || std::abs(d[a]) < 1e-12) continue;
+          const auto farCost = [&](std::int32_t B) {  // cost of the part beyond the plane at cell boundary B
+            const double rc = len * std::min(1.0, std::max(0.0, (B * res - o[a]) / d[a]));
+            return (W(len) - W(rc)) * wl / W(len);
+          };
+          if (e > okv[a]) {  // boundaries B = (oc + k) * 16 with ok < B <= e, k >= 1
+            const int kmax = std::min(K, (e >> detail::kChunkBits) - ocv[a]);
+            for (int kk = 1; kk <= kmax; ++kk)
+              far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+          } else {  // boundaries e < B <= ok, k <= 0
+            const int kmin = std::max(-K + 1, (e >> detail::kChunkBits) + 1 - ocv[a]);
+            for (int kk = kmin; kk <= 0; ++kk) far_est[a][kk + kMaxK] += farCost((ocv[a] + kk) * detail::kChunkDim);
+          }
+        }
+      }
+    int split_k = 1;
+    double best = std::numeric_limits<double>::infinity();
+    for (int a = 0; a < 3; ++a)
+      for (int kk = -K + 1; kk <= K; ++kk) {
+        const double f = far_est[a][kk + kMaxK];
+        const double cost = std::max(f, total_est - f);
+        if (cost < best) best = cost, split_axis = a, split_k = kk;
+      }
+    plane = (ocv[split_axis] + split_k) * detail::kChunkDim;
+    far_is_above = split_k >= 1;
+  };
   const auto isFar = [&](const CellKey& k) {
     const std::int32_t v = split_axis == 0 ? k.x : split_axis == 1 ? k.y : k.z;
     return far_is_above ? v >= plane : v < plane;
   };
-
-  S.far_rays.clear(), S.near_rays.clear(), S.far_hits.clear(), S.near_hits.clear();
-  for (const std::uint64_t w : S.order) {
-    const std::uint32_t i = static_cast<std::uint32_t>(w & 0xffffffffu);
-    const detail::IntRay& r = S.rays[i];
-    (isFar(r.start_key) ? S.far_rays : S.near_rays).push_back(i);
-    if (r.has_hit) (isFar(r.hit_key) ? S.far_hits : S.near_hits).push_back(i);
-  }
-  S.rem.resize(S.far_rays.size());
+  const auto phaseC = [&](int part) {
+    detail::PrepPart& P = S.part[part];
+    P.far_rays.clear(), P.near_rays.clear(), P.far_hits.clear(), P.near_hits.clear();
+    P.beyond = 0;
+    const std::size_t m = S.order.size();
+    const std::size_t b = m * part / kBlocks, e = m * (part + 1) / kBlocks;
+    for (std::size_t j = b; j < e; ++j) {
+      const Vec3d p = cloud.points[static_cast<std::uint32_t>(S.order[j] & 0xffffffffu)].cast<double>();
+      const Vec3d d = p - o;
+      const detail::IntRay r = makeRay(p, d, d.norm());
+      if (!r.has_hit) ++P.beyond;
+      (isFar(r.start_key) ? P.far_rays : P.near_rays).push_back(r);
+      if (r.has_hit) (isFar(r.hit_key) ? P.far_hits : P.near_hits).push_back(r.hit_key);
+    }
+  };
 
   const std::uint16_t stamp = static_cast<std::uint16_t>(((scan_count_ % detail::kStampPeriod) + 1) << 2);
   MapChange& fc = S.far_change;
-  fc.changed_cells.clear();
-  fc.newly_occupied.clear();
-  fc.newly_freed.clear();
-  fc.changed_chunks.clear();
   detail::HalfWorker* workers[2] = {&S.near_w, &S.far_w};
   MapChange* outs[2] = {&change, &fc};
-  for (int w = 0; w < 2; ++w) {
-    detail::HalfWorker& hw = *workers[w];
-    hw.table = &table_;
-    hw.chunks = &chunks_;
-    hw.out = outs[w];
-    hw.stamp = stamp;
-    hw.scan = scan_count_;
-    hw.q_hit = q_hit_, hw.q_miss = q_miss_, hw.q_min = q_min_, hw.q_max = q_max_, hw.q_occ = q_occ_;
-    hw.res = params_.resolution_m;
-    hw.early = params_.early_termination_cells;
-    hw.begin();
-  }
+  // After both phase C parts: remainder slots, the two halves' set-up.
+  const auto finishPrepare = [&] {
+    change.points_beyond_range = 0;
+    std::size_t n_far = 0;
+    for (const detail::PrepPart& P : S.part) {
+      change.points_beyond_range += P.beyond;
+      n_far += P.far_rays.size();
+    }
+    S.rem.resize(n_far);
+    fc.changed_cells.clear();
+    fc.newly_occupied.clear();
+    fc.newly_freed.clear();
+    fc.changed_chunks.clear();
+    for (int w = 0; w < 2; ++w) {
+      detail::HalfWorker& hw = *workers[w];
+      hw.table = &table_;
+      hw.chunks = &chunks_;
+      hw.pool = &pools_[w];
+      hw.out = outs[w];
+      hw.stamp = stamp;
+      hw.scan = scan_count_;
+      hw.q_hit = q_hit_, hw.q_miss = q_miss_, hw.q_min = q_min_, hw.q_max = q_max_, hw.q_occ = q_occ_;
+      hw.res = params_.resolution_m;
+      hw.early = params_.early_termination_cells;
+      hw.begin();
+    }
+  };
 
   // Hits first on each side, so that a hit takes precedence over any miss of
   // the same scan (OctoMap's rule) and rays passing through another ray's end
   // cell do not clear it: a side's hit cells are all on that side.
   std::atomic<std::size_t> far_done{0};
-  std::atomic<bool> far_failed{false};  // the far half threw (bad_alloc): stop, rethrow after join
-  const double t_prepared = threadCpuSeconds();
-  change.cpu.prepare_s = t_prepared - t_start;
+  std::atomic<bool> far_failed{false};  // the worker threw (bad_alloc): stop, rethrow after join
   const auto runFar = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.far_w;
-    for (const std::uint32_t i : S.far_hits) hw.hit(S.rays[i].hit_key);
-    for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
-      const detail::IntRay& r = S.rays[S.far_rays[j]];
-      detail::Remainder& rm = S.rem[j];
-      rm.dda = detail::Dda(r.start, o, inv_res_);
-      rm.run = 0;
-      rm.valid = hw.trace<true>(rm.dda, r.skip_first, rm.run, split_axis, plane, far_is_above);
-      far_done.store(j + 1, std::memory_order_release);
-    }
+    for (const detail::PrepPart& P : S.part)
+      for (const CellKey& k : P.far_hits) hw.hit(k);
+    std::size_t j = 0;
+    for (const detail::PrepPart& P : S.part)
+      for (const detail::IntRay& r : P.far_rays) {
+        detail::Remainder& rm = S.rem[j];
+        rm.walk = detail::Walk(r.start, o, inv_res_);
+        rm.run = 0;
+        rm.valid = hw.trace<true>(rm.walk, r.skip_first, rm.run, split_axis, plane, far_is_above);
+        // Released in batches of 32: a store per ray would bounce the
+        // counter's cache line between the two threads 10^4 times a scan.
+        if ((++j & 31) == 0) far_done.store(j, std::memory_order_release);
+      }
+    far_done.store(j, std::memory_order_release);
     change.cpu.far_half_s = threadCpuSeconds() - t0;
   };
   const auto runNear = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.near_w;
-    for (const std::uint32_t i : S.near_hits) hw.hit(S.rays[i].hit_key);
-    for (const std::uint32_t i : S.near_rays) {
-      const detail::IntRay& r = S.rays[i];
-      detail::Dda dda(r.start, o, inv_res_);
-      int run = 0;
-      hw.trace<false>(dda, r.skip_first, run, 0, 0, false);
-    }
+    for (const detail::PrepPart& P : S.part)
+      for (const CellKey& k : P.near_hits) hw.hit(k);
+    for (const detail::PrepPart& P : S.part)
+      for (const detail::IntRay& r : P.near_rays) {
+        detail::Walk walk(r.start, o, inv_res_);
+        int run = 0;
+        hw.trace<false>(walk, r.skip_first, run, 0, 0, false);
+      }
     // The far rays' near-side remainders, in far order, as the far half
     // releases them.
-    for (std::size_t j = 0; j < S.far_rays.size(); ++j) {
-      while (far_done.load(std::memory_order_acquire) <= j) std::this_thread::yield();
-      if (far_failed.load(std::memory_order_acquire)) break;
+    std::size_t avail = 0;  // remainders known to be released
+    for (std::size_t j = 0; j < S.rem.size(); ++j) {
+      if (j >= avail) {
+        while ((avail = far_done.load(std::memory_order_acquire)) <= j) std::this_thread::yield();
+        if (far_failed.load(std::memory_order_acquire)) break;
+      }
       detail::Remainder& rm = S.rem[j];
-      if (rm.valid) hw.trace<false>(rm.dda, false, rm.run, 0, 0, false);
+      if (rm.valid) hw.trace<false>(rm.walk, false, rm.run, 0, 0, false);
     }
     change.cpu.near_half_s = threadCpuSeconds() - t0;
   };
+
+  // Blocks of phases A and C are claimed by whichever thread is free.
+  std::atomic<int> a_next{0}, a_done{0}, c_next{0}, c_done{0};
+  const auto claimA = [&] {
+    for (int b; (b = a_next.fetch_add(1, std::memory_order_relaxed)) < kBlocks;) {
+      phaseA(b);
+      a_done.fetch_add(1, std::memory_order_release);
+    }
+  };
+  const auto claimC = [&] {
+    for (int b; (b = c_next.fetch_add(1, std::memory_order_relaxed)) < kBlocks;) {
+      phaseC(b);
+      c_done.fetch_add(1, std::memory_order_release);
+    }
+  };
+
+  // Two threads: both claim phase A blocks; this thread decides the split
+  // (main_stage 1), both claim phase C blocks, this thread sets the halves
+  // up (main_stage 2), then the worker runs the far half and this thread the
+  // near half. main_stage -1: this thread failed, the worker stops.
+  std::atomic<int> main_stage{0};
   std::exception_ptr err;
   std::thread t;
-  if (params_.num_threads >= 2 && !S.far_rays.empty() && !S.near_rays.empty()) {
+  if (params_.num_threads >= 2 && n_points >= 2) {
     try {
       t = std::thread([&] {
+        const auto waitMain = [&](int stage) {
+          int s;
+          while ((s = main_stage.load(std::memory_order_acquire)) < stage && s >= 0) std::this_thread::yield();
+          return s >= 0;
+        };
         try {
+          claimA();
+          if (!waitMain(1)) return;
+          claimC();
+          if (!waitMain(2)) return;
           runFar();
         } catch (...) {
           err = std::current_exception();
           far_failed.store(true, std::memory_order_release);
-          far_done.store(S.far_rays.size(), std::memory_order_release);
+          far_done.store(std::numeric_limits<std::size_t>::max(), std::memory_order_release);
         }
       });
     } catch (const std::system_error&) {
-      // No thread available: run the halves in turn (same result).
+      // No thread available: run everything here (same result).
     }
   }
   if (t.joinable()) {
+    const auto waitBlocks = [&](const std::atomic<int>& done) {
+      while (done.load(std::memory_order_acquire) < kBlocks && !far_failed.load(std::memory_order_acquire))
+        std::this_thread::yield();
+      return !far_failed.load(std::memory_order_acquire);
+    };
     try {
-      runNear();
+      claimA();
+      if (waitBlocks(a_done)) {
+        decideSplit();
+        main_stage.store(1, std::memory_order_release);
+        claimC();
+        if (waitBlocks(c_done)) {
+          finishPrepare();
+          change.cpu.prepare_s = threadCpuSeconds() - t_start;
+          main_stage.store(2, std::memory_order_release);
+          runNear();
+        }
+      }
     } catch (...) {
+      main_stage.store(-1, std::memory_order_release);
       t.join();
       throw;
     }
     t.join();
     if (err) std::rethrow_exception(err);
   } else {
+    claimA();
+    decideSplit();
+    claimC();
+    finishPrepare();
+    change.cpu.prepare_s = threadCpuSeconds() - t_start;
     runFar();
     runNear();
   }
@@ -789,7 +1076,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   for (detail::HalfWorker* hw : workers) {
     for (std::size_t i = 0; i < hw->fresh.size(); ++i) {
       table_.insert(hw->fresh_keys[i], static_cast<std::uint32_t>(chunks_.size()));
-      chunks_.push_back(std::move(hw->fresh[i]));
+      chunks_.push_back(hw->fresh[i]);
     }
     hw->fresh.clear();
     known_cells_ += hw->known_delta;
