@@ -81,12 +81,19 @@ void BM_Sphere(benchmark::State& state) {
   p.claim_leftovers = state.range(2) != 0;
   const bubble::viewpoint::SphereViewpointGenerator gen(p);
   bubble::viewpoint::ViewpointSet set;
+  // Per-stage wall time [ms per call] from the generator's own StageTimings
+  // (where the time goes; wall clock, so inflated under load like "Time").
+  std::map<std::string, double> stage_ms;
   for (auto _ : state) {
     set = gen.generate(w.clusters, w.tree, w.grid);
     benchmark::DoNotOptimize(set.viewpoints.data());
+    for (const auto& e : set.stats.timings.entries()) stage_ms[e.first] += 1e3 * e.second;
   }
   state.SetLabel(nameOf(static_cast<int>(state.range(0))));
   report(state, w, set);
+  const double n = static_cast<double>(std::max<benchmark::IterationCount>(1, state.iterations()));
+  for (const char* k : {"spheres", "viewpoints", "fallback", "leftovers"})
+    state.counters[std::string("ms_") + k] = stage_ms[k] / n;
 }
 
 void BM_Sampling(benchmark::State& state) {

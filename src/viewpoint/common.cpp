@@ -154,6 +154,104 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
   for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
 }
 
+bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
+  namespace md = map::detail;
+  // OccupancyGrid::coordToKeyChecked on both endpoints.
+  const double lim = static_cast<double>(md::kKeyLimit - 1);
+  double A[3], B[3];
+  for (int i = 0; i < 3; ++i) {
+    A[i] = a[i] * inv_res_;
+    B[i] = b[i] * inv_res_;
+    const double fa = std::floor(A[i]), fb = std::floor(B[i]);
+    if (!(fa > -lim && fa < lim && fb > -lim && fb < lim)) return true;
+  }
+  // map::detail::Dda's set-up, term by term.
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  std::int32_t key[3];
+  int step[3], loc[3];
+  double t_max[3], t_delta[3];
+  std::int64_t rem[3];
+  for (int i = 0; i < 3; ++i) {
+    const double D = B[i] - A[i];
+    const auto ka = static_cast<std::int64_t>(std::floor(A[i]));
+    const auto kb = static_cast<std::int64_t>(std::floor(B[i]));
+    key[i] = static_cast<std::int32_t>(ka);
+    if (kb > ka) {
+      step[i] = 1;
+      t_delta[i] = 1.0 / D;
+      t_max[i] = (static_cast<double>(ka + 1) - A[i]) / D;
+      rem[i] = kb - ka;
+    } else if (kb < ka) {
+      step[i] = -1;
+      t_delta[i] = -1.0 / D;
+      t_max[i] = (A[i] - static_cast<double>(ka)) / -D;
+      rem[i] = ka - kb;
+    } else {
+      step[i] = 0;
+      t_delta[i] = kInf;
+      t_max[i] = kInf;
+      rem[i] = 0;
+    }
+    loc[i] = key[i] & md::kChunkMask;
+  }
+  // The walk, in scalars (registers): per axis the next boundary t, its
+  // increment, the steps left and the local coordinate in the chunk. An
+  // exhausted axis gets t = inf: Dda::advance skips axes without steps left,
+  // and among the others picks the lowest t_max, ties to the lower axis;
+  // with inf for the exhausted ones the same comparison picks the same axis.
+  double tx = t_max[0], ty = t_max[1], tz = t_max[2];
+  const double dx = t_delta[0], dy = t_delta[1], dz = t_delta[2];
+  std::int64_t rx = rem[0], ry = rem[1], rz = rem[2];
+  std::int64_t total = rx + ry + rz;
+  int lx = loc[0], ly = loc[1], lz = loc[2];
+  const int sx = step[0], sy = step[1], sz = step[2];
+  std::int32_t kx = key[0], ky = key[1], kz = key[2];
+  // A missing chunk is all Unknown, which does not block: a zero bitset.
+  static const std::uint64_t kNoBits[md::kChunkWords] = {};
+  const auto bitsOf = [&]() {
+    const md::GridChunk* c = chunk(md::chunkOfKey(kx, ky, kz));
+    return c != nullptr ? c->occ_bits : kNoBits;
+  };
+  const std::uint64_t* bits = bitsOf();
+  int li = md::localIndex(lx, ly, lz);
+  for (;;) {
+    if ((bits[li >> 6] >> (li & 63)) & 1u) return true;
+    if (total == 0) return false;
+    --total;
+    if (tx <= ty && tx <= tz) {
+      tx = --rx == 0 ? kInf : tx + dx;
+      kx += sx;
+      lx += sx;
+      li += sx * (1 << (2 * md::kChunkBits));
+      if (lx & ~md::kChunkMask) {
+        lx &= md::kChunkMask;
+        bits = bitsOf();
+        li = md::localIndex(lx, ly, lz);
+      }
+    } else if (ty <= tz) {
+      ty = --ry == 0 ? kInf : ty + dy;
+      ky += sy;
+      ly += sy;
+      li += sy * (1 << md::kChunkBits);
+      if (ly & ~md::kChunkMask) {
+        ly &= md::kChunkMask;
+        bits = bitsOf();
+        li = md::localIndex(lx, ly, lz);
+      }
+    } else {
+      tz = --rz == 0 ? kInf : tz + dz;
+      kz += sz;
+      lz += sz;
+      li += sz;
+      if (lz & ~md::kChunkMask) {
+        lz &= md::kChunkMask;
+        bits = bitsOf();
+        li = md::localIndex(lx, ly, lz);
+      }
+    }
+  }
+}
+
 void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
                         std::size_t& dropped_nonfinite) {
   std::vector<Vec3d> pos;

@@ -13,6 +13,7 @@
 #include "bubble/core/sensor_model.hpp"
 #include "bubble/core/types.hpp"
 #include "bubble/frontier/frontier_extractor.hpp"
+#include "bubble/map/occupancy_grid.hpp"
 
 namespace bubble {
 namespace viewpoint {
@@ -211,6 +212,44 @@ class ViewTest {
   double yaw_, c_, s_;
   double min_r2_out_, max_r2_out_, min_r2_in_, max_r2_in_;
   bool sure_ok_;
+};
+
+/// OccupancyGrid::castRay(a, b, /*unknown_blocks=*/false).blocked with the
+/// same answer for every segment, about 2-3x cheaper (the fallback's and the
+/// leftover claim's ~10,000 rays were ~30 % of a sphere generate() call).
+/// It visits exactly the cells of map::detail::Dda (the same set-up
+/// arithmetic and the same axis choice: the lowest t_max among the axes with
+/// steps left, ties to the lower axis), so the visited set is identical; only
+/// the cell lookup differs: the chunk's occupied bitset instead of its state
+/// array, the local index stepped incrementally, and the chunk pointers of
+/// recently crossed chunks kept in a small direct-mapped cache (no hash-table
+/// probe per chunk crossing). Not thread-safe (the cache); one per call.
+class RayTester {
+ public:
+  explicit RayTester(const map::OccupancyGrid& grid) : grid_(&grid), inv_res_(1.0 / grid.resolution()) {
+    for (Slot& s : cache_) s.key = ~0ull;
+  }
+  /// True when an occupied cell is on the segment, or an endpoint is not
+  /// finite or outside the key range (castRay's "blocked" for those).
+  bool blocked(const Vec3d& a, const Vec3d& b) const;
+
+ private:
+  const map::detail::GridChunk* chunk(std::uint64_t packed) const {
+    Slot& s = cache_[(packed ^ (packed >> 21) ^ (packed >> 42)) & (kSlots - 1)];
+    if (s.key != packed) {
+      s.key = packed;
+      s.chunk = grid_->findChunkPacked(packed);
+    }
+    return s.chunk;
+  }
+  struct Slot {
+    std::uint64_t key;
+    const map::detail::GridChunk* chunk;
+  };
+  static constexpr std::size_t kSlots = 256;
+  const map::OccupancyGrid* grid_;
+  double inv_res_;
+  mutable Slot cache_[kSlots];
 };
 
 /// The frontier cells of one generate() call: finite cell centres, their

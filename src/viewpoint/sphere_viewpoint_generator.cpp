@@ -303,13 +303,15 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   // cell the segment touches before that distance can block it, and the
   // traversal starts there (the same cells after it; ~20 % fewer DDA steps on
   // the fallback's short rays).
+  // detail::RayTester answers as castRay(unknown_blocks = false) does.
   const double ray_skip = std::max(0.0, P.min_clearance_m - 1e-3 * res);
+  const detail::RayTester rays(grid);
   const auto rayClear = [&](const Vec3d& p, const Vec3d& q) {
     const Vec3d d = q - p;
     const double len = d.norm();
     if (len <= ray_skip) return true;  // the whole segment is in the free ball
     const Vec3d a = ray_skip > 0.0 ? Vec3d(p + (ray_skip / len) * d) : p;
-    return !grid.castRay(a, q, /*unknown_blocks=*/false).blocked;
+    return !rays.blocked(a, q);
   };
 
   // ---- leftover claim (extension, SphereViewpointParams::claim_leftovers) ------

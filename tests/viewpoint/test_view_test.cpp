@@ -7,6 +7,7 @@
 #include <random>
 
 #include "common.hpp"
+#include "viewpoint_scenes.hpp"
 
 namespace bubble {
 namespace {
@@ -83,6 +84,55 @@ TEST(ViewTest, MatchesSensorModelPitchedAndMinRange) {
   checkSensor(sp, 5);
   sp.mount_pitch_rad = 0.0;
   checkSensor(sp, 6);
+}
+
+// detail::RayTester must answer exactly as castRay(unknown_blocks = false):
+// the fallback's and the leftover claim's coverage rely on it. Random
+// segments in a scanned building (free, occupied and unknown cells; chunk
+// crossings in every direction), axis-aligned and diagonal segments (the DDA's
+// tie cases: endpoints on cell corners), degenerate and out-of-range ones.
+TEST(RayTester, MatchesCastRay) {
+  const auto w = vptest::makeWorld(vptest::makeBuilding(14.0, 9.0, 3.0, 14, 31),
+                                   {Vec3d(2.5, 2.0, 1.2), Vec3d(7.8, 6.5, 1.5)}, 5.0, 180, 45);
+  const map::OccupancyGrid& g = w->grid;
+  const viewpoint::detail::RayTester rays(g);
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  std::size_t blocked = 0, total = 0;
+  const auto expectSame = [&](const Vec3d& a, const Vec3d& b) {
+    ++total;
+    const bool want = g.castRay(a, b, /*unknown_blocks=*/false).blocked;
+    blocked += want ? 1 : 0;
+    ASSERT_EQ(rays.blocked(a, b), want) << "a " << a.transpose() << " b " << b.transpose();
+  };
+  const auto randomPoint = [&]() { return Vec3d(-1.0 + 16.0 * U(rng), -1.0 + 11.0 * U(rng), -0.5 + 4.0 * U(rng)); };
+  for (int k = 0; k < 20000; ++k) {
+    const Vec3d a = randomPoint();
+    // Mostly short segments (the generator's), some across the building.
+    const Vec3d b = k % 4 == 0 ? randomPoint() : Vec3d(a + Vec3d(U(rng) - 0.5, U(rng) - 0.5, U(rng) - 0.5) * 6.0);
+    expectSame(a, b);
+  }
+  const double r = g.resolution();
+  for (int k = 0; k < 5000; ++k) {
+    // Endpoints on cell corners / faces, axis-aligned and exact diagonals.
+    const Vec3d a(r * std::floor(U(rng) * 140.0), r * std::floor(U(rng) * 90.0), r * std::floor(U(rng) * 30.0));
+    const int n = 1 + static_cast<int>(U(rng) * 40.0);
+    const int dir = static_cast<int>(U(rng) * 13.0);
+    static const int kDirs[13][3] = {{1, 0, 0}, {0, 1, 0},  {0, 0, 1},  {1, 1, 0},  {1, -1, 0}, {1, 0, 1},  {0, 1, -1},
+                                     {1, 1, 1}, {-1, 1, 1}, {1, -1, 1}, {-1, -1, 1}, {2, 1, 0}, {-1, 2, 2}};
+    const Vec3d d(kDirs[dir][0], kDirs[dir][1], kDirs[dir][2]);
+    expectSame(a, a + (n * r) * d);
+    expectSame(a + (n * r) * d, a);
+    expectSame(a + Vec3d::Constant(0.5 * r), a + Vec3d::Constant(0.5 * r) + (n * r) * d);
+  }
+  const Vec3d p(3.0, 3.0, 1.0);
+  expectSame(p, p);
+  const double inf = std::numeric_limits<double>::infinity();
+  expectSame(p, Vec3d(inf, 0.0, 0.0));
+  expectSame(Vec3d(std::nan(""), 0.0, 0.0), p);
+  expectSame(p, Vec3d(1e7, 0.0, 0.0));
+  EXPECT_GT(blocked, total / 20);  // the oracle saw both answers
+  EXPECT_LT(blocked, total - total / 20);
 }
 
 }  // namespace
