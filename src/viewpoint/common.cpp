@@ -2,6 +2,10 @@
 
 #include <numeric>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace bubble {
 namespace viewpoint {
 namespace detail {
@@ -81,6 +85,78 @@ ViewTest::ViewTest(const SensorModel& sensor, const FovTable& table, const Vec3d
   sure_ok_ = table.sure_valid && yaw_rad >= 0.0 && yaw_rad < kTwoPi && std::isfinite(yaw_rad);
 }
 
+void GroupArrays::assign(const std::vector<CellGroup>& groups) {
+  const std::size_t n = groups.size();
+  x.resize(n);
+  y.resize(n);
+  z.resize(n);
+  weight.resize(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    x[k] = groups[k].p.x();
+    y[k] = groups[k].p.y();
+    z[k] = groups[k].p.z();
+    weight[k] = groups[k].weight;
+  }
+}
+
+void BatchAngles::compute(const GroupArrays& g, const Vec3d& p, double min_r2, double max_r2) {
+  const std::size_t n = g.size();
+  sin_el.resize(n);
+  alpha.resize(n);
+  valid.resize(n);
+  std::size_t k = 0;
+#if defined(__SSE2__)
+  const __m128d px = _mm_set1_pd(p.x()), py = _mm_set1_pd(p.y()), pz = _mm_set1_pd(p.z());
+  const __m128d lo = _mm_set1_pd(min_r2), hi = _mm_set1_pd(max_r2), zero = _mm_setzero_pd();
+  const __m128d sign = _mm_set1_pd(-0.0);
+  const __m128d c0 = _mm_set1_pd(-0.0464964749), c1 = _mm_set1_pd(0.15931422), c2 = _mm_set1_pd(0.327622764);
+  const __m128d half_pi = _mm_set1_pd(0.5 * kPi), pi = _mm_set1_pd(kPi);
+  for (; k + 2 <= n; k += 2) {
+    const __m128d dx = _mm_sub_pd(_mm_loadu_pd(&g.x[k]), px);
+    const __m128d dy = _mm_sub_pd(_mm_loadu_pd(&g.y[k]), py);
+    const __m128d dz = _mm_sub_pd(_mm_loadu_pd(&g.z[k]), pz);
+    const __m128d d2 = _mm_add_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(dz, dz));
+    // valid: !(d2 < min_r2 || d2 > max_r2 || d2 <= 0)
+    const __m128d bad = _mm_or_pd(_mm_or_pd(_mm_cmplt_pd(d2, lo), _mm_cmpgt_pd(d2, hi)), _mm_cmple_pd(d2, zero));
+    const int bad_mask = _mm_movemask_pd(bad);
+    valid[k] = (bad_mask & 1) ? 0 : 1;
+    valid[k + 1] = (bad_mask & 2) ? 0 : 1;
+    if (bad_mask == 3) continue;
+    _mm_storeu_pd(&sin_el[k], _mm_div_pd(dz, _mm_sqrt_pd(d2)));
+    // fastAtan2(dy, dx), lane-wise.
+    const __m128d ax = _mm_andnot_pd(sign, dx), ay = _mm_andnot_pd(sign, dy);
+    // std::max(ax, ay) = ax < ay ? ay : ax; std::min(ax, ay) = ay < ax ? ay : ax.
+    const __m128d ax_lt_ay = _mm_cmplt_pd(ax, ay);
+    const __m128d mx = _mm_or_pd(_mm_and_pd(ax_lt_ay, ay), _mm_andnot_pd(ax_lt_ay, ax));
+    const __m128d ay_lt_ax = _mm_cmplt_pd(ay, ax);
+    const __m128d mn = _mm_or_pd(_mm_and_pd(ay_lt_ax, ay), _mm_andnot_pd(ay_lt_ax, ax));
+    const __m128d a = _mm_div_pd(mn, mx);
+    const __m128d s2 = _mm_mul_pd(a, a);
+    // ((-0.0464964749 * s + 0.15931422) * s - 0.327622764) * s * a + a
+    __m128d r = _mm_add_pd(_mm_mul_pd(c0, s2), c1);
+    r = _mm_sub_pd(_mm_mul_pd(r, s2), c2);
+    r = _mm_add_pd(_mm_mul_pd(_mm_mul_pd(r, s2), a), a);
+    const __m128d ay_gt_ax = _mm_cmpgt_pd(ay, ax);
+    r = _mm_or_pd(_mm_and_pd(ay_gt_ax, _mm_sub_pd(half_pi, r)), _mm_andnot_pd(ay_gt_ax, r));
+    const __m128d x_neg = _mm_cmplt_pd(dx, zero);
+    r = _mm_or_pd(_mm_and_pd(x_neg, _mm_sub_pd(pi, r)), _mm_andnot_pd(x_neg, r));
+    const __m128d y_neg = _mm_cmplt_pd(dy, zero);
+    r = _mm_or_pd(_mm_and_pd(y_neg, _mm_xor_pd(r, sign)), _mm_andnot_pd(y_neg, r));
+    // mx == 0 (dx = dy = 0): 0.
+    r = _mm_andnot_pd(_mm_cmpeq_pd(mx, zero), r);
+    _mm_storeu_pd(&alpha[k], r);
+  }
+#endif
+  for (; k < n; ++k) {
+    const Vec3d d(g.x[k] - p.x(), g.y[k] - p.y(), g.z[k] - p.z());
+    const double d2 = (d.x() * d.x() + d.y() * d.y()) + d.z() * d.z();
+    valid[k] = (d2 < min_r2 || d2 > max_r2 || d2 <= 0.0) ? 0 : 1;
+    if (!valid[k]) continue;
+    sin_el[k] = d.z() / std::sqrt(d2);
+    alpha[k] = fastAtan2(d.y(), d.x());
+  }
+}
+
 void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m, GroupScratch& sc,
                 std::vector<CellGroup>& out) {
   out.clear();
@@ -97,7 +173,7 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
     lo[a] = std::numeric_limits<std::int64_t>::max();
     hi[a] = std::numeric_limits<std::int64_t>::min();
   }
-  const auto vox = [inv](double v) { return static_cast<std::int64_t>(std::floor(v * inv)); };
+  const auto vox = [inv](double v) { return floorToInt(v * inv); };
   for (const std::uint32_t k : idx)
     for (int a = 0; a < 3; ++a) {
       const std::int64_t v = vox(F.pos(k)[a]);
@@ -162,8 +238,9 @@ bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
   for (int i = 0; i < 3; ++i) {
     A[i] = a[i] * inv_res_;
     B[i] = b[i] * inv_res_;
-    const double fa = std::floor(A[i]), fb = std::floor(B[i]);
-    if (!(fa > -lim && fa < lim && fb > -lim && fb < lim)) return true;
+    // floor(x) > -lim and floor(x) < lim, lim an integer: x >= 1 - lim and
+    // x < lim (false for NaN and inf, as there).
+    if (!(A[i] >= 1.0 - lim && A[i] < lim && B[i] >= 1.0 - lim && B[i] < lim)) return true;
   }
   // map::detail::Dda's set-up, term by term.
   constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -173,8 +250,8 @@ bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
   std::int64_t rem[3];
   for (int i = 0; i < 3; ++i) {
     const double D = B[i] - A[i];
-    const auto ka = static_cast<std::int64_t>(std::floor(A[i]));
-    const auto kb = static_cast<std::int64_t>(std::floor(B[i]));
+    const std::int64_t ka = floorToInt(A[i]);
+    const std::int64_t kb = floorToInt(B[i]);
     key[i] = static_cast<std::int32_t>(ka);
     if (kb > ka) {
       step[i] = 1;

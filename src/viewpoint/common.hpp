@@ -33,6 +33,17 @@ inline double uniform01(std::uint64_t seed, std::uint64_t index) {
   return static_cast<double>(z >> 11) * (1.0 / 9007199254740992.0);
 }
 
+/// std::floor(v) as an integer, without the libm call the x86-64 baseline
+/// makes for std::floor (no SSE4.1 roundsd): truncate, then step down when
+/// truncation went up (negative non-integers). Exact for |v| < 2^52, which
+/// every caller ensures (keys and bucket coordinates are range-checked or
+/// bounded) — the same domain in which the former static_cast of std::floor
+/// was defined.
+inline std::int64_t floorToInt(double v) {
+  const auto t = static_cast<std::int64_t>(v);
+  return t - (static_cast<double>(t) > v ? 1 : 0);
+}
+
 /// atan2 to ~1e-5 rad (minimax polynomial on [0, 1]). Only used to place a
 /// cell's yaw interval into bins for ranking candidates; the winner's
 /// coverage is recomputed with the exact SensorModel test.
@@ -125,10 +136,25 @@ class YawBins {
       full_ += weight;
       return true;
     }
+    return insert(w, fastAtan2(d.y(), d.x()), weight);
+  }
+  /// add() with sin(elevation) = d.z / dist and alpha = fastAtan2(d.y, d.x)
+  /// computed by the caller (BatchAngles: two cells at a time).
+  bool addAngles(double sin_elevation, double alpha, std::int32_t weight) {
+    const double w = (*table_)[static_cast<std::size_t>(FovTable::bin(sin_elevation))];
+    if (w < 0.0) return false;
+    if (w >= kPi) {
+      full_ += weight;
+      return true;
+    }
+    return insert(w, alpha, weight);
+  }
+
+ private:
+  bool insert(double w, double alpha, std::int32_t weight) {
     // alpha in [-pi, pi] and w < pi, so (alpha -+ w) / res lies in (-n, n):
     // shifting by n makes truncation a floor and the wrap a single compare
     // (no integer division in the hot loop).
-    const double alpha = fastAtan2(d.y(), d.x());
     const double a_lo = (alpha - w) * inv_res_ + n_, a_hi = (alpha + w) * inv_res_ + n_;
     int lo = static_cast<int>(a_lo);
     if (static_cast<double>(lo) < a_lo) ++lo;  // ceil
@@ -153,6 +179,8 @@ class YawBins {
     }
     return true;
   }
+
+ public:
   /// Best bin (lowest index among ties) and its count.
   std::pair<int, std::size_t> best() const {
     std::int32_t run = 0, best = -1;
@@ -174,6 +202,35 @@ class YawBins {
   double res_, inv_res_;
   std::vector<std::int32_t> diff_;
   std::int64_t full_ = 0, added_ = 0;
+};
+
+/// Frontier cells merged per cube of the ranking voxel: mean position and
+/// count. From a viewpoint at least a few voxels away the cells of one cube
+/// are nearly co-directional, so candidates are ranked over groups (O(groups)
+/// instead of O(cells)); the winner's coverage is then counted cell by cell.
+struct CellGroup {
+  Vec3d p;
+  std::int32_t weight;
+};
+
+/// The per-cell arithmetic of ranking a candidate p against many cell groups
+/// (the hot loop of candidate ranking: a sqrt and two divisions per group),
+/// for the groups stored as separate coordinate arrays, two groups per SSE2
+/// instruction. The results are bit-identical to the scalar expressions
+/// (d = g - p, d2 = (dx^2 + dy^2) + dz^2, sin_el = dz / sqrt(d2),
+/// alpha = fastAtan2(dy, dx)): the same IEEE operations in the same order,
+/// only two lanes at a time. Groups outside (min_r2, max_r2) or at p get
+/// valid = 0.
+struct GroupArrays {
+  std::vector<double> x, y, z;
+  std::vector<std::int32_t> weight;
+  void assign(const std::vector<CellGroup>& groups);
+  std::size_t size() const { return x.size(); }
+};
+struct BatchAngles {
+  std::vector<double> sin_el, alpha;
+  std::vector<std::uint8_t> valid;
+  void compute(const GroupArrays& g, const Vec3d& p, double min_r2, double max_r2);
 };
 
 /// SensorModel::inView(p, yaw, q) for many q at one (p, yaw), with the same
@@ -283,9 +340,7 @@ class FrontierSet {
 
  private:
   void inBall(const Vec3d& c, double r, bool alive_only, std::vector<std::uint32_t>& out) const;
-  std::int64_t coord(double v, int axis) const {
-    return static_cast<std::int64_t>(std::floor((v - lo_[axis]) * inv_bucket_));
-  }
+  std::int64_t coord(double v, int axis) const { return floorToInt((v - lo_[axis]) * inv_bucket_); }
 
   std::vector<Vec3d> pos_;
   std::vector<std::uint64_t> cluster_;
@@ -297,14 +352,6 @@ class FrontierSet {
   std::vector<std::uint32_t> start_;  // bucket b holds cells [start_[b], start_[b + 1])
 };
 
-/// Frontier cells merged per cube of the ranking voxel: mean position and
-/// count. From a viewpoint at least a few voxels away the cells of one cube
-/// are nearly co-directional, so candidates are ranked over groups (O(groups)
-/// instead of O(cells)); the winner's coverage is then counted cell by cell.
-struct CellGroup {
-  Vec3d p;
-  std::int32_t weight;
-};
 /// Reusable scratch of groupCells (a stamped dense slot grid, so a call costs
 /// O(cells), not a hash map per call).
 struct GroupScratch {

@@ -168,7 +168,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   std::vector<Best> dense_cubes;
   const auto downsample = [&]() {
     const double cd = P.center_downsample_m, inv = 1.0 / cd;
-    const auto cube = [inv](double v) { return static_cast<std::int64_t>(std::floor(v * inv)); };
+    const auto cube = [inv](double v) { return detail::floorToInt(v * inv); };
     std::int64_t lo[3], n[3];
     double count = 1.0;
     for (int a = 0; a < 3; ++a) {
@@ -250,9 +250,18 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   // a sphere are near each other, but spread over cache lines).
   std::uint64_t last_chunk_key = ~0ull;
   const map::detail::GridChunk* last_chunk = nullptr;
+  // The key as coordToKeyChecked computes it (floor(p * inv_res), range
+  // check included), without its libm floor calls.
+  const double inv_res = 1.0 / res;
+  const double key_lim = static_cast<double>(map::detail::kKeyLimit - 1);
   const auto isFree = [&](const Vec3d& p) {
-    map::CellKey k;
-    if (!grid.coordToKeyChecked(p, k)) return false;
+    std::int32_t kk[3];
+    for (int a = 0; a < 3; ++a) {
+      const double q = p[a] * inv_res;
+      if (!(q >= 1.0 - key_lim && q < key_lim)) return false;  // also NaN / inf
+      kk[a] = static_cast<std::int32_t>(detail::floorToInt(q));
+    }
+    const map::CellKey k(kk[0], kk[1], kk[2]);
     const std::uint64_t ck = map::detail::chunkOfKey(k.x, k.y, k.z);
     if (ck != last_chunk_key) {
       last_chunk_key = ck;
@@ -285,14 +294,16 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
     return Vec3d(cph * u.x() - sph * u.y(), sph * u.x() + cph * u.y(), u.z());
   };
   // Ranks a free candidate over the cell groups: the best yaw bin's count.
+  // The per-group arithmetic runs two groups at a time (detail::BatchAngles,
+  // bit-identical to the scalar form), the yaw-interval insertion after it.
+  detail::GroupArrays garr;
+  detail::BatchAngles angles;
   const auto rank = [&](const Vec3d& p, std::size_t order) {
     bins.reset();
-    for (const detail::CellGroup& g : groups) {
-      const Vec3d d = g.p - p;
-      const double d2 = d.squaredNorm();
-      if (d2 < min_r2 || d2 > max_r2 || d2 <= 0.0) continue;
-      bins.add(d, std::sqrt(d2), g.weight);
-    }
+    angles.compute(garr, p, min_r2, max_r2);
+    const std::size_t ng = garr.size();
+    for (std::size_t k = 0; k < ng; ++k)
+      if (angles.valid[k]) bins.addAngles(angles.sin_el[k], angles.alpha[k], garr.weight[k]);
     if (bins.added() < static_cast<std::int64_t>(P.min_coverage)) return;
     const auto b = bins.best();
     if (b.second >= P.min_coverage) cands.push_back({p, bins.yawOf(b.first), b.second, order});
@@ -427,6 +438,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
         F.aliveInBall(sp.center, sp.radius_m, inside);
         if (inside.size() >= P.min_coverage) {
           detail::groupCells(F, inside, P.ranking_voxel_m, group_scratch, groups);
+          garr.assign(groups);
           for (int j = 0; j < P.elevation_samples; ++j)
             for (int i = 0; i < P.azimuth_samples; ++i) {
               const Vec3d p = sp.center + sp.radius_m * dir(i, j);
@@ -469,6 +481,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
           // ignoring occlusion (cheap), then ray-cast only the best few: as in
           // FUEL, occlusion is checked only for candidates worth it.
           detail::groupCells(F, inside, P.ranking_voxel_m, group_scratch, groups);
+          garr.assign(groups);
           std::size_t order = 0;
           // The radial levels interleave over the surface grid: direction
           // (i, j) at level (i + j) mod L, so the shell is sampled across its

@@ -86,6 +86,49 @@ TEST(ViewTest, MatchesSensorModelPitchedAndMinRange) {
   checkSensor(sp, 6);
 }
 
+// detail::BatchAngles (two groups per SSE2 instruction) must give the scalar
+// ranking arithmetic bit for bit, or candidate ranks (and so the emitted
+// viewpoints) would depend on the build. Random offsets at every scale, on the
+// axes, at p itself, and just inside / outside the range band.
+TEST(BatchAngles, BitIdenticalToScalar) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  const Vec3d p(1.25, -3.5, 0.75);
+  std::vector<viewpoint::detail::CellGroup> groups;
+  for (int k = 0; k < 4001; ++k) {
+    const double scale = std::pow(10.0, 2.0 * U(rng));
+    Vec3d d(scale * U(rng), scale * U(rng), scale * U(rng));
+    if (k % 17 == 0) d.x() = 0.0;
+    if (k % 19 == 0) d.y() = 0.0;
+    if (k % 23 == 0) d.z() = 0.0;
+    if (k % 29 == 0) d.setZero();
+    if (k % 31 == 0) d = d.normalized() * (k % 2 ? 0.3 : 9.0);  // on the band edges
+    groups.push_back({p + d, 1 + k % 5});
+  }
+  viewpoint::detail::GroupArrays g;
+  g.assign(groups);
+  viewpoint::detail::BatchAngles b;
+  const double min_r2 = 0.09, max_r2 = 81.0;
+  b.compute(g, p, min_r2, max_r2);
+  ASSERT_EQ(b.valid.size(), groups.size());
+  std::size_t valid = 0;
+  for (std::size_t k = 0; k < groups.size(); ++k) {
+    // The scalar form the generator used before (Eigen's squaredNorm).
+    const Vec3d d = groups[k].p - p;
+    const double d2 = d.squaredNorm();
+    const bool want = !(d2 < min_r2 || d2 > max_r2 || d2 <= 0.0);
+    ASSERT_EQ(b.valid[k] != 0, want) << k;
+    if (!want) continue;
+    ++valid;
+    const double dist = std::sqrt(d2);
+    EXPECT_EQ(b.sin_el[k], d.z() / dist) << k;
+    EXPECT_EQ(b.alpha[k], viewpoint::detail::fastAtan2(d.y(), d.x())) << k;
+    EXPECT_EQ(g.weight[k], groups[k].weight);
+  }
+  EXPECT_GT(valid, groups.size() / 4);
+  EXPECT_LT(valid, groups.size());
+}
+
 // detail::RayTester must answer exactly as castRay(unknown_blocks = false):
 // the fallback's and the leftover claim's coverage rely on it. Random
 // segments in a scanned building (free, occupied and unknown cells; chunk
