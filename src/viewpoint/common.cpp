@@ -381,8 +381,26 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
     cluster_[j] = cl[i];
   }
   alive_.assign(pos.size(), 1);
+  alive_bits_.assign((pos.size() + 63) / 64, ~std::uint64_t{0});
+  if (pos.size() % 64 != 0) alive_bits_.back() = (std::uint64_t{1} << (pos.size() % 64)) - 1;
   alive_count_ = pos.size();
 }
+
+namespace {
+/// Index of the lowest set bit (bits != 0).
+inline std::uint32_t lowestBit(std::uint64_t bits) {
+#if defined(__GNUC__)
+  return static_cast<std::uint32_t>(__builtin_ctzll(bits));
+#else
+  std::uint32_t n = 0;
+  while (!(bits & 1u)) {
+    bits >>= 1;
+    ++n;
+  }
+  return n;
+#endif
+}
+}  // namespace
 
 void FrontierSet::inBall(const Vec3d& c, double r, bool alive_only, std::vector<std::uint32_t>& out) const {
   if (pos_.empty() || !(r >= 0.0) || !c.allFinite()) return;
@@ -400,8 +418,23 @@ void FrontierSet::inBall(const Vec3d& c, double r, bool alive_only, std::vector<
       const std::int64_t base = (x * n_[1] + y) * n_[2];
       const std::uint32_t i0 = start_[static_cast<std::size_t>(base + a0[2])];
       const std::uint32_t i1 = start_[static_cast<std::size_t>(base + a1[2] + 1)];
-      for (std::uint32_t i = i0; i < i1; ++i)
-        if ((alive_[i] || !alive_only) && (pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+      if (!alive_only) {
+        for (std::uint32_t i = i0; i < i1; ++i)
+          if ((pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+        continue;
+      }
+      // Alive cells of [i0, i1) word by word, in increasing order.
+      for (std::uint32_t w = i0 >> 6; i0 < i1 && w <= (i1 - 1) >> 6; ++w) {
+        std::uint64_t bits = alive_bits_[w];
+        const std::uint32_t wb = w << 6;
+        if (i0 > wb) bits &= ~std::uint64_t{0} << (i0 - wb);
+        if (i1 - wb < 64) bits &= (std::uint64_t{1} << (i1 - wb)) - 1;
+        while (bits != 0) {
+          const std::uint32_t i = wb + lowestBit(bits);
+          bits &= bits - 1;
+          if ((pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+        }
+      }
     }
 }
 

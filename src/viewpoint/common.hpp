@@ -327,6 +327,7 @@ class FrontierSet {
   void kill(std::size_t i) {
     alive_count_ -= alive_[i];
     alive_[i] = 0;
+    alive_bits_[i >> 6] &= ~(std::uint64_t{1} << (i & 63));
   }
   std::size_t aliveCount() const { return alive_count_; }
   /// Bounding box of the cells (empty set: a zero box at the origin).
@@ -345,6 +346,9 @@ class FrontierSet {
   std::vector<Vec3d> pos_;
   std::vector<std::uint64_t> cluster_;
   std::vector<std::uint8_t> alive_;
+  /// alive_ as a bitset: the alive-only ball queries skip 64 dead cells per
+  /// word (late in the loop most cells in a sphere are covered).
+  std::vector<std::uint64_t> alive_bits_;
   std::size_t alive_count_ = 0;
   Vec3d lo_ = Vec3d::Zero(), hi_ = Vec3d::Zero();
   double inv_bucket_ = 1.0;
