@@ -165,6 +165,34 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
     for (const std::uint32_t k : idx) out.push_back({F.pos(k), 1});
     return;
   }
+  if (F.hasVoxelKeys(voxel_m)) {
+    // One pass: the voxel of each cell is precomputed (same voxels, same
+    // first-appearance order and summation order as below).
+    if (sc.stamp.size() < F.voxelCount()) {
+      sc.stamp.assign(F.voxelCount(), 0);
+      sc.slot.resize(F.voxelCount());
+      sc.gen = 0;
+    }
+    if (++sc.gen == 0) {
+      std::fill(sc.stamp.begin(), sc.stamp.end(), 0);
+      sc.gen = 1;
+    }
+    for (const std::uint32_t k : idx) {
+      const Vec3d& q = F.pos(k);
+      const std::uint32_t key = F.voxelKey(k);
+      if (sc.stamp[key] != sc.gen) {
+        sc.stamp[key] = sc.gen;
+        sc.slot[key] = static_cast<std::uint32_t>(out.size());
+        out.push_back({q, 1});
+      } else {
+        CellGroup& g = out[sc.slot[key]];
+        g.p += q;
+        ++g.weight;
+      }
+    }
+    for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
+    return;
+  }
   const double inv = 1.0 / voxel_m;
   // Voxel bounds of the cells (aligned to the world origin, as the grouping
   // must not depend on the query).
@@ -331,24 +359,33 @@ bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
 
 void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
                         std::size_t& dropped_nonfinite) {
+  std::size_t total = 0;
+  for (const auto& c : clusters) total += c.cells.size();
   std::vector<Vec3d> pos;
   std::vector<std::uint64_t> cl;
+  pos.reserve(total);
+  cl.reserve(total);
+  // Kept: every coordinate finite and within 1e6 (NaN fails the compare).
+  // The bounding box is gathered in the same pass.
+  constexpr double kBig = std::numeric_limits<double>::infinity();
+  double lo[3] = {kBig, kBig, kBig}, hi[3] = {-kBig, -kBig, -kBig};
   for (const auto& c : clusters)
     for (const auto& q : c.cells) {
-      if (!q.allFinite() || q.cwiseAbs().maxCoeff() > 1e6) {
+      if (!(std::abs(q.x()) <= 1e6 && std::abs(q.y()) <= 1e6 && std::abs(q.z()) <= 1e6)) {
         ++dropped_nonfinite;
         continue;
+      }
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], q[a]);
+        hi[a] = std::max(hi[a], q[a]);
       }
       pos.push_back(q);
       cl.push_back(c.id);
     }
   lo_ = hi_ = Vec3d::Zero();
   if (!pos.empty()) {
-    lo_ = hi_ = pos.front();
-    for (const Vec3d& q : pos) {
-      lo_ = lo_.cwiseMin(q);
-      hi_ = hi_.cwiseMax(q);
-    }
+    lo_ = Vec3d(lo[0], lo[1], lo[2]);
+    hi_ = Vec3d(hi[0], hi[1], hi[2]);
   }
   // Dense buckets over the bounding box; coarser when the box is huge (at
   // most ~2^21 buckets, so the CSR index stays small next to the cells).
@@ -384,6 +421,37 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
   alive_bits_.assign((pos.size() + 63) / 64, ~std::uint64_t{0});
   if (pos.size() % 64 != 0) alive_bits_.back() = (std::uint64_t{1} << (pos.size() % 64)) - 1;
   alive_count_ = pos.size();
+}
+
+bool FrontierSet::computeVoxelKeys(double voxel_m) {
+  vkey_.clear();
+  voxel_m_ = 0.0;
+  voxel_count_ = 0;
+  if (!(voxel_m > 0.0) || pos_.empty()) return false;
+  const double inv = 1.0 / voxel_m;
+  // Positions are within 1e6 (build); keep the voxel coordinates far from
+  // the int64 limits.
+  if (1e6 * inv > 1e15) return false;
+  std::int64_t lo[3], n[3];
+  double count = 1.0;
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = floorToInt(lo_[a] * inv);
+    n[a] = floorToInt(hi_[a] * inv) - lo[a] + 1;
+    count *= static_cast<double>(n[a]);
+  }
+  if (count > std::max(65536.0, 8.0 * static_cast<double>(pos_.size())) || count > static_cast<double>(1 << 24))
+    return false;
+  vkey_.resize(pos_.size());
+  for (std::size_t i = 0; i < pos_.size(); ++i) {
+    const Vec3d& q = pos_[i];
+    // floor(q / voxel) is monotone in q, so it lies in [lo, lo + n).
+    const std::int64_t x = floorToInt(q.x() * inv) - lo[0], y = floorToInt(q.y() * inv) - lo[1],
+                       z = floorToInt(q.z() * inv) - lo[2];
+    vkey_[i] = static_cast<std::uint32_t>((x * n[1] + y) * n[2] + z);
+  }
+  voxel_m_ = voxel_m;
+  voxel_count_ = static_cast<std::size_t>(count);
+  return true;
 }
 
 namespace {

@@ -334,6 +334,16 @@ class FrontierSet {
   const Vec3d& lo() const { return lo_; }
   const Vec3d& hi() const { return hi_; }
 
+  /// Each cell's ranking voxel floor(q / voxel_m) as one index into a dense
+  /// grid over the cells' voxel bounds, computed once per call: groupCells
+  /// runs over the cells of every sphere, so a cell is grouped many times.
+  /// False (nothing stored) when that grid would be large next to the cell
+  /// count (sparse frontier, tiny voxel); groupCells then computes voxels.
+  bool computeVoxelKeys(double voxel_m);
+  bool hasVoxelKeys(double voxel_m) const { return voxel_m_ == voxel_m && !vkey_.empty(); }
+  std::uint32_t voxelKey(std::size_t i) const { return vkey_[i]; }
+  std::size_t voxelCount() const { return voxel_count_; }
+
   /// Appends to `out` the alive cells with |q - c| <= r, in cell order.
   void aliveInBall(const Vec3d& c, double r, std::vector<std::uint32_t>& out) const { inBall(c, r, true, out); }
   /// Same for all cells, alive or not.
@@ -354,6 +364,9 @@ class FrontierSet {
   double inv_bucket_ = 1.0;
   std::int64_t n_[3] = {1, 1, 1};
   std::vector<std::uint32_t> start_;  // bucket b holds cells [start_[b], start_[b + 1])
+  std::vector<std::uint32_t> vkey_;   // computeVoxelKeys
+  double voxel_m_ = 0.0;
+  std::size_t voxel_count_ = 0;
 };
 
 /// Reusable scratch of groupCells (a stamped dense slot grid, so a call costs

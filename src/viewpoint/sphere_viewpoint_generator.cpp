@@ -147,6 +147,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
   {
     ScopedStageTimer t(st.timings, "downsample");
     F.build(clusters, std::max(1.0, 4.0 * res), st.dropped_nonfinite);
+    if (P.ranking_voxel_m > 0.0) F.computeVoxelKeys(P.ranking_voxel_m);
     st.frontier_cells = F.size();
   }
   if (F.size() == 0) {
