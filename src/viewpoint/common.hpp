@@ -219,7 +219,9 @@ struct CellGroup {
 /// instruction. The results are bit-identical to the scalar expressions
 /// (d = g - p, d2 = (dx^2 + dy^2) + dz^2, sin_el = dz / sqrt(d2),
 /// alpha = fastAtan2(dy, dx)): the same IEEE operations in the same order,
-/// only two lanes at a time. Groups outside (min_r2, max_r2) or at p get
+/// only two lanes at a time (on builds where the compiler does not contract
+/// the scalar form into FMA, e.g. the default x86-64 target; with FMA the
+/// two agree up to rounding). Groups outside (min_r2, max_r2) or at p get
 /// valid = 0.
 struct GroupArrays {
   std::vector<double> x, y, z;

@@ -121,8 +121,15 @@ TEST(BatchAngles, BitIdenticalToScalar) {
     if (!want) continue;
     ++valid;
     const double dist = std::sqrt(d2);
+#if defined(__FMA__)
+    // With FMA available the compiler may contract the scalar expressions
+    // (not the intrinsics): equal up to rounding only.
+    EXPECT_NEAR(b.sin_el[k], d.z() / dist, 1e-12) << k;
+    EXPECT_NEAR(b.alpha[k], viewpoint::detail::fastAtan2(d.y(), d.x()), 1e-12) << k;
+#else
     EXPECT_EQ(b.sin_el[k], d.z() / dist) << k;
     EXPECT_EQ(b.alpha[k], viewpoint::detail::fastAtan2(d.y(), d.x())) << k;
+#endif
     EXPECT_EQ(g.weight[k], groups[k].weight);
   }
   EXPECT_GT(valid, groups.size() / 4);
