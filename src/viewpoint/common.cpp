@@ -2,6 +2,10 @@
 
 #include <numeric>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace bubble {
 namespace viewpoint {
 namespace detail {
@@ -81,12 +85,112 @@ ViewTest::ViewTest(const SensorModel& sensor, const FovTable& table, const Vec3d
   sure_ok_ = table.sure_valid && yaw_rad >= 0.0 && yaw_rad < kTwoPi && std::isfinite(yaw_rad);
 }
 
+void GroupArrays::assign(const std::vector<CellGroup>& groups) {
+  const std::size_t n = groups.size();
+  x.resize(n);
+  y.resize(n);
+  z.resize(n);
+  weight.resize(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    x[k] = groups[k].p.x();
+    y[k] = groups[k].p.y();
+    z[k] = groups[k].p.z();
+    weight[k] = groups[k].weight;
+  }
+}
+
+void BatchAngles::compute(const GroupArrays& g, const Vec3d& p, double min_r2, double max_r2) {
+  const std::size_t n = g.size();
+  sin_el.resize(n);
+  alpha.resize(n);
+  valid.resize(n);
+  std::size_t k = 0;
+#if defined(__SSE2__)
+  const __m128d px = _mm_set1_pd(p.x()), py = _mm_set1_pd(p.y()), pz = _mm_set1_pd(p.z());
+  const __m128d lo = _mm_set1_pd(min_r2), hi = _mm_set1_pd(max_r2), zero = _mm_setzero_pd();
+  const __m128d sign = _mm_set1_pd(-0.0);
+  const __m128d c0 = _mm_set1_pd(-0.0464964749), c1 = _mm_set1_pd(0.15931422), c2 = _mm_set1_pd(0.327622764);
+  const __m128d half_pi = _mm_set1_pd(0.5 * kPi), pi = _mm_set1_pd(kPi);
+  for (; k + 2 <= n; k += 2) {
+    const __m128d dx = _mm_sub_pd(_mm_loadu_pd(&g.x[k]), px);
+    const __m128d dy = _mm_sub_pd(_mm_loadu_pd(&g.y[k]), py);
+    const __m128d dz = _mm_sub_pd(_mm_loadu_pd(&g.z[k]), pz);
+    const __m128d d2 = _mm_add_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(dz, dz));
+    // valid: !(d2 < min_r2 || d2 > max_r2 || d2 <= 0)
+    const __m128d bad = _mm_or_pd(_mm_or_pd(_mm_cmplt_pd(d2, lo), _mm_cmpgt_pd(d2, hi)), _mm_cmple_pd(d2, zero));
+    const int bad_mask = _mm_movemask_pd(bad);
+    valid[k] = (bad_mask & 1) ? 0 : 1;
+    valid[k + 1] = (bad_mask & 2) ? 0 : 1;
+    if (bad_mask == 3) continue;
+    _mm_storeu_pd(&sin_el[k], _mm_div_pd(dz, _mm_sqrt_pd(d2)));
+    // fastAtan2(dy, dx), lane-wise.
+    const __m128d ax = _mm_andnot_pd(sign, dx), ay = _mm_andnot_pd(sign, dy);
+    // std::max(ax, ay) = ax < ay ? ay : ax; std::min(ax, ay) = ay < ax ? ay : ax.
+    const __m128d ax_lt_ay = _mm_cmplt_pd(ax, ay);
+    const __m128d mx = _mm_or_pd(_mm_and_pd(ax_lt_ay, ay), _mm_andnot_pd(ax_lt_ay, ax));
+    const __m128d ay_lt_ax = _mm_cmplt_pd(ay, ax);
+    const __m128d mn = _mm_or_pd(_mm_and_pd(ay_lt_ax, ay), _mm_andnot_pd(ay_lt_ax, ax));
+    const __m128d a = _mm_div_pd(mn, mx);
+    const __m128d s2 = _mm_mul_pd(a, a);
+    // ((-0.0464964749 * s + 0.15931422) * s - 0.327622764) * s * a + a
+    __m128d r = _mm_add_pd(_mm_mul_pd(c0, s2), c1);
+    r = _mm_sub_pd(_mm_mul_pd(r, s2), c2);
+    r = _mm_add_pd(_mm_mul_pd(_mm_mul_pd(r, s2), a), a);
+    const __m128d ay_gt_ax = _mm_cmpgt_pd(ay, ax);
+    r = _mm_or_pd(_mm_and_pd(ay_gt_ax, _mm_sub_pd(half_pi, r)), _mm_andnot_pd(ay_gt_ax, r));
+    const __m128d x_neg = _mm_cmplt_pd(dx, zero);
+    r = _mm_or_pd(_mm_and_pd(x_neg, _mm_sub_pd(pi, r)), _mm_andnot_pd(x_neg, r));
+    const __m128d y_neg = _mm_cmplt_pd(dy, zero);
+    r = _mm_or_pd(_mm_and_pd(y_neg, _mm_xor_pd(r, sign)), _mm_andnot_pd(y_neg, r));
+    // mx == 0 (dx = dy = 0): 0.
+    r = _mm_andnot_pd(_mm_cmpeq_pd(mx, zero), r);
+    _mm_storeu_pd(&alpha[k], r);
+  }
+#endif
+  for (; k < n; ++k) {
+    const Vec3d d(g.x[k] - p.x(), g.y[k] - p.y(), g.z[k] - p.z());
+    const double d2 = (d.x() * d.x() + d.y() * d.y()) + d.z() * d.z();
+    valid[k] = (d2 < min_r2 || d2 > max_r2 || d2 <= 0.0) ? 0 : 1;
+    if (!valid[k]) continue;
+    sin_el[k] = d.z() / std::sqrt(d2);
+    alpha[k] = fastAtan2(d.y(), d.x());
+  }
+}
+
 void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m, GroupScratch& sc,
                 std::vector<CellGroup>& out) {
   out.clear();
   if (voxel_m <= 0.0 || idx.empty()) {
     out.reserve(idx.size());
     for (const std::uint32_t k : idx) out.push_back({F.pos(k), 1});
+    return;
+  }
+  if (F.hasVoxelKeys(voxel_m)) {
+    // One pass: the voxel of each cell is precomputed (same voxels, same
+    // first-appearance order and summation order as below).
+    if (sc.stamp.size() < F.voxelCount()) {
+      sc.stamp.assign(F.voxelCount(), 0);
+      sc.slot.resize(F.voxelCount());
+      sc.gen = 0;
+    }
+    if (++sc.gen == 0) {
+      std::fill(sc.stamp.begin(), sc.stamp.end(), 0);
+      sc.gen = 1;
+    }
+    for (const std::uint32_t k : idx) {
+      const Vec3d& q = F.pos(k);
+      const std::uint32_t key = F.voxelKey(k);
+      if (sc.stamp[key] != sc.gen) {
+        sc.stamp[key] = sc.gen;
+        sc.slot[key] = static_cast<std::uint32_t>(out.size());
+        out.push_back({q, 1});
+      } else {
+        CellGroup& g = out[sc.slot[key]];
+        g.p += q;
+        ++g.weight;
+      }
+    }
+    for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
     return;
   }
   const double inv = 1.0 / voxel_m;
@@ -97,7 +201,7 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
     lo[a] = std::numeric_limits<std::int64_t>::max();
     hi[a] = std::numeric_limits<std::int64_t>::min();
   }
-  const auto vox = [inv](double v) { return static_cast<std::int64_t>(std::floor(v * inv)); };
+  const auto vox = [inv](double v) { return floorToInt(v * inv); };
   for (const std::uint32_t k : idx)
     for (int a = 0; a < 3; ++a) {
       const std::int64_t v = vox(F.pos(k)[a]);
@@ -154,26 +258,134 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
   for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
 }
 
+bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
+  namespace md = map::detail;
+  // OccupancyGrid::coordToKeyChecked on both endpoints.
+  const double lim = static_cast<double>(md::kKeyLimit - 1);
+  double A[3], B[3];
+  for (int i = 0; i < 3; ++i) {
+    A[i] = a[i] * inv_res_;
+    B[i] = b[i] * inv_res_;
+    // floor(x) > -lim and floor(x) < lim, lim an integer: x >= 1 - lim and
+    // x < lim (false for NaN and inf, as there).
+    if (!(A[i] >= 1.0 - lim && A[i] < lim && B[i] >= 1.0 - lim && B[i] < lim)) return true;
+  }
+  // map::detail::Dda's set-up, term by term.
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  std::int32_t key[3];
+  int step[3], loc[3];
+  double t_max[3], t_delta[3];
+  std::int64_t rem[3];
+  for (int i = 0; i < 3; ++i) {
+    const double D = B[i] - A[i];
+    const std::int64_t ka = floorToInt(A[i]);
+    const std::int64_t kb = floorToInt(B[i]);
+    key[i] = static_cast<std::int32_t>(ka);
+    if (kb > ka) {
+      step[i] = 1;
+      t_delta[i] = 1.0 / D;
+      t_max[i] = (static_cast<double>(ka + 1) - A[i]) / D;
+      rem[i] = kb - ka;
+    } else if (kb < ka) {
+      step[i] = -1;
+      t_delta[i] = -1.0 / D;
+      t_max[i] = (A[i] - static_cast<double>(ka)) / -D;
+      rem[i] = ka - kb;
+    } else {
+      step[i] = 0;
+      t_delta[i] = kInf;
+      t_max[i] = kInf;
+      rem[i] = 0;
+    }
+    loc[i] = key[i] & md::kChunkMask;
+  }
+  // The walk, in scalars (registers): per axis the next boundary t, its
+  // increment, the steps left and the local coordinate in the chunk. An
+  // exhausted axis gets t = inf: Dda::advance skips axes without steps left,
+  // and among the others picks the lowest t_max, ties to the lower axis;
+  // with inf for the exhausted ones the same comparison picks the same axis.
+  double tx = t_max[0], ty = t_max[1], tz = t_max[2];
+  const double dx = t_delta[0], dy = t_delta[1], dz = t_delta[2];
+  std::int64_t rx = rem[0], ry = rem[1], rz = rem[2];
+  std::int64_t total = rx + ry + rz;
+  int lx = loc[0], ly = loc[1], lz = loc[2];
+  const int sx = step[0], sy = step[1], sz = step[2];
+  std::int32_t kx = key[0], ky = key[1], kz = key[2];
+  // A missing chunk is all Unknown, which does not block: a zero bitset.
+  static const std::uint64_t kNoBits[md::kChunkWords] = {};
+  const auto bitsOf = [&]() {
+    const md::GridChunk* c = chunk(md::chunkOfKey(kx, ky, kz));
+    return c != nullptr ? c->occ_bits : kNoBits;
+  };
+  const std::uint64_t* bits = bitsOf();
+  int li = md::localIndex(lx, ly, lz);
+  for (;;) {
+    if ((bits[li >> 6] >> (li & 63)) & 1u) return true;
+    if (total == 0) return false;
+    --total;
+    if (tx <= ty && tx <= tz) {
+      tx = --rx == 0 ? kInf : tx + dx;
+      kx += sx;
+      lx += sx;
+      li += sx * (1 << (2 * md::kChunkBits));
+      if (lx & ~md::kChunkMask) {
+        lx &= md::kChunkMask;
+        bits = bitsOf();
+        li = md::localIndex(lx, ly, lz);
+      }
+    } else if (ty <= tz) {
+      ty = --ry == 0 ? kInf : ty + dy;
+      ky += sy;
+      ly += sy;
+      li += sy * (1 << md::kChunkBits);
+      if (ly & ~md::kChunkMask) {
+        ly &= md::kChunkMask;
+        bits = bitsOf();
+        li = md::localIndex(lx, ly, lz);
+      }
+    } else {
+      tz = --rz == 0 ? kInf : tz + dz;
+      kz += sz;
+      lz += sz;
+      li += sz;
+      if (lz & ~md::kChunkMask) {
+        lz &= md::kChunkMask;
+        bits = bitsOf();
+        li = md::localIndex(lx, ly, lz);
+      }
+    }
+  }
+}
+
 void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
                         std::size_t& dropped_nonfinite) {
+  std::size_t total = 0;
+  for (const auto& c : clusters) total += c.cells.size();
   std::vector<Vec3d> pos;
   std::vector<std::uint64_t> cl;
+  pos.reserve(total);
+  cl.reserve(total);
+  // Kept: every coordinate finite and within 1e6 (NaN fails the compare).
+  // The bounding box is gathered in the same pass.
+  constexpr double kBig = std::numeric_limits<double>::infinity();
+  double lo[3] = {kBig, kBig, kBig}, hi[3] = {-kBig, -kBig, -kBig};
   for (const auto& c : clusters)
     for (const auto& q : c.cells) {
-      if (!q.allFinite() || q.cwiseAbs().maxCoeff() > 1e6) {
+      if (!(std::abs(q.x()) <= 1e6 && std::abs(q.y()) <= 1e6 && std::abs(q.z()) <= 1e6)) {
         ++dropped_nonfinite;
         continue;
+      }
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], q[a]);
+        hi[a] = std::max(hi[a], q[a]);
       }
       pos.push_back(q);
       cl.push_back(c.id);
     }
   lo_ = hi_ = Vec3d::Zero();
   if (!pos.empty()) {
-    lo_ = hi_ = pos.front();
-    for (const Vec3d& q : pos) {
-      lo_ = lo_.cwiseMin(q);
-      hi_ = hi_.cwiseMax(q);
-    }
+    lo_ = Vec3d(lo[0], lo[1], lo[2]);
+    hi_ = Vec3d(hi[0], hi[1], hi[2]);
   }
   // Dense buckets over the bounding box; coarser when the box is huge (at
   // most ~2^21 buckets, so the CSR index stays small next to the cells).
@@ -206,8 +418,57 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
     cluster_[j] = cl[i];
   }
   alive_.assign(pos.size(), 1);
+  alive_bits_.assign((pos.size() + 63) / 64, ~std::uint64_t{0});
+  if (pos.size() % 64 != 0) alive_bits_.back() = (std::uint64_t{1} << (pos.size() % 64)) - 1;
   alive_count_ = pos.size();
 }
+
+bool FrontierSet::computeVoxelKeys(double voxel_m) {
+  vkey_.clear();
+  voxel_m_ = 0.0;
+  voxel_count_ = 0;
+  if (!(voxel_m > 0.0) || pos_.empty()) return false;
+  const double inv = 1.0 / voxel_m;
+  // Positions are within 1e6 (build); keep the voxel coordinates far from
+  // the int64 limits.
+  if (1e6 * inv > 1e15) return false;
+  std::int64_t lo[3], n[3];
+  double count = 1.0;
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = floorToInt(lo_[a] * inv);
+    n[a] = floorToInt(hi_[a] * inv) - lo[a] + 1;
+    count *= static_cast<double>(n[a]);
+  }
+  if (count > std::max(65536.0, 8.0 * static_cast<double>(pos_.size())) || count > static_cast<double>(1 << 24))
+    return false;
+  vkey_.resize(pos_.size());
+  for (std::size_t i = 0; i < pos_.size(); ++i) {
+    const Vec3d& q = pos_[i];
+    // floor(q / voxel) is monotone in q, so it lies in [lo, lo + n).
+    const std::int64_t x = floorToInt(q.x() * inv) - lo[0], y = floorToInt(q.y() * inv) - lo[1],
+                       z = floorToInt(q.z() * inv) - lo[2];
+    vkey_[i] = static_cast<std::uint32_t>((x * n[1] + y) * n[2] + z);
+  }
+  voxel_m_ = voxel_m;
+  voxel_count_ = static_cast<std::size_t>(count);
+  return true;
+}
+
+namespace {
+/// Index of the lowest set bit (bits != 0).
+inline std::uint32_t lowestBit(std::uint64_t bits) {
+#if defined(__GNUC__)
+  return static_cast<std::uint32_t>(__builtin_ctzll(bits));
+#else
+  std::uint32_t n = 0;
+  while (!(bits & 1u)) {
+    bits >>= 1;
+    ++n;
+  }
+  return n;
+#endif
+}
+}  // namespace
 
 void FrontierSet::inBall(const Vec3d& c, double r, bool alive_only, std::vector<std::uint32_t>& out) const {
   if (pos_.empty() || !(r >= 0.0) || !c.allFinite()) return;
@@ -225,8 +486,23 @@ void FrontierSet::inBall(const Vec3d& c, double r, bool alive_only, std::vector<
       const std::int64_t base = (x * n_[1] + y) * n_[2];
       const std::uint32_t i0 = start_[static_cast<std::size_t>(base + a0[2])];
       const std::uint32_t i1 = start_[static_cast<std::size_t>(base + a1[2] + 1)];
-      for (std::uint32_t i = i0; i < i1; ++i)
-        if ((alive_[i] || !alive_only) && (pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+      if (!alive_only) {
+        for (std::uint32_t i = i0; i < i1; ++i)
+          if ((pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+        continue;
+      }
+      // Alive cells of [i0, i1) word by word, in increasing order.
+      for (std::uint32_t w = i0 >> 6; i0 < i1 && w <= (i1 - 1) >> 6; ++w) {
+        std::uint64_t bits = alive_bits_[w];
+        const std::uint32_t wb = w << 6;
+        if (i0 > wb) bits &= ~std::uint64_t{0} << (i0 - wb);
+        if (i1 - wb < 64) bits &= (std::uint64_t{1} << (i1 - wb)) - 1;
+        while (bits != 0) {
+          const std::uint32_t i = wb + lowestBit(bits);
+          bits &= bits - 1;
+          if ((pos_[i] - c).squaredNorm() <= r2) out.push_back(i);
+        }
+      }
     }
 }
 

@@ -13,6 +13,7 @@
 #include "bubble/core/sensor_model.hpp"
 #include "bubble/core/types.hpp"
 #include "bubble/frontier/frontier_extractor.hpp"
+#include "bubble/map/occupancy_grid.hpp"
 
 namespace bubble {
 namespace viewpoint {
@@ -30,6 +31,17 @@ inline double uniform01(std::uint64_t seed, std::uint64_t index) {
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
   z ^= z >> 31;
   return static_cast<double>(z >> 11) * (1.0 / 9007199254740992.0);
+}
+
+/// std::floor(v) as an integer, without the libm call the x86-64 baseline
+/// makes for std::floor (no SSE4.1 roundsd): truncate, then step down when
+/// truncation went up (negative non-integers). Exact for |v| < 2^52, which
+/// every caller ensures (keys and bucket coordinates are range-checked or
+/// bounded) — the same domain in which the former static_cast of std::floor
+/// was defined.
+inline std::int64_t floorToInt(double v) {
+  const auto t = static_cast<std::int64_t>(v);
+  return t - (static_cast<double>(t) > v ? 1 : 0);
 }
 
 /// atan2 to ~1e-5 rad (minimax polynomial on [0, 1]). Only used to place a
@@ -124,10 +136,25 @@ class YawBins {
       full_ += weight;
       return true;
     }
+    return insert(w, fastAtan2(d.y(), d.x()), weight);
+  }
+  /// add() with sin(elevation) = d.z / dist and alpha = fastAtan2(d.y, d.x)
+  /// computed by the caller (BatchAngles: two cells at a time).
+  bool addAngles(double sin_elevation, double alpha, std::int32_t weight) {
+    const double w = (*table_)[static_cast<std::size_t>(FovTable::bin(sin_elevation))];
+    if (w < 0.0) return false;
+    if (w >= kPi) {
+      full_ += weight;
+      return true;
+    }
+    return insert(w, alpha, weight);
+  }
+
+ private:
+  bool insert(double w, double alpha, std::int32_t weight) {
     // alpha in [-pi, pi] and w < pi, so (alpha -+ w) / res lies in (-n, n):
     // shifting by n makes truncation a floor and the wrap a single compare
     // (no integer division in the hot loop).
-    const double alpha = fastAtan2(d.y(), d.x());
     const double a_lo = (alpha - w) * inv_res_ + n_, a_hi = (alpha + w) * inv_res_ + n_;
     int lo = static_cast<int>(a_lo);
     if (static_cast<double>(lo) < a_lo) ++lo;  // ceil
@@ -152,6 +179,8 @@ class YawBins {
     }
     return true;
   }
+
+ public:
   /// Best bin (lowest index among ties) and its count.
   std::pair<int, std::size_t> best() const {
     std::int32_t run = 0, best = -1;
@@ -173,6 +202,37 @@ class YawBins {
   double res_, inv_res_;
   std::vector<std::int32_t> diff_;
   std::int64_t full_ = 0, added_ = 0;
+};
+
+/// Frontier cells merged per cube of the ranking voxel: mean position and
+/// count. From a viewpoint at least a few voxels away the cells of one cube
+/// are nearly co-directional, so candidates are ranked over groups (O(groups)
+/// instead of O(cells)); the winner's coverage is then counted cell by cell.
+struct CellGroup {
+  Vec3d p;
+  std::int32_t weight;
+};
+
+/// The per-cell arithmetic of ranking a candidate p against many cell groups
+/// (the hot loop of candidate ranking: a sqrt and two divisions per group),
+/// for the groups stored as separate coordinate arrays, two groups per SSE2
+/// instruction. The results are bit-identical to the scalar expressions
+/// (d = g - p, d2 = (dx^2 + dy^2) + dz^2, sin_el = dz / sqrt(d2),
+/// alpha = fastAtan2(dy, dx)): the same IEEE operations in the same order,
+/// only two lanes at a time (on builds where the compiler does not contract
+/// the scalar form into FMA, e.g. the default x86-64 target; with FMA the
+/// two agree up to rounding). Groups outside (min_r2, max_r2) or at p get
+/// valid = 0.
+struct GroupArrays {
+  std::vector<double> x, y, z;
+  std::vector<std::int32_t> weight;
+  void assign(const std::vector<CellGroup>& groups);
+  std::size_t size() const { return x.size(); }
+};
+struct BatchAngles {
+  std::vector<double> sin_el, alpha;
+  std::vector<std::uint8_t> valid;
+  void compute(const GroupArrays& g, const Vec3d& p, double min_r2, double max_r2);
 };
 
 /// SensorModel::inView(p, yaw, q) for many q at one (p, yaw), with the same
@@ -213,6 +273,44 @@ class ViewTest {
   bool sure_ok_;
 };
 
+/// OccupancyGrid::castRay(a, b, /*unknown_blocks=*/false).blocked with the
+/// same answer for every segment, about 2-3x cheaper (the fallback's and the
+/// leftover claim's ~10,000 rays were ~30 % of a sphere generate() call).
+/// It visits exactly the cells of map::detail::Dda (the same set-up
+/// arithmetic and the same axis choice: the lowest t_max among the axes with
+/// steps left, ties to the lower axis), so the visited set is identical; only
+/// the cell lookup differs: the chunk's occupied bitset instead of its state
+/// array, the local index stepped incrementally, and the chunk pointers of
+/// recently crossed chunks kept in a small direct-mapped cache (no hash-table
+/// probe per chunk crossing). Not thread-safe (the cache); one per call.
+class RayTester {
+ public:
+  explicit RayTester(const map::OccupancyGrid& grid) : grid_(&grid), inv_res_(1.0 / grid.resolution()) {
+    for (Slot& s : cache_) s.key = ~0ull;
+  }
+  /// True when an occupied cell is on the segment, or an endpoint is not
+  /// finite or outside the key range (castRay's "blocked" for those).
+  bool blocked(const Vec3d& a, const Vec3d& b) const;
+
+ private:
+  const map::detail::GridChunk* chunk(std::uint64_t packed) const {
+    Slot& s = cache_[(packed ^ (packed >> 21) ^ (packed >> 42)) & (kSlots - 1)];
+    if (s.key != packed) {
+      s.key = packed;
+      s.chunk = grid_->findChunkPacked(packed);
+    }
+    return s.chunk;
+  }
+  struct Slot {
+    std::uint64_t key;
+    const map::detail::GridChunk* chunk;
+  };
+  static constexpr std::size_t kSlots = 256;
+  const map::OccupancyGrid* grid_;
+  double inv_res_;
+  mutable Slot cache_[kSlots];
+};
+
 /// The frontier cells of one generate() call: finite cell centres, their
 /// cluster ids, alive flags, and a dense bucket grid (counting-sorted, CSR)
 /// over their bounding box for ball queries.
@@ -231,11 +329,22 @@ class FrontierSet {
   void kill(std::size_t i) {
     alive_count_ -= alive_[i];
     alive_[i] = 0;
+    alive_bits_[i >> 6] &= ~(std::uint64_t{1} << (i & 63));
   }
   std::size_t aliveCount() const { return alive_count_; }
   /// Bounding box of the cells (empty set: a zero box at the origin).
   const Vec3d& lo() const { return lo_; }
   const Vec3d& hi() const { return hi_; }
+
+  /// Each cell's ranking voxel floor(q / voxel_m) as one index into a dense
+  /// grid over the cells' voxel bounds, computed once per call: groupCells
+  /// runs over the cells of every sphere, so a cell is grouped many times.
+  /// False (nothing stored) when that grid would be large next to the cell
+  /// count (sparse frontier, tiny voxel); groupCells then computes voxels.
+  bool computeVoxelKeys(double voxel_m);
+  bool hasVoxelKeys(double voxel_m) const { return voxel_m_ == voxel_m && !vkey_.empty(); }
+  std::uint32_t voxelKey(std::size_t i) const { return vkey_[i]; }
+  std::size_t voxelCount() const { return voxel_count_; }
 
   /// Appends to `out` the alive cells with |q - c| <= r, in cell order.
   void aliveInBall(const Vec3d& c, double r, std::vector<std::uint32_t>& out) const { inBall(c, r, true, out); }
@@ -244,28 +353,24 @@ class FrontierSet {
 
  private:
   void inBall(const Vec3d& c, double r, bool alive_only, std::vector<std::uint32_t>& out) const;
-  std::int64_t coord(double v, int axis) const {
-    return static_cast<std::int64_t>(std::floor((v - lo_[axis]) * inv_bucket_));
-  }
+  std::int64_t coord(double v, int axis) const { return floorToInt((v - lo_[axis]) * inv_bucket_); }
 
   std::vector<Vec3d> pos_;
   std::vector<std::uint64_t> cluster_;
   std::vector<std::uint8_t> alive_;
+  /// alive_ as a bitset: the alive-only ball queries skip 64 dead cells per
+  /// word (late in the loop most cells in a sphere are covered).
+  std::vector<std::uint64_t> alive_bits_;
   std::size_t alive_count_ = 0;
   Vec3d lo_ = Vec3d::Zero(), hi_ = Vec3d::Zero();
   double inv_bucket_ = 1.0;
   std::int64_t n_[3] = {1, 1, 1};
   std::vector<std::uint32_t> start_;  // bucket b holds cells [start_[b], start_[b + 1])
+  std::vector<std::uint32_t> vkey_;   // computeVoxelKeys
+  double voxel_m_ = 0.0;
+  std::size_t voxel_count_ = 0;
 };
 
-/// Frontier cells merged per cube of the ranking voxel: mean position and
-/// count. From a viewpoint at least a few voxels away the cells of one cube
-/// are nearly co-directional, so candidates are ranked over groups (O(groups)
-/// instead of O(cells)); the winner's coverage is then counted cell by cell.
-struct CellGroup {
-  Vec3d p;
-  std::int32_t weight;
-};
 /// Reusable scratch of groupCells (a stamped dense slot grid, so a call costs
 /// O(cells), not a hash map per call).
 struct GroupScratch {
