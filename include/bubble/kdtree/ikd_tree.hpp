@@ -49,6 +49,16 @@
 #include "bubble/core/error.hpp"
 #include "bubble/core/types.hpp"
 
+#ifdef BUBBLE_KDTREE_PROFILE
+#include <ctime>
+namespace bubble { namespace kdtree { namespace prof {
+inline double now() { timespec ts{}; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
+inline double t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0;
+}}}
+#define KDPROF(x) x
+#else
+#define KDPROF(x)
+#endif
 namespace bubble {
 namespace kdtree {
 
@@ -275,16 +285,16 @@ class IkdTree {
       insertBatch();
       return st;
     }
+    KDPROF(double t0 = prof::now();)
     selectPerCube(points, st);
+    KDPROF(double t1 = prof::now(); prof::t_select += t1 - t0;)
     if (batch_.empty()) return st;
-    if (root_ != kNil) {
-      // Decide the cubes that already hold a live point; the others go on.
-      fresh_.clear();
-      resolveRec(root_, 0, batch_.size(), st);
-      batch_.swap(fresh_);
-    }
-    st.inserted = st.replaced + batch_.size();
-    insertBatch();
+    KDPROF(double t2 = t1;)
+    fresh_count_ = 0;
+    root_ = resolveInsertRec(root_, 0, batch_.size(), st);
+    batch_.clear();
+    st.inserted = st.replaced + fresh_count_;
+    KDPROF(prof::t_insert += prof::now() - t2;)
     return st;
   }
 
@@ -925,9 +935,11 @@ class IkdTree {
   // Rebuilds subtree i, adding batch_[b, e) (an empty range for none);
   // returns the new root or kNil.
   std::uint32_t rebuild(std::uint32_t i, std::size_t b = 0, std::size_t e = 0) {
+    KDPROF(double t0 = prof::now(); ++prof::n_rebuild; struct G { double t0; ~G() { prof::t_rebuild += prof::now() - t0; } } g{t0};)
     scratch_pts_.clear();
     scratch_idx_.clear();
     flatten(i, false);
+    KDPROF(prof::pts_rebuild += scratch_pts_.size() + (e - b);)
     scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
                         batch_.begin() + static_cast<std::ptrdiff_t>(e));
     std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
@@ -1021,51 +1033,90 @@ class IkdTree {
     return i;
   }
 
-  // Down-sampling, first pass of insert(): splits batch_[b, e) (one point
-  // per cube) down the tree by the splits, which all lie on cube boundaries,
-  // so that a cube's live point, if any, is in the leaf its batch point
-  // reaches. The leaf replaces it in place when the batch point is nearer
-  // the cube centre (no count changes; a point in the same cube is on the
-  // same side of every split, so the planes stay valid) or drops the batch
-  // point; points of cubes without a live point go to fresh_. Returns
-  // whether a live box may have changed (the boxes are recomputed on the way
-  // up). No structural change, hence no rebuild.
-  bool resolveRec(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
-    if (b >= e) return false;
-    if (i == kNil || !alive(nodes_[i])) {
-      fresh_.insert(fresh_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
-                    batch_.begin() + static_cast<std::ptrdiff_t>(e));
-      return false;
+  // Down-sampling insert in one descent (Sec. III-C/D/E). batch_[b, e) holds
+  // one point per cube; it is split down the tree by the splits, which all
+  // lie on cube boundaries, so a cube's live point, if any, is in the leaf
+  // its batch point reaches. That leaf replaces the live point in place when
+  // the batch point is nearer the cube centre (no count change; a point in
+  // the same cube is on the same side of every split, so the planes stay
+  // valid) or drops the batch point (resolveLeaf). The points of cubes
+  // without a live point ("fresh") are added to the leaf while it has room,
+  // else the leaf is rebuilt with them; empty or dead subtrees take their
+  // share through the plain insert.
+  //
+  // The balance criterion (eq. 1) is checked top-down, as in insertRec, but
+  // the number of fresh points is only known below. The share (e - b) bounds
+  // it: when even the share cannot unbalance node i, the descent goes on in
+  // one pass (the common case: most of a scan re-observes known cubes); else
+  // the subtree's share is resolved first (resolveOnly), and node i is
+  // rebuilt with the fresh points or they go down through insertRec, exactly
+  // as the two-pass insert did. Returns the subtree's new root.
+  std::uint32_t resolveInsertRec(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    if (b >= e) return i;
+    if (i == kNil) {
+      fresh_count_ += e - b;
+      return buildRange(batch_, b, e);
     }
-    Node& n = nodes_[i];
-    if (isLeaf(n)) {
-      const double m = params_.downsample_m;
+    if (!alive(nodes_[i])) {
+      fresh_count_ += e - b;
+      return insertRec(i, b, e);
+    }
+    if (isLeaf(nodes_[i])) {
+      const std::size_t nf = resolveLeaf(i, b, e, st);
+      if (nf == b) return i;
+      fresh_count_ += nf - b;
+      Node& n = nodes_[i];
+      if (n.count + (nf - b) > kLeafCapacity) return rebuild(i, b, nf);
       Point* q = leafPts(n);
-      bool changed = false;
-      for (std::size_t k = b; k < e; ++k) {
-        const Point& p = batch_[k];
-        const detail::CubeKey kp = cubeOf(p);
-        std::uint32_t j = 0;
-        for (; j < n.count; ++j) {
-          // Cheap rejection before the divisions of cubeOf().
-          if (std::abs(c(q[j], 0) - c(p, 0)) < m && std::abs(c(q[j], 1) - c(p, 1)) < m &&
-              std::abs(c(q[j], 2) - c(p, 2)) < m && cubeOf(q[j]) == kp)
-            break;
-        }
-        if (j == n.count) {
-          fresh_.push_back(p);
-        } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
-          recordRemoved(q[j]);
-          q[j] = p;
-          ++st.replaced;
-          changed = true;
-        } else {
-          ++st.downsample_dropped;
-        }
+      for (std::size_t k = b; k < nf; ++k) {
+        q[n.count++] = batch_[k];
+        expandBox(n, batch_[k]);
       }
-      if (changed) pullUp(i);
-      return changed;
+      n.size = n.count;
+      return i;
     }
+    const std::size_t mid = partitionAt(i, b, e);
+    const Node& n = nodes_[i];
+    const std::uint32_t l = n.left, r = n.right;
+    const std::size_t size = n.size + (e - b);
+    if (size >= params_.min_rebuild_size) {
+      const std::size_t lsize = l == kNil ? 0 : nodes_[l].size;
+      const std::size_t rsize = r == kNil ? 0 : nodes_[r].size;
+      const double lim = params_.alpha_balance * static_cast<double>(size);
+      if (static_cast<double>(lsize + (mid - b)) > lim || static_cast<double>(rsize + (e - mid)) > lim) {
+        // The share might unbalance i: count the fresh points first.
+        const std::size_t fl = resolveOnly(l, b, mid, st);
+        const std::size_t fr = resolveOnly(r, mid, e, st);
+        std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
+                  batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+        const std::size_t f = fl + (fr - mid);
+        fresh_count_ += f - b;
+        const std::size_t fsize = nodes_[i].size + (f - b);
+        const double flim = params_.alpha_balance * static_cast<double>(fsize);
+        if (fsize >= params_.min_rebuild_size &&
+            (static_cast<double>(lsize + (fl - b)) > flim || static_cast<double>(rsize + (fr - mid)) > flim))
+          return rebuild(i, b, f);
+        const std::uint32_t nl = insertRec(l, b, fl);  // may reallocate nodes_
+        nodes_[i].left = nl;
+        const std::uint32_t nr = insertRec(r, fl, f);
+        nodes_[i].right = nr;
+        pullUp(i);
+        return i;
+      }
+    }
+    const std::uint32_t nl = resolveInsertRec(l, b, mid, st);  // may reallocate nodes_
+    nodes_[i].left = nl;
+    const std::uint32_t nr = resolveInsertRec(r, mid, e, st);
+    nodes_[i].right = nr;
+    pullUp(i);
+    return i;
+  }
+
+  // Partitions batch_[b, e) by the split of internal node i ("left iff
+  // coordinate < split"); returns the first right index. Prefetches the
+  // children (and their leaf chunks) while it runs.
+  std::size_t partitionAt(std::uint32_t i, std::size_t b, std::size_t e) {
+    const Node& n = nodes_[i];
     const int a = n.axis;
     const Scalar split = n.split;
     const std::uint32_t l = n.left, r = n.right;
@@ -1077,10 +1128,57 @@ class IkdTree {
     const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
     if (mid > b) prefetchChunk(l);
     if (e > mid) prefetchChunk(r);
-    const bool cl = resolveRec(l, b, mid, st);
-    const bool cr = resolveRec(r, mid, e, st);
-    if (cl || cr) pullUp(i);
-    return cl || cr;
+    return mid;
+  }
+
+  // Live leaf i against batch_[b, e) (one point per cube): replaces or drops
+  // as described above and compacts the fresh points to batch_[b, return).
+  std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    Node& n = nodes_[i];
+    const double m = params_.downsample_m;
+    Point* q = leafPts(n);
+    bool replaced = false;
+    std::size_t nf = b;
+    for (std::size_t k = b; k < e; ++k) {
+      const Point p = batch_[k];
+      const detail::CubeKey kp = cubeOf(p);
+      std::uint32_t j = 0;
+      for (; j < n.count; ++j) {
+        // Cheap rejection before the divisions of cubeOf().
+        if (std::abs(c(q[j], 0) - c(p, 0)) < m && std::abs(c(q[j], 1) - c(p, 1)) < m &&
+            std::abs(c(q[j], 2) - c(p, 2)) < m && cubeOf(q[j]) == kp)
+          break;
+      }
+      if (j == n.count) {
+        batch_[nf++] = p;
+      } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
+        recordRemoved(q[j]);
+        q[j] = p;
+        ++st.replaced;
+        replaced = true;
+      } else {
+        ++st.downsample_dropped;
+      }
+    }
+    if (replaced) pullUp(i);
+    return nf;
+  }
+
+  // Resolves batch_[b, e) against subtree i without inserting: compacts the
+  // fresh points to batch_[b, return), left ones first (so that they stay
+  // partitioned by i's split). Boxes changed by replacements are recomputed
+  // on the way up.
+  std::size_t resolveOnly(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    if (b >= e || i == kNil || !alive(nodes_[i])) return e;
+    if (isLeaf(nodes_[i])) return resolveLeaf(i, b, e, st);
+    const std::size_t mid = partitionAt(i, b, e);
+    const std::uint32_t l = nodes_[i].left, r = nodes_[i].right;
+    const std::size_t fl = resolveOnly(l, b, mid, st);
+    const std::size_t fr = resolveOnly(r, mid, e, st);
+    std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
+              batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+    pullUp(i);
+    return fl + (fr - mid);
   }
 
   void prefetchNode(std::uint32_t i) const {
@@ -1462,7 +1560,7 @@ class IkdTree {
   std::vector<Point> batch_;  // points insert() adds to the tree
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
-  std::vector<Point> fresh_;  // insert(): batch points of cubes without a live point
+  std::size_t fresh_count_ = 0;  // insert(): batch points of cubes without a live point
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
