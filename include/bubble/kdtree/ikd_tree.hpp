@@ -53,7 +53,7 @@
 #include <ctime>
 namespace bubble { namespace kdtree { namespace prof {
 inline double now() { timespec ts{}; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
-inline double t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0;
+inline double t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0; inline double hb_t[32]; inline double hb_n[32]; inline double hb_p[32];
 }}}
 #define KDPROF(x) x
 #else
@@ -842,6 +842,58 @@ class IkdTree {
     return true;
   }
 
+  // Down-sampling build: the cube face on `axis` that splits pts[b, e) most
+  // evenly ("left iff coordinate < split"), from a histogram of the points'
+  // slab indices over the slab range of [lo, hi] (an outer bound of the
+  // points). Sets the number of points left of it and the split; false when
+  // all points lie in one slab. Slab ranges too wide for a histogram fall
+  // back to a median selection and the nearer face of the median's cube.
+  bool bestCubeFace(std::vector<Point>& pts, std::size_t b, std::size_t e, int axis, const double* lo,
+                    const double* hi, std::size_t& left, Scalar& split) {
+    const double m = params_.downsample_m;
+    const std::size_t n = e - b;
+    const double k0d = std::floor(lo[axis] / m), k1d = std::floor(hi[axis] / m);
+    const double range = k1d - k0d + 1.0;
+    if (!(range <= static_cast<double>(kMaxHistogram)) || range > 4.0 * static_cast<double>(n) + 64.0) {
+      std::size_t mid = b + n / 2;
+      if (axis == 0) {
+        medianOn<0>(pts, b, mid, e);
+      } else if (axis == 1) {
+        medianOn<1>(pts, b, mid, e);
+      } else {
+        medianOn<2>(pts, b, mid, e);
+      }
+      if (!cubeSplit(pts, b, mid, e, axis, mid, split)) return false;
+      left = mid - b;
+      return true;
+    }
+    const std::size_t bins = static_cast<std::size_t>(range);
+    const std::int64_t k0 = static_cast<std::int64_t>(k0d);
+    hist_.assign(bins, 0u);
+    for (std::size_t i = b; i < e; ++i) {
+      const std::int64_t k = cubeIndex(pts[i], axis) - k0;
+      // [lo, hi] bounds the points, so k is in range; clamp all the same.
+      ++hist_[static_cast<std::size_t>(std::min<std::int64_t>(std::max<std::int64_t>(k, 0),
+                                                              static_cast<std::int64_t>(bins) - 1))];
+    }
+    std::size_t below = 0, best_j = 0, best_left = 0, best_small = 0;
+    for (std::size_t j = 1; j < bins; ++j) {
+      below += hist_[j - 1];
+      const std::size_t small = std::min(below, n - below);
+      if (small > best_small) {
+        best_small = small;
+        best_j = j;
+        best_left = below;
+      }
+      if (below * 2 >= n) break;  // further faces only get less even
+    }
+    if (best_small == 0) return false;
+    left = best_left;
+    split = cubeBoundary(k0 + static_cast<std::int64_t>(best_j));
+    return true;
+  }
+  static constexpr std::size_t kMaxHistogram = 1u << 16;
+
   std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
                          const double* hi) {
     if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
@@ -868,19 +920,25 @@ class IkdTree {
     } else {
       // A cube slab can unbalance a small split beyond alpha_balance, and a
       // rebuild would then be retried on every insert below it: take the
-      // first axis (by extent) whose cube split is within alpha_balance,
-      // else the most even one.
+      // first axis (by extent) whose best cube face splits within
+      // alpha_balance, else the most even one. The faces are ranked by a
+      // histogram of the points' cube slabs (one counting pass, no data
+      // moved), then one partition moves the points: a rebuild of a growing
+      // map costs about half of what a median selection (nth_element) plus a
+      // shift to the nearest face did.
       const double lim = params_.alpha_balance * static_cast<double>(e - b);
-      int best_axis = -1, cur_axis = -1;
+      int best_axis = -1;
       std::size_t best_big = e - b + 1;
+      Scalar best_split = 0;
       for (int t = 0; t < 3; ++t) {
-        medianSplit(axes[t]);
-        cur_axis = axes[t];
-        if (!cubeSplit(pts, b, mid, e, axes[t], mid, split)) continue;
-        const std::size_t big = std::max(mid - b, e - mid);
+        std::size_t left = 0;
+        Scalar sp = 0;
+        if (!bestCubeFace(pts, b, e, axes[t], lo, hi, left, sp)) continue;
+        const std::size_t big = std::max(left, (e - b) - left);
         if (big < best_big) {
           best_big = big;
           best_axis = axes[t];
+          best_split = sp;
         }
         if (static_cast<double>(big) <= lim) break;
       }
@@ -889,13 +947,16 @@ class IkdTree {
         // kLeafBuild points span several cubes); a plain median split keeps
         // the tree valid for queries.
         medianSplit(axes[0]);
-        cur_axis = best_axis = axes[0];
-      } else if (best_axis != cur_axis) {
-        medianSplit(best_axis);
-        cubeSplit(pts, b, mid, e, best_axis, mid, split);  // the same outcome as before
-        cur_axis = best_axis;
+        axis = axes[0];
+      } else {
+        axis = best_axis;
+        split = best_split;
+        const int ax = axis;
+        mid = static_cast<std::size_t>(
+            std::partition(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(e),
+                           [ax, split](const Point& p) { return Traits::coord(p, ax) < split; }) -
+            pts.begin());
       }
-      axis = cur_axis;
     }
     const std::uint32_t idx = allocNode();
     nodes_[idx].axis = static_cast<std::uint8_t>(axis);
@@ -935,11 +996,11 @@ class IkdTree {
   // Rebuilds subtree i, adding batch_[b, e) (an empty range for none);
   // returns the new root or kNil.
   std::uint32_t rebuild(std::uint32_t i, std::size_t b = 0, std::size_t e = 0) {
-    KDPROF(double t0 = prof::now(); ++prof::n_rebuild; struct G { double t0; ~G() { prof::t_rebuild += prof::now() - t0; } } g{t0};)
+    KDPROF(double t0 = prof::now(); ++prof::n_rebuild; struct G { double t0; std::size_t n = 0; ~G() { double dt = prof::now() - t0; prof::t_rebuild += dt; int k = 0; while ((std::size_t{1} << (k + 1)) <= n) ++k; prof::hb_t[k] += dt; prof::hb_n[k] += 1; prof::hb_p[k] += n; } } g{t0};)
     scratch_pts_.clear();
     scratch_idx_.clear();
     flatten(i, false);
-    KDPROF(prof::pts_rebuild += scratch_pts_.size() + (e - b);)
+    KDPROF(prof::pts_rebuild += scratch_pts_.size() + (e - b); g.n = scratch_pts_.size() + (e - b);)
     scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
                         batch_.begin() + static_cast<std::ptrdiff_t>(e));
     std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
@@ -1564,6 +1625,7 @@ class IkdTree {
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
+  std::vector<std::uint32_t> hist_;  // build: cube slab histogram
 };
 
 }  // namespace kdtree
