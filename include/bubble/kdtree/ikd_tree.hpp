@@ -460,10 +460,10 @@ class IkdTree {
   /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
   /// pointer chasing by a scan of one contiguous array, which is what the
   /// queries and the down-sampling replacements pay for on large maps.
-  static constexpr std::uint32_t kLeafCapacity = 16;
+  static constexpr std::uint32_t kLeafCapacity = 48;
   /// Builds split down to leaves of at most this many points, so that a new
   /// leaf has room for as many inserts before it must be split again.
-  static constexpr std::uint32_t kLeafBuild = 8;
+  static constexpr std::uint32_t kLeafBuild = 24;
 
   // One node of the tree: internal (split plane, two children) or leaf (a
   // chunk of kLeafCapacity slots in slots_; `left` holds the chunk index).
@@ -1196,25 +1196,43 @@ class IkdTree {
   // as described above and compacts the fresh points to batch_[b, return).
   std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
     Node& n = nodes_[i];
-    const double m = params_.downsample_m;
     Point* q = leafPts(n);
     bool replaced = false;
     std::size_t nf = b;
+    // A large share (dense leaf near the sensor) compares cube indices,
+    // computed once per leaf point; a small one (sparse, far) rejects by
+    // coordinate distance first and divides only for the few candidates.
+    const bool keyed = e - b >= kKeyedShare;
+    std::int32_t kx[kLeafCapacity], ky[kLeafCapacity], kz[kLeafCapacity];
+    if (keyed) {
+      for (std::uint32_t j = 0; j < n.count; ++j) {
+        const detail::CubeKey k = cubeOf(q[j]);
+        kx[j] = k.x;
+        ky[j] = k.y;
+        kz[j] = k.z;
+      }
+    }
+    const Scalar ms = static_cast<Scalar>(params_.downsample_m) * Scalar(1.0001);  // a superset of "same cube"
     for (std::size_t k = b; k < e; ++k) {
       const Point p = batch_[k];
       const detail::CubeKey kp = cubeOf(p);
+      const std::uint32_t cnt = n.count;
       std::uint32_t j = 0;
-      for (; j < n.count; ++j) {
-        // Cheap rejection before the divisions of cubeOf().
-        if (std::abs(c(q[j], 0) - c(p, 0)) < m && std::abs(c(q[j], 1) - c(p, 1)) < m &&
-            std::abs(c(q[j], 2) - c(p, 2)) < m && cubeOf(q[j]) == kp)
-          break;
+      if (keyed) {
+        while (j < cnt && !(kx[j] == kp.x && ky[j] == kp.y && kz[j] == kp.z)) ++j;
+      } else {
+        const Scalar px = Traits::coord(p, 0), py = Traits::coord(p, 1), pz = Traits::coord(p, 2);
+        for (; j < cnt; ++j) {
+          if (std::abs(Traits::coord(q[j], 0) - px) < ms && std::abs(Traits::coord(q[j], 1) - py) < ms &&
+              std::abs(Traits::coord(q[j], 2) - pz) < ms && cubeOf(q[j]) == kp)
+            break;
+        }
       }
-      if (j == n.count) {
+      if (j == cnt) {
         batch_[nf++] = p;
       } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
         recordRemoved(q[j]);
-        q[j] = p;
+        q[j] = p;  // same cube: the stored index stays right
         ++st.replaced;
         replaced = true;
       } else {
@@ -1224,6 +1242,7 @@ class IkdTree {
     if (replaced) pullUp(i);
     return nf;
   }
+  static constexpr std::size_t kKeyedShare = 6;
 
   // Resolves batch_[b, e) against subtree i without inserting: compacts the
   // fresh points to batch_[b, return), left ones first (so that they stay
