@@ -460,10 +460,10 @@ class IkdTree {
   /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
   /// pointer chasing by a scan of one contiguous array, which is what the
   /// queries and the down-sampling replacements pay for on large maps.
-  static constexpr std::uint32_t kLeafCapacity = 48;
+  static constexpr std::uint32_t kLeafCapacity = 96;
   /// Builds split down to leaves of at most this many points, so that a new
   /// leaf has room for as many inserts before it must be split again.
-  static constexpr std::uint32_t kLeafBuild = 24;
+  static constexpr std::uint32_t kLeafBuild = 48;
 
   // One node of the tree: internal (split plane, two children) or leaf (a
   // chunk of kLeafCapacity slots in slots_; `left` holds the chunk index).
