@@ -524,6 +524,7 @@ class IkdTree {
       exact = exact && hi[a] - lo[a] <= kMax;
       scale[a] = hi[a] > lo[a] ? static_cast<double>(kMax) / static_cast<double>(hi[a] - lo[a]) : 0.0;
     }
+    std::uint64_t all_bits = 0;
     for (Keyed& k : order_) {
       const std::int64_t v[3] = {k.cube.x, k.cube.y, k.cube.z};
       std::uint64_t m = 0;
@@ -535,6 +536,7 @@ class IkdTree {
         m |= spread3(qd) << a;
       }
       k.morton = m;
+      all_bits |= m;
     }
     if (!exact) {
       std::sort(order_.begin(), order_.end(), [](const Keyed& x, const Keyed& y) {
@@ -550,7 +552,8 @@ class IkdTree {
     constexpr std::size_t kBuckets = std::size_t{1} << kBits;
     radix_tmp_.resize(order_.size());
     std::vector<std::uint32_t> count(kBuckets);
-    for (int shift = 0; shift < 63; shift += kBits) {
+    // Only the digits that some code uses (a scan spans ~30 of the 63 bits).
+    for (int shift = 0; shift < 63 && (all_bits >> shift) != 0; shift += kBits) {
       std::fill(count.begin(), count.end(), 0u);
       for (const Keyed& k : order_) ++count[(k.morton >> shift) & (kBuckets - 1)];
       if (count[order_.front().morton >> shift & (kBuckets - 1)] == order_.size()) continue;  // one digit
@@ -622,12 +625,21 @@ class IkdTree {
     return true;
   }
 
+  // std::floor(v), inline: without SSE4.1 (the x86-64 baseline) std::floor
+  // is a library call, and the down-sampling path floors three quotients per
+  // point and per leaf point visited. Exact: for |v| < 2^52 the truncation
+  // is exact and corrected by one below zero; larger |v| are integers.
+  static double fastFloor(double v) {
+    if (!(std::abs(v) < 4503599627370496.0)) return v;  // 2^52 (and NaN)
+    const double t = static_cast<double>(static_cast<std::int64_t>(v));
+    return t > v ? t - 1.0 : t;
+  }
   // Cube of p; false when an index does not fit in 32 bits (|coordinate| >=
   // 2^31 * downsample_m, e.g. 214,000 km at 0.1 m).
   bool cubeOf(const Point& p, detail::CubeKey& k) const {
     const double m = params_.downsample_m;
     const double lim = 2147483647.0;
-    const double fx = std::floor(c(p, 0) / m), fy = std::floor(c(p, 1) / m), fz = std::floor(c(p, 2) / m);
+    const double fx = fastFloor(c(p, 0) / m), fy = fastFloor(c(p, 1) / m), fz = fastFloor(c(p, 2) / m);
     if (!(std::abs(fx) < lim && std::abs(fy) < lim && std::abs(fz) < lim)) return false;
     k = detail::CubeKey{static_cast<std::int32_t>(fx), static_cast<std::int32_t>(fy), static_cast<std::int32_t>(fz)};
     return true;
@@ -808,7 +820,7 @@ class IkdTree {
     return x;
   }
   std::int64_t cubeIndex(const Point& p, int axis) const {
-    return static_cast<std::int64_t>(std::floor(c(p, axis) / params_.downsample_m));
+    return static_cast<std::int64_t>(fastFloor(c(p, axis) / params_.downsample_m));
   }
   // Down-sampling: moves the split of pts[b, e) (after the median pass,
   // pts[mid] is the median on `axis`) to the face of the median's cube that
@@ -1199,17 +1211,21 @@ class IkdTree {
     Point* q = leafPts(n);
     bool replaced = false;
     std::size_t nf = b;
-    // A large share (dense leaf near the sensor) compares cube indices,
-    // computed once per leaf point; a small one (sparse, far) rejects by
-    // coordinate distance first and divides only for the few candidates.
+    // A large share (dense leaf near the sensor) looks its cubes up in a
+    // small open-addressing table of the leaf's cubes, built once per visit
+    // (O(share + count) instead of share x count comparisons); a small share
+    // (sparse, far) rejects by coordinate distance first and divides only
+    // for the few candidates.
     const bool keyed = e - b >= kKeyedShare;
-    std::int32_t kx[kLeafCapacity], ky[kLeafCapacity], kz[kLeafCapacity];
+    detail::CubeKey keys[kLeafCapacity];
+    std::uint8_t table[kTableSize];  // leaf slot + 1; 0 = empty
     if (keyed) {
+      std::fill(table, table + kTableSize, std::uint8_t{0});
       for (std::uint32_t j = 0; j < n.count; ++j) {
-        const detail::CubeKey k = cubeOf(q[j]);
-        kx[j] = k.x;
-        ky[j] = k.y;
-        kz[j] = k.z;
+        keys[j] = cubeOf(q[j]);
+        std::size_t h = cubeHash(keys[j]);
+        while (table[h] != 0) h = (h + 1) & (kTableSize - 1);
+        table[h] = static_cast<std::uint8_t>(j + 1);
       }
     }
     const Scalar ms = static_cast<Scalar>(params_.downsample_m) * Scalar(1.0001);  // a superset of "same cube"
@@ -1219,7 +1235,13 @@ class IkdTree {
       const std::uint32_t cnt = n.count;
       std::uint32_t j = 0;
       if (keyed) {
-        while (j < cnt && !(kx[j] == kp.x && ky[j] == kp.y && kz[j] == kp.z)) ++j;
+        j = cnt;
+        for (std::size_t h = cubeHash(kp); table[h] != 0; h = (h + 1) & (kTableSize - 1)) {
+          if (keys[table[h] - 1] == kp) {
+            j = table[h] - 1u;
+            break;
+          }
+        }
       } else {
         const Scalar px = Traits::coord(p, 0), py = Traits::coord(p, 1), pz = Traits::coord(p, 2);
         for (; j < cnt; ++j) {
@@ -1243,6 +1265,14 @@ class IkdTree {
     return nf;
   }
   static constexpr std::size_t kKeyedShare = 6;
+  static constexpr std::size_t kTableSize = 256;  // power of 2, > 2 * kLeafCapacity (load <= 3/8)
+  static_assert(kTableSize > 2 * kLeafCapacity && kLeafCapacity < 255, "cube table of resolveLeaf");
+  static std::size_t cubeHash(const detail::CubeKey& k) {
+    const std::uint64_t h = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.x)) * 0x9E3779B97F4A7C15ULL) ^
+                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.y)) * 0xC2B2AE3D27D4EB4FULL) ^
+                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.z)) * 0x165667B19E3779F9ULL);
+    return static_cast<std::size_t>(h >> 56);  // top 8 bits: kTableSize = 256
+  }
 
   // Resolves batch_[b, e) against subtree i without inserting: compacts the
   // fresh points to batch_[b, return), left ones first (so that they stay
