@@ -53,7 +53,7 @@
 #include <ctime>
 namespace bubble { namespace kdtree { namespace prof {
 inline double now() { timespec ts{}; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
-inline double t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0; inline double hb_t[32]; inline double hb_n[32]; inline double hb_p[32];
+inline double t_sort = 0, t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0; inline double hb_t[32]; inline double hb_n[32]; inline double hb_p[32];
 }}}
 #define KDPROF(x) x
 #else
@@ -221,7 +221,10 @@ class IkdTree {
     double squared_distance;  ///< [m^2]
   };
 
-  explicit IkdTree(const IkdTreeParams& params = {}) : params_(params) { params_.validate(); }
+  explicit IkdTree(const IkdTreeParams& params = {}) : params_(params) {
+    params_.validate();
+    inv_m_ = params_.downsample_m > 0.0 ? 1.0 / params_.downsample_m : 0.0;
+  }
 
   const IkdTreeParams& params() const { return params_; }
 
@@ -487,6 +490,7 @@ class IkdTree {
     std::uint64_t morton;
     detail::CubeKey cube;
     std::uint32_t index;
+    double centre_d2;  // squared distance to the cube centre, computed while the point is at hand
   };
   static std::uint64_t spread3(std::uint64_t v) {  // 21 bits -> every third bit
     v &= 0x1fffffULL;
@@ -634,12 +638,24 @@ class IkdTree {
     const double t = static_cast<double>(static_cast<std::int64_t>(v));
     return t > v ? t - 1.0 : t;
   }
+  // floor(x / downsample_m), exactly, mostly without a division: q = x *
+  // (1 / m) is within |q| 2^-52 of x / m, so when q is farther than that
+  // (with a 64x margin) from an integer, floor(q) is the answer; else (one
+  // case in ~10^13 for LiDAR-scale coordinates) divide. Every cube decision
+  // of the tree goes through here or through the division it equals.
+  double slabOf(double x) const {
+    const double q = x * inv_m_;
+    const double k = fastFloor(q);
+    const double f = q - k;
+    const double eps = std::abs(q) * 0x1p-46 + 0x1p-50;
+    if (f > eps && f < 1.0 - eps) return k;
+    return fastFloor(x / params_.downsample_m);
+  }
   // Cube of p; false when an index does not fit in 32 bits (|coordinate| >=
   // 2^31 * downsample_m, e.g. 214,000 km at 0.1 m).
   bool cubeOf(const Point& p, detail::CubeKey& k) const {
-    const double m = params_.downsample_m;
     const double lim = 2147483647.0;
-    const double fx = fastFloor(c(p, 0) / m), fy = fastFloor(c(p, 1) / m), fz = fastFloor(c(p, 2) / m);
+    const double fx = slabOf(c(p, 0)), fy = slabOf(c(p, 1)), fz = slabOf(c(p, 2));
     if (!(std::abs(fx) < lim && std::abs(fy) < lim && std::abs(fz) < lim)) return false;
     k = detail::CubeKey{static_cast<std::int32_t>(fx), static_cast<std::int32_t>(fy), static_cast<std::int32_t>(fz)};
     return true;
@@ -820,7 +836,7 @@ class IkdTree {
     return x;
   }
   std::int64_t cubeIndex(const Point& p, int axis) const {
-    return static_cast<std::int64_t>(fastFloor(c(p, axis) / params_.downsample_m));
+    return static_cast<std::int64_t>(slabOf(c(p, axis)));
   }
   // Down-sampling: moves the split of pts[b, e) (after the median pass,
   // pts[mid] is the median on `axis`) to the face of the median's cube that
@@ -1318,12 +1334,13 @@ class IkdTree {
     order_.reserve(points.size());
     std::size_t nonfinite = 0, out_of_range = 0;
     for (std::size_t i = 0; i < points.size(); ++i) {
-      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i)};
+      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i), 0.0};
       if (!finite(points[i])) {
         ++nonfinite;
       } else if (!cubeOf(points[i], k.cube)) {
         ++out_of_range;
       } else {
+        k.centre_d2 = cubeCentreDist2(points[i], k.cube);
         order_.push_back(k);
       }
     }
@@ -1334,16 +1351,17 @@ class IkdTree {
     if (order_.empty()) return;
     // Grouped by cube; the space-filling-curve order also keeps the batch
     // spatially coherent for the descents that follow.
+    KDPROF(double ts0 = prof::now();)
     sortBatch();
+    KDPROF(prof::t_sort += prof::now() - ts0;)
     batch_.reserve(order_.size());
     for (std::size_t g = 0; g < order_.size();) {
       std::size_t e = g + 1;
       while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
-      const detail::CubeKey key = order_[g].cube;
       std::size_t best = g;
-      double best_d2 = cubeCentreDist2(points[order_[g].index], key);
+      double best_d2 = order_[g].centre_d2;
       for (std::size_t j = g + 1; j < e; ++j) {
-        const double d2 = cubeCentreDist2(points[order_[j].index], key);
+        const double d2 = order_[j].centre_d2;
         if (d2 < best_d2) {
           best_d2 = d2;
           best = j;
@@ -1657,6 +1675,7 @@ class IkdTree {
   }
 
   IkdTreeParams params_;
+  double inv_m_ = 0.0;  // 1 / downsample_m (0 when off)
   detail::LargeVector<Node> nodes_;
   std::vector<std::uint32_t> free_;     // free node ids
   detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
