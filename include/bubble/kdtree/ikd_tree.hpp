@@ -53,7 +53,7 @@
 #include <ctime>
 namespace bubble { namespace kdtree { namespace prof {
 inline double now() { timespec ts{}; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
-inline double t_sort = 0, t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0; inline double hb_t[32]; inline double hb_n[32]; inline double hb_p[32];
+inline double n_leafvis = 0, n_leafpts = 0, n_keyed = 0, n_fallback = 0, n_nodes = 0, t_leaf = 0; inline double t_sort = 0, t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0; inline double hb_t[32]; inline double hb_n[32]; inline double hb_p[32];
 }}}
 #define KDPROF(x) x
 #else
@@ -1165,6 +1165,7 @@ class IkdTree {
       return i;
     }
     const std::size_t mid = partitionAt(i, b, e);
+    KDPROF(prof::n_nodes += 1;)
     const Node& n = nodes_[i];
     const std::uint32_t l = n.left, r = n.right;
     const std::size_t size = n.size + (e - b);
@@ -1174,6 +1175,7 @@ class IkdTree {
       const double lim = params_.alpha_balance * static_cast<double>(size);
       if (static_cast<double>(lsize + (mid - b)) > lim || static_cast<double>(rsize + (e - mid)) > lim) {
         // The share might unbalance i: count the fresh points first.
+        KDPROF(prof::n_fallback += 1;)
         const std::size_t fl = resolveOnly(l, b, mid, st);
         const std::size_t fr = resolveOnly(r, mid, e, st);
         std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
@@ -1224,6 +1226,7 @@ class IkdTree {
   // as described above and compacts the fresh points to batch_[b, return).
   std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
     Node& n = nodes_[i];
+    KDPROF(prof::n_leafvis += 1; prof::n_leafpts += n.count; if (e - b >= kKeyedShare) prof::n_keyed += 1;)
     Point* q = leafPts(n);
     bool replaced = false;
     std::size_t nf = b;
@@ -1258,6 +1261,10 @@ class IkdTree {
             break;
           }
         }
+      } else if (Traits::coord(p, 0) < n.lo[0] - ms || Traits::coord(p, 0) > n.hi[0] + ms ||
+                 Traits::coord(p, 1) < n.lo[1] - ms || Traits::coord(p, 1) > n.hi[1] + ms ||
+                 Traits::coord(p, 2) < n.lo[2] - ms || Traits::coord(p, 2) > n.hi[2] + ms) {
+        j = cnt;  // farther than a cube side from every leaf point: a new cube
       } else {
         const Scalar px = Traits::coord(p, 0), py = Traits::coord(p, 1), pz = Traits::coord(p, 2);
         for (; j < cnt; ++j) {
@@ -1280,7 +1287,7 @@ class IkdTree {
     if (replaced) pullUp(i);
     return nf;
   }
-  static constexpr std::size_t kKeyedShare = 6;
+  static constexpr std::size_t kKeyedShare = 4;
   static constexpr std::size_t kTableSize = 256;  // power of 2, > 2 * kLeafCapacity (load <= 3/8)
   static_assert(kTableSize > 2 * kLeafCapacity && kLeafCapacity < 255, "cube table of resolveLeaf");
   static std::size_t cubeHash(const detail::CubeKey& k) {
@@ -1320,7 +1327,8 @@ class IkdTree {
 #if defined(__GNUC__)
     if (i == kNil || !isLeaf(nodes_[i])) return;
     const char* p = reinterpret_cast<const char*>(leafPts(nodes_[i]));
-    for (std::size_t off = 0; off < kLeafCapacity * sizeof(Point); off += 64) __builtin_prefetch(p + off);
+    const std::size_t bytes = static_cast<std::size_t>(nodes_[i].count) * sizeof(Point);
+    for (std::size_t off = 0; off < bytes; off += 64) __builtin_prefetch(p + off);
 #else
     (void)i;
 #endif
