@@ -1338,6 +1338,119 @@ class IkdTree {
   // the one nearest the cube centre (ties: the first). Counts the rejected
   // points (in st and in the totals) and the points dropped within the batch.
   void selectPerCube(const std::vector<Point>& points, InsertStats& st) {
+    if (selectPerCubePacked(points, st)) return;
+    selectPerCubeKeyed(points, st);
+  }
+
+  // The common case of selectPerCube: the batch's cube range and its size
+  // fit a 64-bit key (Morton code of the cube over the batch's range, then
+  // the point's position in the batch), so an LSD radix sort of 8-byte keys
+  // groups the cubes (ties keep input order: the position is the low part
+  // of the key). A third of the memory traffic of sorting 32-byte records,
+  // which is what this step costs on a 24,000-point scan. False (nothing
+  // counted, nothing changed) when the keys do not fit.
+  bool selectPerCubePacked(const std::vector<Point>& points, InsertStats& st) {
+    if (points.size() >= (std::size_t{1} << 31)) return false;
+    cubes_.clear();
+    cube_src_.clear();
+    cubes_.reserve(points.size());
+    cube_src_.reserve(points.size());
+    std::size_t nonfinite = 0, out_of_range = 0;
+    std::int32_t lo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
+                          std::numeric_limits<std::int32_t>::max()};
+    std::int32_t hi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
+                          std::numeric_limits<std::int32_t>::min()};
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      detail::CubeKey k{0, 0, 0};
+      if (!finite(points[i])) {
+        ++nonfinite;
+      } else if (!cubeOf(points[i], k)) {
+        ++out_of_range;
+      } else {
+        cubes_.push_back(k);
+        cube_src_.push_back(static_cast<std::uint32_t>(i));
+        lo[0] = std::min(lo[0], k.x);
+        hi[0] = std::max(hi[0], k.x);
+        lo[1] = std::min(lo[1], k.y);
+        hi[1] = std::max(hi[1], k.y);
+        lo[2] = std::min(lo[2], k.z);
+        hi[2] = std::max(hi[2], k.z);
+      }
+    }
+    const std::size_t n = cubes_.size();
+    int axis_bits = 0;
+    for (int a = 0; a < 3; ++a) {
+      if (n == 0) break;
+      const std::uint64_t span = static_cast<std::uint64_t>(static_cast<std::int64_t>(hi[a]) - lo[a]);
+      if (span > 2097151) return false;  // 21 bits per axis at most
+      while ((span >> axis_bits) != 0) ++axis_bits;
+    }
+    int idx_bits = 0;
+    while (n > 1 && ((n - 1) >> idx_bits) != 0) ++idx_bits;
+    if (3 * axis_bits + idx_bits > 64) return false;
+    st.rejected_nonfinite += nonfinite;
+    st.rejected_out_of_range += out_of_range;
+    rejected_nonfinite_ += nonfinite;
+    rejected_out_of_range_ += out_of_range;
+    if (n == 0) return true;
+    keys_.resize(n);
+    for (std::size_t j = 0; j < n; ++j) {
+      const detail::CubeKey& k = cubes_[j];
+      const std::uint64_t m = spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.x) - lo[0])) |
+                              spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.y) - lo[1])) << 1 |
+                              spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.z) - lo[2])) << 2;
+      keys_[j] = (idx_bits == 0 ? m : (m << idx_bits)) | j;
+    }
+    radixSort(keys_, keys_tmp_, 3 * axis_bits + idx_bits);
+    batch_.reserve(n);
+    const std::uint64_t idx_mask = (std::uint64_t{1} << idx_bits) - 1;
+    for (std::size_t g = 0; g < n;) {
+      const std::uint64_t code = keys_[g] >> idx_bits;
+      std::size_t e = g + 1;
+      while (e < n && (keys_[e] >> idx_bits) == code) ++e;
+      std::size_t best = static_cast<std::size_t>(keys_[g] & idx_mask);
+      if (e - g > 1) {
+        double best_d2 = cubeCentreDist2(points[cube_src_[best]], cubes_[best]);
+        for (std::size_t t = g + 1; t < e; ++t) {
+          const std::size_t j = static_cast<std::size_t>(keys_[t] & idx_mask);
+          const double d2 = cubeCentreDist2(points[cube_src_[j]], cubes_[j]);
+          if (d2 < best_d2) {
+            best_d2 = d2;
+            best = j;
+          }
+        }
+        st.downsample_dropped += (e - g) - 1;
+      }
+      batch_.push_back(points[cube_src_[best]]);
+      g = e;
+    }
+    return true;
+  }
+
+  // Stable LSD radix sort of v by its low `bits` bits (11-bit digits).
+  static void radixSort(std::vector<std::uint64_t>& v, std::vector<std::uint64_t>& tmp, int bits) {
+    constexpr int kBits = 11;
+    constexpr std::size_t kBuckets = std::size_t{1} << kBits;
+    tmp.resize(v.size());
+    std::uint32_t count[kBuckets];
+    for (int shift = 0; shift < bits; shift += kBits) {
+      std::fill(count, count + kBuckets, 0u);
+      for (const std::uint64_t x : v) ++count[(x >> shift) & (kBuckets - 1)];
+      if (count[(v.front() >> shift) & (kBuckets - 1)] == v.size()) continue;  // one digit value
+      std::uint32_t sum = 0;
+      for (std::uint32_t& cnt : count) {
+        const std::uint32_t here = cnt;
+        cnt = sum;
+        sum += here;
+      }
+      for (const std::uint64_t x : v) tmp[count[(x >> shift) & (kBuckets - 1)]++] = x;
+      v.swap(tmp);
+    }
+  }
+
+  // selectPerCube for batches whose cube range or size does not fit the
+  // packed keys: 32-byte records, radix or comparison sort (sortBatch).
+  void selectPerCubeKeyed(const std::vector<Point>& points, InsertStats& st) {
     order_.clear();
     order_.reserve(points.size());
     std::size_t nonfinite = 0, out_of_range = 0;
@@ -1702,6 +1815,9 @@ class IkdTree {
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
   std::vector<std::uint32_t> hist_;  // build: cube slab histogram
+  std::vector<detail::CubeKey> cubes_;     // selectPerCubePacked: cube of each kept point
+  std::vector<std::uint32_t> cube_src_;    // ... and its index in the input
+  std::vector<std::uint64_t> keys_, keys_tmp_;
 };
 
 }  // namespace kdtree
