@@ -9,10 +9,11 @@
 // per-subtree bounding boxes of the live points (Sec. III-F).
 //
 // Departures from the paper, for speed on large maps (docs/kdtree.md): the
-// points sit in leaf buckets of up to 16 (as in nanoflann) instead of one per
+// points sit in leaf buckets of up to 96 (built with 48) instead of one per
 // node; inserts are batches split down the tree; with down-sampling every
 // split lies on a cube boundary, so a cube's points share one leaf and the
-// leaf does the one-point-per-cube test (no search per point, no hash map).
+// leaf does the one-point-per-cube test (no search per point, no global
+// cube map), in the same descent that inserts the points of new cubes.
 //
 //   bubble::kdtree::IkdTree<bubble::Vec3f> tree;          // default params
 //   tree.build(first_scan_points);
@@ -49,16 +50,6 @@
 #include "bubble/core/error.hpp"
 #include "bubble/core/types.hpp"
 
-#ifdef BUBBLE_KDTREE_PROFILE
-#include <ctime>
-namespace bubble { namespace kdtree { namespace prof {
-inline double now() { timespec ts{}; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
-inline double n_leafvis = 0, n_leafpts = 0, n_keyed = 0, n_fallback = 0, n_nodes = 0, t_leaf = 0; inline double t_sort = 0, t_select = 0, t_resolve = 0, t_insert = 0, t_rebuild = 0; inline std::size_t n_rebuild = 0, pts_rebuild = 0; inline double hb_t[32]; inline double hb_n[32]; inline double hb_p[32];
-}}}
-#define KDPROF(x) x
-#else
-#define KDPROF(x)
-#endif
 namespace bubble {
 namespace kdtree {
 
@@ -194,7 +185,7 @@ struct CubeKey {
 }  // namespace detail
 
 /// Incremental k-d tree over points of type `Point` (stored by value in leaf
-/// buckets of up to 16 points). Queries take double-precision points whatever
+/// buckets of up to 96 points). Queries take double-precision points whatever
 /// `Point` is.
 ///
 /// Semantics:
@@ -205,8 +196,8 @@ struct CubeKey {
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
 /// - State: nodes of nodeBytes() bytes (48 B for Vec3f; about one node per
-///   3 points) and leaf chunks of 16 point slots; memoryBytes() reports the
-///   total (about 50 B per live Vec3f point on the LiDAR benchmark, capacity
+///   17 points) and leaf chunks of 96 point slots; memoryBytes() reports the
+///   total (about 41 B per live Vec3f point on the LiDAR benchmark, capacity
 ///   slack included). Points deleted with whole subtrees are reclaimed by
 ///   rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
@@ -261,16 +252,15 @@ class IkdTree {
   /// removed ("replaced").
   ///
   /// How (docs/kdtree.md, "insert"): the batch is grouped by cube (radix
-  /// sort of Morton codes) and keeps its best point per cube. With
-  /// down-sampling every split of the tree lies on a cube boundary, so all
-  /// the points of a cube lie in one leaf: the batch is split down the tree
-  /// once and each leaf decides its share (replace in place, drop, or new);
-  /// no cube map, no walk per replacement. The points of new cubes are then
-  /// inserted as one batch split down the tree (one partition per visited
-  /// node instead of one walk per point); a leaf takes them while it has
-  /// room, a batch that reaches an empty child becomes a balanced subtree,
-  /// and a node that the batch would unbalance (eq. 1, checked top-down) is
-  /// rebuilt with it.
+  /// sort of packed Morton-code keys) and keeps its best point per cube.
+  /// With down-sampling every split of the tree lies on a cube boundary, so
+  /// all the points of a cube lie in one leaf: the batch is split down the
+  /// tree once (one partition per visited node instead of one walk per
+  /// point) and each leaf decides its share (replace in place, drop, or
+  /// new) and takes the new ones while it has room, else it is split (a
+  /// rebuild of the leaf); a share that reaches an empty child becomes a
+  /// balanced subtree, and a node that the batch would unbalance (eq. 1,
+  /// checked top-down) is rebuilt with its share.
   InsertStats insert(const std::vector<Point>& points) {
     InsertStats st;
     batch_.clear();
@@ -288,16 +278,12 @@ class IkdTree {
       insertBatch();
       return st;
     }
-    KDPROF(double t0 = prof::now();)
     selectPerCube(points, st);
-    KDPROF(double t1 = prof::now(); prof::t_select += t1 - t0;)
     if (batch_.empty()) return st;
-    KDPROF(double t2 = t1;)
     fresh_count_ = 0;
     root_ = resolveInsertRec(root_, 0, batch_.size(), st);
     batch_.clear();
     st.inserted = st.replaced + fresh_count_;
-    KDPROF(prof::t_insert += prof::now() - t2;)
     return st;
   }
 
@@ -460,9 +446,12 @@ class IkdTree {
   static constexpr std::uint8_t kTreeDead = 2;  // whole subtree deleted, not yet pushed down
 
   /// Point slots of one leaf bucket. The paper stores one point per node;
-  /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
-  /// pointer chasing by a scan of one contiguous array, which is what the
-  /// queries and the down-sampling replacements pay for on large maps.
+  /// buckets replace the last ~6 levels of pointer chasing (a cache miss
+  /// each on a large map) by a scan of one contiguous array. Measured on the
+  /// LiDAR benchmark, one process, old and new trees side by side: 16-slot
+  /// buckets built with 8 -> 96 built with 48 took nearestDistance to 0.69x
+  /// and the insert median to 0.77x; 128/64 gained nothing more, and 5-NN
+  /// batches of the paper workload stayed below the static index's time.
   static constexpr std::uint32_t kLeafCapacity = 96;
   /// Builds split down to leaves of at most this many points, so that a new
   /// leaf has room for as many inserts before it must be split again.
@@ -1024,11 +1013,9 @@ class IkdTree {
   // Rebuilds subtree i, adding batch_[b, e) (an empty range for none);
   // returns the new root or kNil.
   std::uint32_t rebuild(std::uint32_t i, std::size_t b = 0, std::size_t e = 0) {
-    KDPROF(double t0 = prof::now(); ++prof::n_rebuild; struct G { double t0; std::size_t n = 0; ~G() { double dt = prof::now() - t0; prof::t_rebuild += dt; int k = 0; while ((std::size_t{1} << (k + 1)) <= n) ++k; prof::hb_t[k] += dt; prof::hb_n[k] += 1; prof::hb_p[k] += n; } } g{t0};)
     scratch_pts_.clear();
     scratch_idx_.clear();
     flatten(i, false);
-    KDPROF(prof::pts_rebuild += scratch_pts_.size() + (e - b); g.n = scratch_pts_.size() + (e - b);)
     scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
                         batch_.begin() + static_cast<std::ptrdiff_t>(e));
     std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
@@ -1165,7 +1152,6 @@ class IkdTree {
       return i;
     }
     const std::size_t mid = partitionAt(i, b, e);
-    KDPROF(prof::n_nodes += 1;)
     const Node& n = nodes_[i];
     const std::uint32_t l = n.left, r = n.right;
     const std::size_t size = n.size + (e - b);
@@ -1175,7 +1161,6 @@ class IkdTree {
       const double lim = params_.alpha_balance * static_cast<double>(size);
       if (static_cast<double>(lsize + (mid - b)) > lim || static_cast<double>(rsize + (e - mid)) > lim) {
         // The share might unbalance i: count the fresh points first.
-        KDPROF(prof::n_fallback += 1;)
         const std::size_t fl = resolveOnly(l, b, mid, st);
         const std::size_t fr = resolveOnly(r, mid, e, st);
         std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
@@ -1226,7 +1211,6 @@ class IkdTree {
   // as described above and compacts the fresh points to batch_[b, return).
   std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
     Node& n = nodes_[i];
-    KDPROF(prof::n_leafvis += 1; prof::n_leafpts += n.count; if (e - b >= kKeyedShare) prof::n_keyed += 1;)
     Point* q = leafPts(n);
     bool replaced = false;
     std::size_t nf = b;
@@ -1472,9 +1456,7 @@ class IkdTree {
     if (order_.empty()) return;
     // Grouped by cube; the space-filling-curve order also keeps the batch
     // spatially coherent for the descents that follow.
-    KDPROF(double ts0 = prof::now();)
     sortBatch();
-    KDPROF(prof::t_sort += prof::now() - ts0;)
     batch_.reserve(order_.size());
     for (std::size_t g = 0; g < order_.size();) {
       std::size_t e = g + 1;
