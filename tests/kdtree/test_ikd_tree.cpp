@@ -704,6 +704,60 @@ TEST(IkdTree, DownsamplingWithinOneBatch) {
   EXPECT_EQ(tree.size(), 2u);
 }
 
+// Cube indices are computed by a reciprocal multiply with an exactness
+// check (falling back to the division): points on and one ulp either side of
+// the faces of 0.1 m cubes (not a power of two), in dense batches (leaf cube
+// tables) and sparse ones (coordinate prefilter), and one batch whose cube
+// range is too wide for the packed sort keys, must follow floor(x / m)
+// exactly: one live point per cube, the one nearest the centre.
+template <typename P>
+void checkFacesFollowFloor() {
+  using S = typename P::Scalar;
+  const double m = 0.1;
+  IkdTreeParams params;
+  params.downsample_m = m;
+  IkdTree<P> tree(params);
+  std::mt19937 rng(31);
+  std::uniform_int_distribution<int> face(-40, 40), side(0, 2);
+  std::map<std::array<long long, 3>, std::pair<double, Vec3d>> best;
+  auto coord = [&]() {
+    const S f = static_cast<S>(face(rng) * m);
+    const int sd = side(rng);
+    return sd == 0 ? std::nextafter(f, -std::numeric_limits<S>::infinity())
+                   : (sd == 1 ? f : std::nextafter(f, std::numeric_limits<S>::infinity()));
+  };
+  for (int round = 0; round < 12; ++round) {
+    std::vector<P> in;
+    const int n = round % 3 == 0 ? 40 : 3000;  // sparse and dense batches
+    for (int i = 0; i < n; ++i) in.push_back(P(coord(), coord(), coord()));
+    if (round == 5) in.push_back(P(S(1e6), S(-1e6), S(3e5)));  // wide batch: keyed fallback
+    for (const auto& p : in) {
+      const Vec3d d = p.template cast<double>();
+      const auto k = cubeOf(d, m);
+      const double c2 = centreDist2(d, k, m);
+      auto it = best.find(k);
+      if (it == best.end() || c2 < it->second.first) best[k] = {c2, d};
+    }
+    const InsertStats st = tree.insert(in);
+    EXPECT_EQ(st.inserted + st.downsample_dropped, in.size());
+    ASSERT_TRUE(tree.checkInvariants());
+  }
+  const auto live = tree.box(Aabb(Vec3d::Constant(-2e6), Vec3d::Constant(2e6)));
+  ASSERT_EQ(live.size(), best.size());
+  std::set<std::array<long long, 3>> seen;
+  for (const auto& p : live) {
+    const Vec3d d = p.template cast<double>();
+    const auto k = cubeOf(d, m);
+    EXPECT_TRUE(seen.insert(k).second) << "two live points in one cube";
+    auto it = best.find(k);
+    ASSERT_NE(it, best.end());
+    EXPECT_EQ(centreDist2(d, k, m), it->second.first);
+  }
+}
+
+TEST(IkdTree, DownsamplingFacesFollowFloorFloat) { checkFacesFollowFloor<Vec3f>(); }
+TEST(IkdTree, DownsamplingFacesFollowFloorDouble) { checkFacesFollowFloor<Vec3d>(); }
+
 TEST(IkdTree, DeterministicForTheSameInput) {
   auto run = [] {
     IkdTreeParams p;
