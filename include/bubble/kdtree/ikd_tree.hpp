@@ -9,10 +9,11 @@
 // per-subtree bounding boxes of the live points (Sec. III-F).
 //
 // Departures from the paper, for speed on large maps (docs/kdtree.md): the
-// points sit in leaf buckets of up to 16 (as in nanoflann) instead of one per
+// points sit in leaf buckets of up to 96 (built with 48) instead of one per
 // node; inserts are batches split down the tree; with down-sampling every
 // split lies on a cube boundary, so a cube's points share one leaf and the
-// leaf does the one-point-per-cube test (no search per point, no hash map).
+// leaf does the one-point-per-cube test (no search per point, no global
+// cube map), in the same descent that inserts the points of new cubes.
 //
 //   bubble::kdtree::IkdTree<bubble::Vec3f> tree;          // default params
 //   tree.build(first_scan_points);
@@ -184,7 +185,7 @@ struct CubeKey {
 }  // namespace detail
 
 /// Incremental k-d tree over points of type `Point` (stored by value in leaf
-/// buckets of up to 16 points). Queries take double-precision points whatever
+/// buckets of up to 96 points). Queries take double-precision points whatever
 /// `Point` is.
 ///
 /// Semantics:
@@ -195,8 +196,8 @@ struct CubeKey {
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
 /// - State: nodes of nodeBytes() bytes (48 B for Vec3f; about one node per
-///   3 points) and leaf chunks of 16 point slots; memoryBytes() reports the
-///   total (about 50 B per live Vec3f point on the LiDAR benchmark, capacity
+///   17 points) and leaf chunks of 96 point slots; memoryBytes() reports the
+///   total (about 41 B per live Vec3f point on the LiDAR benchmark, capacity
 ///   slack included). Points deleted with whole subtrees are reclaimed by
 ///   rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
@@ -211,7 +212,10 @@ class IkdTree {
     double squared_distance;  ///< [m^2]
   };
 
-  explicit IkdTree(const IkdTreeParams& params = {}) : params_(params) { params_.validate(); }
+  explicit IkdTree(const IkdTreeParams& params = {}) : params_(params) {
+    params_.validate();
+    inv_m_ = params_.downsample_m > 0.0 ? 1.0 / params_.downsample_m : 0.0;
+  }
 
   const IkdTreeParams& params() const { return params_; }
 
@@ -248,16 +252,15 @@ class IkdTree {
   /// removed ("replaced").
   ///
   /// How (docs/kdtree.md, "insert"): the batch is grouped by cube (radix
-  /// sort of Morton codes) and keeps its best point per cube. With
-  /// down-sampling every split of the tree lies on a cube boundary, so all
-  /// the points of a cube lie in one leaf: the batch is split down the tree
-  /// once and each leaf decides its share (replace in place, drop, or new);
-  /// no cube map, no walk per replacement. The points of new cubes are then
-  /// inserted as one batch split down the tree (one partition per visited
-  /// node instead of one walk per point); a leaf takes them while it has
-  /// room, a batch that reaches an empty child becomes a balanced subtree,
-  /// and a node that the batch would unbalance (eq. 1, checked top-down) is
-  /// rebuilt with it.
+  /// sort of packed Morton-code keys) and keeps its best point per cube.
+  /// With down-sampling every split of the tree lies on a cube boundary, so
+  /// all the points of a cube lie in one leaf: the batch is split down the
+  /// tree once (one partition per visited node instead of one walk per
+  /// point) and each leaf decides its share (replace in place, drop, or
+  /// new) and takes the new ones while it has room, else it is split (a
+  /// rebuild of the leaf); a share that reaches an empty child becomes a
+  /// balanced subtree, and a node that the batch would unbalance (eq. 1,
+  /// checked top-down) is rebuilt with its share.
   InsertStats insert(const std::vector<Point>& points) {
     InsertStats st;
     batch_.clear();
@@ -277,14 +280,10 @@ class IkdTree {
     }
     selectPerCube(points, st);
     if (batch_.empty()) return st;
-    if (root_ != kNil) {
-      // Decide the cubes that already hold a live point; the others go on.
-      fresh_.clear();
-      resolveRec(root_, 0, batch_.size(), st);
-      batch_.swap(fresh_);
-    }
-    st.inserted = st.replaced + batch_.size();
-    insertBatch();
+    fresh_count_ = 0;
+    root_ = resolveInsertRec(root_, 0, batch_.size(), st);
+    batch_.clear();
+    st.inserted = st.replaced + fresh_count_;
     return st;
   }
 
@@ -447,13 +446,16 @@ class IkdTree {
   static constexpr std::uint8_t kTreeDead = 2;  // whole subtree deleted, not yet pushed down
 
   /// Point slots of one leaf bucket. The paper stores one point per node;
-  /// buckets (as in nanoflann's leaves) replace the last ~3 levels of
-  /// pointer chasing by a scan of one contiguous array, which is what the
-  /// queries and the down-sampling replacements pay for on large maps.
-  static constexpr std::uint32_t kLeafCapacity = 16;
+  /// buckets replace the last ~6 levels of pointer chasing (a cache miss
+  /// each on a large map) by a scan of one contiguous array. Measured on the
+  /// LiDAR benchmark, one process, old and new trees side by side: 16-slot
+  /// buckets built with 8 -> 96 built with 48 took nearestDistance to 0.69x
+  /// and the insert median to 0.77x; 128/64 gained nothing more, and 5-NN
+  /// batches of the paper workload stayed below the static index's time.
+  static constexpr std::uint32_t kLeafCapacity = 96;
   /// Builds split down to leaves of at most this many points, so that a new
   /// leaf has room for as many inserts before it must be split again.
-  static constexpr std::uint32_t kLeafBuild = 8;
+  static constexpr std::uint32_t kLeafBuild = 48;
 
   // One node of the tree: internal (split plane, two children) or leaf (a
   // chunk of kLeafCapacity slots in slots_; `left` holds the chunk index).
@@ -477,6 +479,7 @@ class IkdTree {
     std::uint64_t morton;
     detail::CubeKey cube;
     std::uint32_t index;
+    double centre_d2;  // squared distance to the cube centre, computed while the point is at hand
   };
   static std::uint64_t spread3(std::uint64_t v) {  // 21 bits -> every third bit
     v &= 0x1fffffULL;
@@ -514,6 +517,7 @@ class IkdTree {
       exact = exact && hi[a] - lo[a] <= kMax;
       scale[a] = hi[a] > lo[a] ? static_cast<double>(kMax) / static_cast<double>(hi[a] - lo[a]) : 0.0;
     }
+    std::uint64_t all_bits = 0;
     for (Keyed& k : order_) {
       const std::int64_t v[3] = {k.cube.x, k.cube.y, k.cube.z};
       std::uint64_t m = 0;
@@ -525,6 +529,7 @@ class IkdTree {
         m |= spread3(qd) << a;
       }
       k.morton = m;
+      all_bits |= m;
     }
     if (!exact) {
       std::sort(order_.begin(), order_.end(), [](const Keyed& x, const Keyed& y) {
@@ -540,7 +545,8 @@ class IkdTree {
     constexpr std::size_t kBuckets = std::size_t{1} << kBits;
     radix_tmp_.resize(order_.size());
     std::vector<std::uint32_t> count(kBuckets);
-    for (int shift = 0; shift < 63; shift += kBits) {
+    // Only the digits that some code uses (a scan spans ~30 of the 63 bits).
+    for (int shift = 0; shift < 63 && (all_bits >> shift) != 0; shift += kBits) {
       std::fill(count.begin(), count.end(), 0u);
       for (const Keyed& k : order_) ++count[(k.morton >> shift) & (kBuckets - 1)];
       if (count[order_.front().morton >> shift & (kBuckets - 1)] == order_.size()) continue;  // one digit
@@ -612,12 +618,33 @@ class IkdTree {
     return true;
   }
 
+  // std::floor(v), inline: without SSE4.1 (the x86-64 baseline) std::floor
+  // is a library call, and the down-sampling path floors three quotients per
+  // point and per leaf point visited. Exact: for |v| < 2^52 the truncation
+  // is exact and corrected by one below zero; larger |v| are integers.
+  static double fastFloor(double v) {
+    if (!(std::abs(v) < 4503599627370496.0)) return v;  // 2^52 (and NaN)
+    const double t = static_cast<double>(static_cast<std::int64_t>(v));
+    return t > v ? t - 1.0 : t;
+  }
+  // floor(x / downsample_m), exactly, mostly without a division: q = x *
+  // (1 / m) is within |q| 2^-52 of x / m, so when q is farther than that
+  // (with a 64x margin) from an integer, floor(q) is the answer; else (one
+  // case in ~10^13 for LiDAR-scale coordinates) divide. Every cube decision
+  // of the tree goes through here or through the division it equals.
+  double slabOf(double x) const {
+    const double q = x * inv_m_;
+    const double k = fastFloor(q);
+    const double f = q - k;
+    const double eps = std::abs(q) * 0x1p-46 + 0x1p-50;
+    if (f > eps && f < 1.0 - eps) return k;
+    return fastFloor(x / params_.downsample_m);
+  }
   // Cube of p; false when an index does not fit in 32 bits (|coordinate| >=
   // 2^31 * downsample_m, e.g. 214,000 km at 0.1 m).
   bool cubeOf(const Point& p, detail::CubeKey& k) const {
-    const double m = params_.downsample_m;
     const double lim = 2147483647.0;
-    const double fx = std::floor(c(p, 0) / m), fy = std::floor(c(p, 1) / m), fz = std::floor(c(p, 2) / m);
+    const double fx = slabOf(c(p, 0)), fy = slabOf(c(p, 1)), fz = slabOf(c(p, 2));
     if (!(std::abs(fx) < lim && std::abs(fy) < lim && std::abs(fz) < lim)) return false;
     k = detail::CubeKey{static_cast<std::int32_t>(fx), static_cast<std::int32_t>(fy), static_cast<std::int32_t>(fz)};
     return true;
@@ -798,7 +825,7 @@ class IkdTree {
     return x;
   }
   std::int64_t cubeIndex(const Point& p, int axis) const {
-    return static_cast<std::int64_t>(std::floor(c(p, axis) / params_.downsample_m));
+    return static_cast<std::int64_t>(slabOf(c(p, axis)));
   }
   // Down-sampling: moves the split of pts[b, e) (after the median pass,
   // pts[mid] is the median on `axis`) to the face of the median's cube that
@@ -832,6 +859,58 @@ class IkdTree {
     return true;
   }
 
+  // Down-sampling build: the cube face on `axis` that splits pts[b, e) most
+  // evenly ("left iff coordinate < split"), from a histogram of the points'
+  // slab indices over the slab range of [lo, hi] (an outer bound of the
+  // points). Sets the number of points left of it and the split; false when
+  // all points lie in one slab. Slab ranges too wide for a histogram fall
+  // back to a median selection and the nearer face of the median's cube.
+  bool bestCubeFace(std::vector<Point>& pts, std::size_t b, std::size_t e, int axis, const double* lo,
+                    const double* hi, std::size_t& left, Scalar& split) {
+    const double m = params_.downsample_m;
+    const std::size_t n = e - b;
+    const double k0d = std::floor(lo[axis] / m), k1d = std::floor(hi[axis] / m);
+    const double range = k1d - k0d + 1.0;
+    if (!(range <= static_cast<double>(kMaxHistogram)) || range > 4.0 * static_cast<double>(n) + 64.0) {
+      std::size_t mid = b + n / 2;
+      if (axis == 0) {
+        medianOn<0>(pts, b, mid, e);
+      } else if (axis == 1) {
+        medianOn<1>(pts, b, mid, e);
+      } else {
+        medianOn<2>(pts, b, mid, e);
+      }
+      if (!cubeSplit(pts, b, mid, e, axis, mid, split)) return false;
+      left = mid - b;
+      return true;
+    }
+    const std::size_t bins = static_cast<std::size_t>(range);
+    const std::int64_t k0 = static_cast<std::int64_t>(k0d);
+    hist_.assign(bins, 0u);
+    for (std::size_t i = b; i < e; ++i) {
+      const std::int64_t k = cubeIndex(pts[i], axis) - k0;
+      // [lo, hi] bounds the points, so k is in range; clamp all the same.
+      ++hist_[static_cast<std::size_t>(std::min<std::int64_t>(std::max<std::int64_t>(k, 0),
+                                                              static_cast<std::int64_t>(bins) - 1))];
+    }
+    std::size_t below = 0, best_j = 0, best_left = 0, best_small = 0;
+    for (std::size_t j = 1; j < bins; ++j) {
+      below += hist_[j - 1];
+      const std::size_t small = std::min(below, n - below);
+      if (small > best_small) {
+        best_small = small;
+        best_j = j;
+        best_left = below;
+      }
+      if (below * 2 >= n) break;  // further faces only get less even
+    }
+    if (best_small == 0) return false;
+    left = best_left;
+    split = cubeBoundary(k0 + static_cast<std::int64_t>(best_j));
+    return true;
+  }
+  static constexpr std::size_t kMaxHistogram = 1u << 16;
+
   std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
                          const double* hi) {
     if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
@@ -858,19 +937,25 @@ class IkdTree {
     } else {
       // A cube slab can unbalance a small split beyond alpha_balance, and a
       // rebuild would then be retried on every insert below it: take the
-      // first axis (by extent) whose cube split is within alpha_balance,
-      // else the most even one.
+      // first axis (by extent) whose best cube face splits within
+      // alpha_balance, else the most even one. The faces are ranked by a
+      // histogram of the points' cube slabs (one counting pass, no data
+      // moved), then one partition moves the points: a rebuild of a growing
+      // map costs about half of what a median selection (nth_element) plus a
+      // shift to the nearest face did.
       const double lim = params_.alpha_balance * static_cast<double>(e - b);
-      int best_axis = -1, cur_axis = -1;
+      int best_axis = -1;
       std::size_t best_big = e - b + 1;
+      Scalar best_split = 0;
       for (int t = 0; t < 3; ++t) {
-        medianSplit(axes[t]);
-        cur_axis = axes[t];
-        if (!cubeSplit(pts, b, mid, e, axes[t], mid, split)) continue;
-        const std::size_t big = std::max(mid - b, e - mid);
+        std::size_t left = 0;
+        Scalar sp = 0;
+        if (!bestCubeFace(pts, b, e, axes[t], lo, hi, left, sp)) continue;
+        const std::size_t big = std::max(left, (e - b) - left);
         if (big < best_big) {
           best_big = big;
           best_axis = axes[t];
+          best_split = sp;
         }
         if (static_cast<double>(big) <= lim) break;
       }
@@ -879,13 +964,16 @@ class IkdTree {
         // kLeafBuild points span several cubes); a plain median split keeps
         // the tree valid for queries.
         medianSplit(axes[0]);
-        cur_axis = best_axis = axes[0];
-      } else if (best_axis != cur_axis) {
-        medianSplit(best_axis);
-        cubeSplit(pts, b, mid, e, best_axis, mid, split);  // the same outcome as before
-        cur_axis = best_axis;
+        axis = axes[0];
+      } else {
+        axis = best_axis;
+        split = best_split;
+        const int ax = axis;
+        mid = static_cast<std::size_t>(
+            std::partition(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(e),
+                           [ax, split](const Point& p) { return Traits::coord(p, ax) < split; }) -
+            pts.begin());
       }
-      axis = cur_axis;
     }
     const std::uint32_t idx = allocNode();
     nodes_[idx].axis = static_cast<std::uint8_t>(axis);
@@ -1021,51 +1109,90 @@ class IkdTree {
     return i;
   }
 
-  // Down-sampling, first pass of insert(): splits batch_[b, e) (one point
-  // per cube) down the tree by the splits, which all lie on cube boundaries,
-  // so that a cube's live point, if any, is in the leaf its batch point
-  // reaches. The leaf replaces it in place when the batch point is nearer
-  // the cube centre (no count changes; a point in the same cube is on the
-  // same side of every split, so the planes stay valid) or drops the batch
-  // point; points of cubes without a live point go to fresh_. Returns
-  // whether a live box may have changed (the boxes are recomputed on the way
-  // up). No structural change, hence no rebuild.
-  bool resolveRec(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
-    if (b >= e) return false;
-    if (i == kNil || !alive(nodes_[i])) {
-      fresh_.insert(fresh_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
-                    batch_.begin() + static_cast<std::ptrdiff_t>(e));
-      return false;
+  // Down-sampling insert in one descent (Sec. III-C/D/E). batch_[b, e) holds
+  // one point per cube; it is split down the tree by the splits, which all
+  // lie on cube boundaries, so a cube's live point, if any, is in the leaf
+  // its batch point reaches. That leaf replaces the live point in place when
+  // the batch point is nearer the cube centre (no count change; a point in
+  // the same cube is on the same side of every split, so the planes stay
+  // valid) or drops the batch point (resolveLeaf). The points of cubes
+  // without a live point ("fresh") are added to the leaf while it has room,
+  // else the leaf is rebuilt with them; empty or dead subtrees take their
+  // share through the plain insert.
+  //
+  // The balance criterion (eq. 1) is checked top-down, as in insertRec, but
+  // the number of fresh points is only known below. The share (e - b) bounds
+  // it: when even the share cannot unbalance node i, the descent goes on in
+  // one pass (the common case: most of a scan re-observes known cubes); else
+  // the subtree's share is resolved first (resolveOnly), and node i is
+  // rebuilt with the fresh points or they go down through insertRec, exactly
+  // as the two-pass insert did. Returns the subtree's new root.
+  std::uint32_t resolveInsertRec(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    if (b >= e) return i;
+    if (i == kNil) {
+      fresh_count_ += e - b;
+      return buildRange(batch_, b, e);
     }
-    Node& n = nodes_[i];
-    if (isLeaf(n)) {
-      const double m = params_.downsample_m;
+    if (!alive(nodes_[i])) {
+      fresh_count_ += e - b;
+      return insertRec(i, b, e);
+    }
+    if (isLeaf(nodes_[i])) {
+      const std::size_t nf = resolveLeaf(i, b, e, st);
+      if (nf == b) return i;
+      fresh_count_ += nf - b;
+      Node& n = nodes_[i];
+      if (n.count + (nf - b) > kLeafCapacity) return rebuild(i, b, nf);
       Point* q = leafPts(n);
-      bool changed = false;
-      for (std::size_t k = b; k < e; ++k) {
-        const Point& p = batch_[k];
-        const detail::CubeKey kp = cubeOf(p);
-        std::uint32_t j = 0;
-        for (; j < n.count; ++j) {
-          // Cheap rejection before the divisions of cubeOf().
-          if (std::abs(c(q[j], 0) - c(p, 0)) < m && std::abs(c(q[j], 1) - c(p, 1)) < m &&
-              std::abs(c(q[j], 2) - c(p, 2)) < m && cubeOf(q[j]) == kp)
-            break;
-        }
-        if (j == n.count) {
-          fresh_.push_back(p);
-        } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
-          recordRemoved(q[j]);
-          q[j] = p;
-          ++st.replaced;
-          changed = true;
-        } else {
-          ++st.downsample_dropped;
-        }
+      for (std::size_t k = b; k < nf; ++k) {
+        q[n.count++] = batch_[k];
+        expandBox(n, batch_[k]);
       }
-      if (changed) pullUp(i);
-      return changed;
+      n.size = n.count;
+      return i;
     }
+    const std::size_t mid = partitionAt(i, b, e);
+    const Node& n = nodes_[i];
+    const std::uint32_t l = n.left, r = n.right;
+    const std::size_t size = n.size + (e - b);
+    if (size >= params_.min_rebuild_size) {
+      const std::size_t lsize = l == kNil ? 0 : nodes_[l].size;
+      const std::size_t rsize = r == kNil ? 0 : nodes_[r].size;
+      const double lim = params_.alpha_balance * static_cast<double>(size);
+      if (static_cast<double>(lsize + (mid - b)) > lim || static_cast<double>(rsize + (e - mid)) > lim) {
+        // The share might unbalance i: count the fresh points first.
+        const std::size_t fl = resolveOnly(l, b, mid, st);
+        const std::size_t fr = resolveOnly(r, mid, e, st);
+        std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
+                  batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+        const std::size_t f = fl + (fr - mid);
+        fresh_count_ += f - b;
+        const std::size_t fsize = nodes_[i].size + (f - b);
+        const double flim = params_.alpha_balance * static_cast<double>(fsize);
+        if (fsize >= params_.min_rebuild_size &&
+            (static_cast<double>(lsize + (fl - b)) > flim || static_cast<double>(rsize + (fr - mid)) > flim))
+          return rebuild(i, b, f);
+        const std::uint32_t nl = insertRec(l, b, fl);  // may reallocate nodes_
+        nodes_[i].left = nl;
+        const std::uint32_t nr = insertRec(r, fl, f);
+        nodes_[i].right = nr;
+        pullUp(i);
+        return i;
+      }
+    }
+    const std::uint32_t nl = resolveInsertRec(l, b, mid, st);  // may reallocate nodes_
+    nodes_[i].left = nl;
+    const std::uint32_t nr = resolveInsertRec(r, mid, e, st);
+    nodes_[i].right = nr;
+    pullUp(i);
+    return i;
+  }
+
+  // Partitions batch_[b, e) by the split of internal node i ("left iff
+  // coordinate < split"); returns the first right index. Prefetches the
+  // children (and their leaf chunks) while it runs.
+  std::size_t partitionAt(std::uint32_t i, std::size_t b, std::size_t e) {
+    const Node& n = nodes_[i];
     const int a = n.axis;
     const Scalar split = n.split;
     const std::uint32_t l = n.left, r = n.right;
@@ -1077,10 +1204,98 @@ class IkdTree {
     const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
     if (mid > b) prefetchChunk(l);
     if (e > mid) prefetchChunk(r);
-    const bool cl = resolveRec(l, b, mid, st);
-    const bool cr = resolveRec(r, mid, e, st);
-    if (cl || cr) pullUp(i);
-    return cl || cr;
+    return mid;
+  }
+
+  // Live leaf i against batch_[b, e) (one point per cube): replaces or drops
+  // as described above and compacts the fresh points to batch_[b, return).
+  std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    Node& n = nodes_[i];
+    Point* q = leafPts(n);
+    bool replaced = false;
+    std::size_t nf = b;
+    // A large share (dense leaf near the sensor) looks its cubes up in a
+    // small open-addressing table of the leaf's cubes, built once per visit
+    // (O(share + count) instead of share x count comparisons); a small share
+    // (sparse, far) rejects by coordinate distance first and divides only
+    // for the few candidates.
+    const bool keyed = e - b >= kKeyedShare;
+    detail::CubeKey keys[kLeafCapacity];
+    std::uint8_t table[kTableSize];  // leaf slot + 1; 0 = empty
+    if (keyed) {
+      std::fill(table, table + kTableSize, std::uint8_t{0});
+      for (std::uint32_t j = 0; j < n.count; ++j) {
+        keys[j] = cubeOf(q[j]);
+        std::size_t h = cubeHash(keys[j]);
+        while (table[h] != 0) h = (h + 1) & (kTableSize - 1);
+        table[h] = static_cast<std::uint8_t>(j + 1);
+      }
+    }
+    const Scalar ms = static_cast<Scalar>(params_.downsample_m) * Scalar(1.0001);  // a superset of "same cube"
+    for (std::size_t k = b; k < e; ++k) {
+      const Point p = batch_[k];
+      const detail::CubeKey kp = cubeOf(p);
+      const std::uint32_t cnt = n.count;
+      std::uint32_t j = 0;
+      if (keyed) {
+        j = cnt;
+        for (std::size_t h = cubeHash(kp); table[h] != 0; h = (h + 1) & (kTableSize - 1)) {
+          if (keys[table[h] - 1] == kp) {
+            j = table[h] - 1u;
+            break;
+          }
+        }
+      } else if (Traits::coord(p, 0) < n.lo[0] - ms || Traits::coord(p, 0) > n.hi[0] + ms ||
+                 Traits::coord(p, 1) < n.lo[1] - ms || Traits::coord(p, 1) > n.hi[1] + ms ||
+                 Traits::coord(p, 2) < n.lo[2] - ms || Traits::coord(p, 2) > n.hi[2] + ms) {
+        j = cnt;  // farther than a cube side from every leaf point: a new cube
+      } else {
+        const Scalar px = Traits::coord(p, 0), py = Traits::coord(p, 1), pz = Traits::coord(p, 2);
+        for (; j < cnt; ++j) {
+          if (std::abs(Traits::coord(q[j], 0) - px) < ms && std::abs(Traits::coord(q[j], 1) - py) < ms &&
+              std::abs(Traits::coord(q[j], 2) - pz) < ms && cubeOf(q[j]) == kp)
+            break;
+        }
+      }
+      if (j == cnt) {
+        batch_[nf++] = p;
+      } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
+        recordRemoved(q[j]);
+        q[j] = p;  // same cube: the stored index stays right
+        ++st.replaced;
+        replaced = true;
+      } else {
+        ++st.downsample_dropped;
+      }
+    }
+    if (replaced) pullUp(i);
+    return nf;
+  }
+  static constexpr std::size_t kKeyedShare = 4;
+  static constexpr std::size_t kTableSize = 256;  // power of 2, > 2 * kLeafCapacity (load <= 3/8)
+  static_assert(kTableSize > 2 * kLeafCapacity && kLeafCapacity < 255, "cube table of resolveLeaf");
+  static std::size_t cubeHash(const detail::CubeKey& k) {
+    const std::uint64_t h = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.x)) * 0x9E3779B97F4A7C15ULL) ^
+                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.y)) * 0xC2B2AE3D27D4EB4FULL) ^
+                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.z)) * 0x165667B19E3779F9ULL);
+    return static_cast<std::size_t>(h >> 56);  // top 8 bits: kTableSize = 256
+  }
+
+  // Resolves batch_[b, e) against subtree i without inserting: compacts the
+  // fresh points to batch_[b, return), left ones first (so that they stay
+  // partitioned by i's split). Boxes changed by replacements are recomputed
+  // on the way up.
+  std::size_t resolveOnly(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    if (b >= e || i == kNil || !alive(nodes_[i])) return e;
+    if (isLeaf(nodes_[i])) return resolveLeaf(i, b, e, st);
+    const std::size_t mid = partitionAt(i, b, e);
+    const std::uint32_t l = nodes_[i].left, r = nodes_[i].right;
+    const std::size_t fl = resolveOnly(l, b, mid, st);
+    const std::size_t fr = resolveOnly(r, mid, e, st);
+    std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
+              batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+    pullUp(i);
+    return fl + (fr - mid);
   }
 
   void prefetchNode(std::uint32_t i) const {
@@ -1096,7 +1311,8 @@ class IkdTree {
 #if defined(__GNUC__)
     if (i == kNil || !isLeaf(nodes_[i])) return;
     const char* p = reinterpret_cast<const char*>(leafPts(nodes_[i]));
-    for (std::size_t off = 0; off < kLeafCapacity * sizeof(Point); off += 64) __builtin_prefetch(p + off);
+    const std::size_t bytes = static_cast<std::size_t>(nodes_[i].count) * sizeof(Point);
+    for (std::size_t off = 0; off < bytes; off += 64) __builtin_prefetch(p + off);
 #else
     (void)i;
 #endif
@@ -1106,16 +1322,130 @@ class IkdTree {
   // the one nearest the cube centre (ties: the first). Counts the rejected
   // points (in st and in the totals) and the points dropped within the batch.
   void selectPerCube(const std::vector<Point>& points, InsertStats& st) {
+    if (selectPerCubePacked(points, st)) return;
+    selectPerCubeKeyed(points, st);
+  }
+
+  // The common case of selectPerCube: the batch's cube range and its size
+  // fit a 64-bit key (Morton code of the cube over the batch's range, then
+  // the point's position in the batch), so an LSD radix sort of 8-byte keys
+  // groups the cubes (ties keep input order: the position is the low part
+  // of the key). A third of the memory traffic of sorting 32-byte records,
+  // which is what this step costs on a 24,000-point scan. False (nothing
+  // counted, nothing changed) when the keys do not fit.
+  bool selectPerCubePacked(const std::vector<Point>& points, InsertStats& st) {
+    if (points.size() >= (std::size_t{1} << 31)) return false;
+    cubes_.clear();
+    cube_src_.clear();
+    cubes_.reserve(points.size());
+    cube_src_.reserve(points.size());
+    std::size_t nonfinite = 0, out_of_range = 0;
+    std::int32_t lo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
+                          std::numeric_limits<std::int32_t>::max()};
+    std::int32_t hi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
+                          std::numeric_limits<std::int32_t>::min()};
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      detail::CubeKey k{0, 0, 0};
+      if (!finite(points[i])) {
+        ++nonfinite;
+      } else if (!cubeOf(points[i], k)) {
+        ++out_of_range;
+      } else {
+        cubes_.push_back(k);
+        cube_src_.push_back(static_cast<std::uint32_t>(i));
+        lo[0] = std::min(lo[0], k.x);
+        hi[0] = std::max(hi[0], k.x);
+        lo[1] = std::min(lo[1], k.y);
+        hi[1] = std::max(hi[1], k.y);
+        lo[2] = std::min(lo[2], k.z);
+        hi[2] = std::max(hi[2], k.z);
+      }
+    }
+    const std::size_t n = cubes_.size();
+    int axis_bits = 0;
+    for (int a = 0; a < 3; ++a) {
+      if (n == 0) break;
+      const std::uint64_t span = static_cast<std::uint64_t>(static_cast<std::int64_t>(hi[a]) - lo[a]);
+      if (span > 2097151) return false;  // 21 bits per axis at most
+      while ((span >> axis_bits) != 0) ++axis_bits;
+    }
+    int idx_bits = 0;
+    while (n > 1 && ((n - 1) >> idx_bits) != 0) ++idx_bits;
+    if (3 * axis_bits + idx_bits > 64) return false;
+    st.rejected_nonfinite += nonfinite;
+    st.rejected_out_of_range += out_of_range;
+    rejected_nonfinite_ += nonfinite;
+    rejected_out_of_range_ += out_of_range;
+    if (n == 0) return true;
+    keys_.resize(n);
+    for (std::size_t j = 0; j < n; ++j) {
+      const detail::CubeKey& k = cubes_[j];
+      const std::uint64_t m = spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.x) - lo[0])) |
+                              spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.y) - lo[1])) << 1 |
+                              spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.z) - lo[2])) << 2;
+      keys_[j] = (idx_bits == 0 ? m : (m << idx_bits)) | j;
+    }
+    radixSort(keys_, keys_tmp_, 3 * axis_bits + idx_bits);
+    batch_.reserve(n);
+    const std::uint64_t idx_mask = (std::uint64_t{1} << idx_bits) - 1;
+    for (std::size_t g = 0; g < n;) {
+      const std::uint64_t code = keys_[g] >> idx_bits;
+      std::size_t e = g + 1;
+      while (e < n && (keys_[e] >> idx_bits) == code) ++e;
+      std::size_t best = static_cast<std::size_t>(keys_[g] & idx_mask);
+      if (e - g > 1) {
+        double best_d2 = cubeCentreDist2(points[cube_src_[best]], cubes_[best]);
+        for (std::size_t t = g + 1; t < e; ++t) {
+          const std::size_t j = static_cast<std::size_t>(keys_[t] & idx_mask);
+          const double d2 = cubeCentreDist2(points[cube_src_[j]], cubes_[j]);
+          if (d2 < best_d2) {
+            best_d2 = d2;
+            best = j;
+          }
+        }
+        st.downsample_dropped += (e - g) - 1;
+      }
+      batch_.push_back(points[cube_src_[best]]);
+      g = e;
+    }
+    return true;
+  }
+
+  // Stable LSD radix sort of v by its low `bits` bits (11-bit digits).
+  static void radixSort(std::vector<std::uint64_t>& v, std::vector<std::uint64_t>& tmp, int bits) {
+    constexpr int kBits = 11;
+    constexpr std::size_t kBuckets = std::size_t{1} << kBits;
+    tmp.resize(v.size());
+    std::uint32_t count[kBuckets];
+    for (int shift = 0; shift < bits; shift += kBits) {
+      std::fill(count, count + kBuckets, 0u);
+      for (const std::uint64_t x : v) ++count[(x >> shift) & (kBuckets - 1)];
+      if (count[(v.front() >> shift) & (kBuckets - 1)] == v.size()) continue;  // one digit value
+      std::uint32_t sum = 0;
+      for (std::uint32_t& cnt : count) {
+        const std::uint32_t here = cnt;
+        cnt = sum;
+        sum += here;
+      }
+      for (const std::uint64_t x : v) tmp[count[(x >> shift) & (kBuckets - 1)]++] = x;
+      v.swap(tmp);
+    }
+  }
+
+  // selectPerCube for batches whose cube range or size does not fit the
+  // packed keys: 32-byte records, radix or comparison sort (sortBatch).
+  void selectPerCubeKeyed(const std::vector<Point>& points, InsertStats& st) {
     order_.clear();
     order_.reserve(points.size());
     std::size_t nonfinite = 0, out_of_range = 0;
     for (std::size_t i = 0; i < points.size(); ++i) {
-      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i)};
+      Keyed k{0, {0, 0, 0}, static_cast<std::uint32_t>(i), 0.0};
       if (!finite(points[i])) {
         ++nonfinite;
       } else if (!cubeOf(points[i], k.cube)) {
         ++out_of_range;
       } else {
+        k.centre_d2 = cubeCentreDist2(points[i], k.cube);
         order_.push_back(k);
       }
     }
@@ -1131,11 +1461,10 @@ class IkdTree {
     for (std::size_t g = 0; g < order_.size();) {
       std::size_t e = g + 1;
       while (e < order_.size() && order_[e].cube == order_[g].cube) ++e;
-      const detail::CubeKey key = order_[g].cube;
       std::size_t best = g;
-      double best_d2 = cubeCentreDist2(points[order_[g].index], key);
+      double best_d2 = order_[g].centre_d2;
       for (std::size_t j = g + 1; j < e; ++j) {
-        const double d2 = cubeCentreDist2(points[order_[j].index], key);
+        const double d2 = order_[j].centre_d2;
         if (d2 < best_d2) {
           best_d2 = d2;
           best = j;
@@ -1449,6 +1778,7 @@ class IkdTree {
   }
 
   IkdTreeParams params_;
+  double inv_m_ = 0.0;  // 1 / downsample_m (0 when off)
   detail::LargeVector<Node> nodes_;
   std::vector<std::uint32_t> free_;     // free node ids
   detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
@@ -1462,10 +1792,14 @@ class IkdTree {
   std::vector<Point> batch_;  // points insert() adds to the tree
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
-  std::vector<Point> fresh_;  // insert(): batch points of cubes without a live point
+  std::size_t fresh_count_ = 0;  // insert(): batch points of cubes without a live point
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
+  std::vector<std::uint32_t> hist_;  // build: cube slab histogram
+  std::vector<detail::CubeKey> cubes_;     // selectPerCubePacked: cube of each kept point
+  std::vector<std::uint32_t> cube_src_;    // ... and its index in the input
+  std::vector<std::uint64_t> keys_, keys_tmp_;
 };
 
 }  // namespace kdtree
