@@ -75,6 +75,9 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(horizon_m > 0.0 && std::isfinite(horizon_m), "ExplorerParams.horizon_m", horizon_m);
   BUBBLE_CHECK_PARAM(arrival_backoff_max_m >= 0.0 && arrival_backoff_max_m <= 5.0,
                      "ExplorerParams.arrival_backoff_max_m", arrival_backoff_max_m);
+  BUBBLE_CHECK_PARAM(std::isfinite(stagnation_window_s), "ExplorerParams.stagnation_window_s", stagnation_window_s);
+  BUBBLE_CHECK_PARAM(std::isfinite(stagnation_growth) && stagnation_growth >= 0.0, "ExplorerParams.stagnation_growth",
+                     stagnation_growth);
   BUBBLE_CHECK_PARAM(astar_max_expansions >= 1, "ExplorerParams.astar_max_expansions", astar_max_expansions);
   BUBBLE_CHECK_PARAM(matrix_astar_calls_per_plan >= 1, "ExplorerParams.matrix_astar_calls_per_plan",
                      matrix_astar_calls_per_plan);
@@ -196,6 +199,9 @@ Explorer::Impl::Impl(const ExplorerParams& params)
     for (int y = -1; y <= 1; ++y)
       for (int z = -1; z <= 1; ++z)
         if (x != 0 || y != 0 || z != 0) shell_dirs.push_back(Vec3d(x, y, z).normalized());
+  stagnation_window_s = p.stagnation_window_s >= 0.0
+                            ? p.stagnation_window_s
+                            : std::max(40.0, 2.0 * (p.box.max - p.box.min).norm() / p.v_max_mps);
 }
 
 map::AStarParams Explorer::Impl::flyParams(const ExplorerParams& p) {

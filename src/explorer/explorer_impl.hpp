@@ -93,6 +93,9 @@ struct Explorer::Impl {
   /// Unit directions to the 26 neighbours of a cell (the vehicle-sphere
   /// test of trajectoryKnownFree; exact zeros in z for the sideways ones).
   std::vector<Vec3d> shell_dirs;
+  /// Effective stagnation window [s] (ExplorerParams::stagnation_window_s,
+  /// automatic when negative).
+  double stagnation_window_s = 0.0;
   map::OccupancyGrid grid;
   kdtree::IkdTree<Vec3f> kd;
   frontier::FrontierExtractor fe;

@@ -73,10 +73,10 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // Safety net for termination: the map has stopped growing for a while
   // (whatever frontier is left is not being resolved by flying to it).
   known_history.emplace_back(state.stamp_s, grid.knownCellCount());
-  while (known_history.size() > 2 && state.stamp_s - known_history[1].first >= p.stagnation_window_s)
+  while (known_history.size() > 2 && state.stamp_s - known_history[1].first >= stagnation_window_s)
     known_history.pop_front();
   const bool stagnant =
-      p.stagnation_window_s > 0.0 && state.stamp_s - known_history.front().first >= p.stagnation_window_s &&
+      stagnation_window_s > 0.0 && state.stamp_s - known_history.front().first >= stagnation_window_s &&
       static_cast<double>(grid.knownCellCount()) <
           (1.0 + p.stagnation_growth) * static_cast<double>(known_history.front().second);
   if (fe.clusters().empty() || stagnant) {

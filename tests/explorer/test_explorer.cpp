@@ -112,6 +112,12 @@ TEST(ExplorerParams, BadFieldsAreNamed) {
   p.arrival_backoff_max_m = kNaN;
   expectField(p, "ExplorerParams.arrival_backoff_max_m");
   p = {};
+  p.stagnation_window_s = kNaN;
+  expectField(p, "ExplorerParams.stagnation_window_s");
+  p = {};
+  p.stagnation_growth = -0.1;
+  expectField(p, "ExplorerParams.stagnation_growth");
+  p = {};
   p.lambda_per_m = -0.1;
   expectField(p, "ExplorerParams.lambda_per_m");
   p = {};

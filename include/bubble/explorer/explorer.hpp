@@ -176,11 +176,13 @@ struct ExplorerParams {
   double frontier_dead_range_m = 4.0;  ///< > 0
 
   /// Finished also when the number of known cells grew by less than
-  /// stagnation_growth (relative) over the last stagnation_window_s of plan
-  /// stamps: the frontier left is not being resolved. 0 = off. Long enough
-  /// to cross the map to a far frontier (120 s = 300 m at 2.5 m/s; 40 s
-  /// ended a Forest run at 22% while it flew between explored areas).
-  double stagnation_window_s = 120.0;
+  /// stagnation_growth (relative, >= 0) over the last stagnation_window_s of
+  /// plan stamps: the frontier left is not being resolved. 0 = off; < 0 =
+  /// automatic: max(40 s, the time to fly the box diagonal twice at v_max) —
+  /// long enough to cross the map to a far frontier (a fixed 40 s ended a
+  /// Forest run at 22% while it crossed explored space; a fixed 120 s added
+  /// a two-minute tail to the small Pillars scene).
+  double stagnation_window_s = -1.0;
   double stagnation_growth = 0.002;
 
   /// When Finished, fly back to the position of the first plan().
