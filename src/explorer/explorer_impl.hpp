@@ -72,14 +72,15 @@ struct Explorer::Impl {
   bool planTrajectory(const VehicleState& s, const std::vector<Vec3d>& path, double target_yaw,
                       bool target_is_viewpoint, PlanResult& r);
   bool brakeTrajectory(const VehicleState& s, PlanResult& r);
+  /// No unknown cell at the vehicle radius around q, in the 26 shell_dirs
+  /// (those with d . look > 0.3 excepted; vertical ones never; look zero:
+  /// none excepted).
+  bool shellKnown(const Vec3d& q, const Vec3d& look) const;
+  /// Shortens `seed` at its end to the last point (within
+  /// arrival_backoff_max_m) that is free with shellKnown; unchanged if none.
+  void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;
   /// Seed polyline that runs out to the stopping point along v0 and rejoins
   /// `path`; empty when v0 is slow or along the path, or the run-out is blocked.
-  /// The vehicle's sphere at q lies in known space (cells on the `look`
-  /// side excepted, vertical ones never).
-  bool sphereKnown(const Vec3d& q, const Vec3d& look) const;
-  /// Shortens `seed` at its end to the last point (within
-  /// arrival_backoff_max_m) where sphereKnown holds; unchanged if none.
-  void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;
   std::vector<Vec3d> brakingSeed(const Vec3d& pos, const Vec3d& v0, const std::vector<Vec3d>& path);
   /// Known-free test of a trajectory; `look` (unit, horizontal, or zero) is
   /// where the vehicle faces when arriving (see the .cpp).

@@ -1,11 +1,11 @@
 // bubble::explorer — plan(): viewpoint cache, the three strategies, the
 // local planner and its checks.
 #include <algorithm>
-#include <cstdio>
-#include <string>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <numeric>
+#include <string>
 #include <unordered_set>
 
 #include "bubble/core/error.hpp"
@@ -570,15 +570,7 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // the vehicle arrives slowly, seeing them). Never beside or behind it: a
     // Building run collided with an unseen wall beside a vehicle climbing
     // to a viewpoint.
-    if (from_start > 1.2) {
-      const bool near_end = (q - end).norm() < 1.5;
-      for (const Vec3d& d : shell_dirs) {
-        const bool vertical = d.x() == 0.0 && d.y() == 0.0;
-        if (near_end && !vertical && d.dot(look) > 0.3) continue;
-        const map::CellKey k = grid.coordToKey(q + p.vehicle_radius_m * d);
-        if (grid.isUnknown(k)) return false;
-      }
-    }
+    if (from_start > 1.2 && !shellKnown(q, (q - end).norm() < 1.5 ? look : Vec3d::Zero())) return false;
     if (tt >= T) break;
   }
   return true;
@@ -715,10 +707,9 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
       }
       // Arriving at a viewpoint the vehicle faces its yaw; at a horizon cut
       // it faces along the last leg.
-      Vec3d look = Vec3d::Zero();
-      if (target_is_viewpoint && !cut) {
-        look = Vec3d(std::cos(target_yaw), std::sin(target_yaw), 0.0);
-      } else {
+      Vec3d look = arrive_look;
+      if (cut || !target_is_viewpoint) {
+        look = Vec3d::Zero();
         const Vec3d leg = goal - opt.trajectory.position(std::max(0.0, opt.trajectory.duration() - 0.5));
         const double h = std::hypot(leg.x(), leg.y());
         if (h > 0.05) look = Vec3d(leg.x() / h, leg.y() / h, 0.0);
@@ -738,8 +729,7 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   return false;
 }
 
-bool Explorer::Impl::sphereKnown(const Vec3d& q, const Vec3d& look) const {
-  if (!grid.isFree(q)) return false;
+bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look) const {
   for (const Vec3d& d : shell_dirs) {
     const bool vertical = d.x() == 0.0 && d.y() == 0.0;
     if (!vertical && d.dot(look) > 0.3) continue;
@@ -749,7 +739,8 @@ bool Explorer::Impl::sphereKnown(const Vec3d& q, const Vec3d& look) const {
 }
 
 void Explorer::Impl::backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const {
-  if (seed.size() < 2 || sphereKnown(seed.back(), look)) return;
+  const auto known = [&](const Vec3d& q) { return grid.isFree(q) && shellKnown(q, look); };
+  if (seed.size() < 2 || known(seed.back())) return;
   // Walk back along the polyline in half-cell steps.
   const double step = 0.5 * p.map_resolution_m;
   double walked = 0.0;
@@ -759,14 +750,13 @@ void Explorer::Impl::backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look)
     for (double t = step; t <= len + 1e-9; t += step) {
       if (walked + t > p.arrival_backoff_max_m) return;
       const Vec3d q = a + (b - a) * (t / len);
-      if (sphereKnown(q, look)) {
+      if (known(q)) {
         seed.resize(i);
         if ((q - seed.back()).norm() > 1e-6) seed.push_back(q);
         return;
       }
     }
     walked += len;
-    if (i == 1) break;
   }
 }
 

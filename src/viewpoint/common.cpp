@@ -165,75 +165,12 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
     for (const std::uint32_t k : idx) out.push_back({F.pos(k), 1});
     return;
   }
-  if (F.hasVoxelKeys(voxel_m)) {
-    // One pass: the voxel of each cell is precomputed (same voxels, same
-    // first-appearance order and summation order as below).
-    if (sc.stamp.size() < F.voxelCount()) {
-      sc.stamp.assign(F.voxelCount(), 0);
-      sc.slot.resize(F.voxelCount());
-      sc.gen = 0;
-    }
-    if (++sc.gen == 0) {
-      std::fill(sc.stamp.begin(), sc.stamp.end(), 0);
-      sc.gen = 1;
-    }
-    for (const std::uint32_t k : idx) {
-      const Vec3d& q = F.pos(k);
-      const std::uint32_t key = F.voxelKey(k);
-      if (sc.stamp[key] != sc.gen) {
-        sc.stamp[key] = sc.gen;
-        sc.slot[key] = static_cast<std::uint32_t>(out.size());
-        out.push_back({q, 1});
-      } else {
-        CellGroup& g = out[sc.slot[key]];
-        g.p += q;
-        ++g.weight;
-      }
-    }
-    for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
-    return;
-  }
-  const double inv = 1.0 / voxel_m;
-  // Voxel bounds of the cells (aligned to the world origin, as the grouping
-  // must not depend on the query).
-  std::int64_t lo[3], hi[3];
-  for (int a = 0; a < 3; ++a) {
-    lo[a] = std::numeric_limits<std::int64_t>::max();
-    hi[a] = std::numeric_limits<std::int64_t>::min();
-  }
-  const auto vox = [inv](double v) { return floorToInt(v * inv); };
-  for (const std::uint32_t k : idx)
-    for (int a = 0; a < 3; ++a) {
-      const std::int64_t v = vox(F.pos(k)[a]);
-      lo[a] = std::min(lo[a], v);
-      hi[a] = std::max(hi[a], v);
-    }
-  const std::int64_t nx = hi[0] - lo[0] + 1, ny = hi[1] - lo[1] + 1, nz = hi[2] - lo[2] + 1;
-  const std::int64_t n = nx * ny * nz;
-  if (n <= 0 || n > (std::int64_t{1} << 22)) {
-    // Too sparse for a dense slot grid (huge ball, tiny voxel): a hash map.
-    std::unordered_map<std::uint64_t, std::uint32_t> slot;
-    slot.reserve(idx.size() / 4 + 8);
-    for (const std::uint32_t k : idx) {
-      const Vec3d& q = F.pos(k);
-      const std::uint64_t key = (static_cast<std::uint64_t>(vox(q.x()) - lo[0]) * static_cast<std::uint64_t>(ny) +
-                                 static_cast<std::uint64_t>(vox(q.y()) - lo[1])) *
-                                    static_cast<std::uint64_t>(nz) +
-                                static_cast<std::uint64_t>(vox(q.z()) - lo[2]);
-      const auto it = slot.emplace(key, static_cast<std::uint32_t>(out.size()));
-      if (it.second) {
-        out.push_back({q, 1});
-      } else {
-        CellGroup& g = out[it.first->second];
-        g.p += q;
-        ++g.weight;
-      }
-    }
-  } else {
-    const auto un = static_cast<std::size_t>(n);
-    if (sc.stamp.size() < un) {
-      sc.stamp.assign(un, 0);
-      sc.slot.resize(un);
+  // Groups by a dense slot key (stamped slots, no clearing per call), in
+  // first-appearance order.
+  const auto groupDense = [&](std::size_t slots, const auto& keyOf) {
+    if (sc.stamp.size() < slots) {
+      sc.stamp.assign(slots, 0);
+      sc.slot.resize(slots);
       sc.gen = 0;
     }
     if (++sc.gen == 0) {  // wrapped: clear the stamps once
@@ -242,8 +179,7 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
     }
     for (const std::uint32_t k : idx) {
       const Vec3d& q = F.pos(k);
-      const auto key = static_cast<std::size_t>(((vox(q.x()) - lo[0]) * ny + (vox(q.y()) - lo[1])) * nz +
-                                                (vox(q.z()) - lo[2]));
+      const std::size_t key = keyOf(k, q);
       if (sc.stamp[key] != sc.gen) {
         sc.stamp[key] = sc.gen;
         sc.slot[key] = static_cast<std::uint32_t>(out.size());
@@ -253,6 +189,53 @@ void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, dou
         g.p += q;
         ++g.weight;
       }
+    }
+  };
+  if (F.hasVoxelKeys(voxel_m)) {
+    // One pass: the voxel of each cell is precomputed (same voxels, same
+    // first-appearance order and summation order as below).
+    groupDense(F.voxelCount(), [&](std::uint32_t k, const Vec3d&) { return static_cast<std::size_t>(F.voxelKey(k)); });
+  } else {
+    const double inv = 1.0 / voxel_m;
+    // Voxel bounds of the cells (aligned to the world origin, as the grouping
+    // must not depend on the query).
+    std::int64_t lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::numeric_limits<std::int64_t>::max();
+      hi[a] = std::numeric_limits<std::int64_t>::min();
+    }
+    const auto vox = [inv](double v) { return floorToInt(v * inv); };
+    for (const std::uint32_t k : idx)
+      for (int a = 0; a < 3; ++a) {
+        const std::int64_t v = vox(F.pos(k)[a]);
+        lo[a] = std::min(lo[a], v);
+        hi[a] = std::max(hi[a], v);
+      }
+    const std::int64_t nx = hi[0] - lo[0] + 1, ny = hi[1] - lo[1] + 1, nz = hi[2] - lo[2] + 1;
+    const std::int64_t n = nx * ny * nz;
+    if (n <= 0 || n > (std::int64_t{1} << 22)) {
+      // Too sparse for a dense slot grid (huge ball, tiny voxel): a hash map.
+      std::unordered_map<std::uint64_t, std::uint32_t> slot;
+      slot.reserve(idx.size() / 4 + 8);
+      for (const std::uint32_t k : idx) {
+        const Vec3d& q = F.pos(k);
+        const std::uint64_t key = (static_cast<std::uint64_t>(vox(q.x()) - lo[0]) * static_cast<std::uint64_t>(ny) +
+                                   static_cast<std::uint64_t>(vox(q.y()) - lo[1])) *
+                                      static_cast<std::uint64_t>(nz) +
+                                  static_cast<std::uint64_t>(vox(q.z()) - lo[2]);
+        const auto it = slot.emplace(key, static_cast<std::uint32_t>(out.size()));
+        if (it.second) {
+          out.push_back({q, 1});
+        } else {
+          CellGroup& g = out[it.first->second];
+          g.p += q;
+          ++g.weight;
+        }
+      }
+    } else {
+      groupDense(static_cast<std::size_t>(n), [&](std::uint32_t, const Vec3d& q) {
+        return static_cast<std::size_t>(((vox(q.x()) - lo[0]) * ny + (vox(q.y()) - lo[1])) * nz + (vox(q.z()) - lo[2]));
+      });
     }
   }
   for (CellGroup& g : out) g.p /= static_cast<double>(g.weight);
