@@ -44,16 +44,19 @@ struct Options {
   double time_limit_s = 1200.0;
   double v_max_mps = 2.5;
   double free_range_m = -1.0;  ///< < 0: the explorer's default
+  std::vector<std::pair<std::string, std::string>> params;  ///< --param NAME=VALUE
   bool quiet = false;
 };
 
 const char* kUsage =
     "usage: bubble_sim [--scene building|forest|pillars|FILE] [--sensor avia|mid360]\n"
     "                  [--planner bubble|fuel|greedy|oracle-test-double] [--seed N] --out DIR\n"
-    "                  [--time-limit S] [--v-max MPS] [--free-range M] [--quiet]\n"
+    "                  [--time-limit S] [--v-max MPS] [--free-range M] [--param NAME=VALUE]... [--quiet]\n"
     "  FILE: .pcd .ply .stl .bt (exploration box = the data's bounds, start searched)\n"
     "  --free-range M: the explorer clears free space to M metres along each ray\n"
-    "                  (ExplorerParams::map_free_space_range_m, default 10; 0 = sensor range)\n";
+    "                  (ExplorerParams::map_free_space_range_m, default 10; 0 = sensor range)\n"
+    "  --param NAME=VALUE: set an ExplorerParams field (bubble/fuel/greedy), e.g.\n"
+    "                  --param fly_through=false --param lambda_per_m=0.3 (names: --param help)\n";
 
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
@@ -101,6 +104,11 @@ Options parseArgs(int argc, char** argv) {
     } else if (a == "--v-max") {
       o.v_max_mps = parseNumber(a, v);
       if (o.v_max_mps <= 0 || o.v_max_mps > 20) throw UsageError("--v-max must be in (0, 20], got '" + v + "'");
+    } else if (a == "--param") {
+      const auto eq = v.find('=');
+      if (v == "help") throw UsageError("--param names: " + bubble_sim::explorerParamNames());
+      if (eq == std::string::npos || eq == 0) throw UsageError("--param expects NAME=VALUE, got '" + v + "'");
+      o.params.emplace_back(v.substr(0, eq), v.substr(eq + 1));
     } else if (a == "--free-range") {
       o.free_range_m = parseNumber(a, v);
       if (o.free_range_m < 0 || o.free_range_m > 1000)
@@ -176,6 +184,8 @@ void writeResults(const Options& o, const bubble::sim::Scene& scene, const bubbl
     f << "  \"planner_time_mean_s\": " << num(r.planner_time.mean_s) << ",\n";
     f << "  \"planner_time_max_s\": " << num(r.planner_time.max_s) << ",\n";
     f << "  \"planner_time_p99_s\": " << num(r.planner_time.p99_s) << ",\n";
+    f << "  \"planner_cpu_time_mean_s\": " << num(r.planner_cpu_time.mean_s) << ",\n";
+    f << "  \"planner_cpu_time_max_s\": " << num(r.planner_cpu_time.max_s) << ",\n";
     f << "  \"plan_calls\": " << r.plan_calls << ",\n";
     f << "  \"replans\": " << r.replans << ",\n";
     f << "  \"no_plan_count\": " << r.no_plan_count << ",\n";
@@ -272,6 +282,7 @@ int main(int argc, char** argv) {
       ao.vehicle = rp.vehicle;
       ao.seed = o.seed;
       ao.free_range_m = o.free_range_m;
+      ao.params = o.params;
       agent = bubble_sim::makeAgent(o.planner, scene, ao);
     }
 
@@ -306,10 +317,11 @@ int main(int argc, char** argv) {
     writeResults(o, scene, r);
     if (!o.quiet) {
       std::printf("[bubble_sim] %s at t=%.1f s: coverage %.1f%%, explored %.0f of %.0f m^3, distance %.1f m, "
-                  "planner mean %.1f ms / max %.1f ms, %zu replans, %.1fx real time (%.1fx per CPU second)\n",
+                  "planner mean %.1f ms / max %.1f ms (CPU mean %.1f ms), %zu replans, %.1fx real time (%.1fx per CPU "
+                  "second)\n",
                   bubble::sim::toString(r.status), r.completion_time_s, 100.0 * r.coverage, r.explored_volume_m3,
                   r.explorable_volume_m3, r.flight_distance_m, 1e3 * r.planner_time.mean_s,
-                  1e3 * r.planner_time.max_s, r.replans, r.wall_time_s > 0 ? r.completion_time_s / r.wall_time_s : 0.0,
+                  1e3 * r.planner_time.max_s, 1e3 * r.planner_cpu_time.mean_s, r.replans, r.wall_time_s > 0 ? r.completion_time_s / r.wall_time_s : 0.0,
                   r.cpu_time_s > 0 ? r.completion_time_s / r.cpu_time_s : 0.0);
       if (r.collided && r.collision_obstacle.allFinite())
         std::printf("[bubble_sim] contact at (%.2f, %.2f, %.2f) with the obstacle cell at (%.2f, %.2f, %.2f), "

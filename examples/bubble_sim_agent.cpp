@@ -6,12 +6,48 @@
 // not read the ground truth.
 #include "bubble_sim_agent.hpp"
 
+#include <cmath>
+#include <cstdlib>
+#include <functional>
+#include <map>
 #include <stdexcept>
 
 #include "bubble/explorer/explorer.hpp"
 #include "explorer_sim_agent.hpp"
 
 namespace bubble_sim {
+
+namespace {
+using Setter = std::function<void(bubble::explorer::ExplorerParams&, double)>;
+const std::map<std::string, Setter>& setters() {
+  using P = bubble::explorer::ExplorerParams;
+  static const std::map<std::string, Setter> m = {
+      {"fly_through", [](P& p, double v) { p.fly_through = v != 0.0; }},
+      {"lambda_per_m", [](P& p, double v) { p.lambda_per_m = v; }},
+      {"n_q", [](P& p, double v) { p.n_q = static_cast<std::size_t>(v); }},
+      {"horizon_m", [](P& p, double v) { p.horizon_m = v; }},
+      {"viewpoint_range_m", [](P& p, double v) { p.viewpoint_range_m = v; }},
+      {"map_free_space_range_m", [](P& p, double v) { p.map_free_space_range_m = v; }},
+      {"replan_remaining_s", [](P& p, double v) { p.replan_remaining_s = v; }},
+      {"replan_target_covered_fraction", [](P& p, double v) { p.replan_target_covered_fraction = v; }},
+      {"arrival_backoff_max_m", [](P& p, double v) { p.arrival_backoff_max_m = v; }},
+      {"safety_margin_m", [](P& p, double v) { p.safety_margin_m = v; }},
+      {"frontier_dead_after_scans", [](P& p, double v) { p.frontier_dead_after_scans = static_cast<std::size_t>(v); }},
+      {"frontier.min_cluster_size", [](P& p, double v) { p.frontier.min_cluster_size = static_cast<std::size_t>(v); }},
+      {"frontier.max_cluster_extent_m", [](P& p, double v) { p.frontier.max_cluster_extent_m = v; }},
+      {"sphere.min_coverage", [](P& p, double v) { p.sphere.min_coverage = static_cast<std::size_t>(v); }},
+      {"sphere.max_sphere_radius_m", [](P& p, double v) { p.sphere.max_sphere_radius_m = v; }},
+      {"stagnation_window_s", [](P& p, double v) { p.stagnation_window_s = v; }},
+  };
+  return m;
+}
+}  // namespace
+
+std::string explorerParamNames() {
+  std::string s;
+  for (const auto& kv : setters()) s += (s.empty() ? "" : ", ") + kv.first;
+  return s;
+}
 
 std::unique_ptr<bubble::sim::ExplorationAgent> makeAgent(const std::string& planner,
                                                          const bubble::sim::Scene& scene,
@@ -30,6 +66,20 @@ std::unique_ptr<bubble::sim::ExplorationAgent> makeAgent(const std::string& plan
   p.yaw_rate_max_rps = 0.9 * options.vehicle.yaw_rate_max_rps;
   p.seed = options.seed;
   if (options.free_range_m >= 0.0) p.map_free_space_range_m = options.free_range_m;
+  for (const auto& [name, value] : options.params) {
+    auto it = setters().find(name);
+    if (it == setters().end())
+      throw std::runtime_error("--param: unknown name '" + name + "' (known: " + explorerParamNames() + ")");
+    char* end = nullptr;
+    double v = std::strtod(value.c_str(), &end);
+    if (value == "true") v = 1.0;
+    else if (value == "false") v = 0.0;
+    else if (value.empty() || *end != '\0' || !std::isfinite(v) || v < 0.0 || v > 1e9)
+      throw std::runtime_error("--param " + name + ": expects a finite number in [0, 1e9] or true/false, got '" +
+                               value + "'");
+    it->second(p, v);
+  }
+  // Out-of-range values are reported by the Explorer, naming the field.
   return std::make_unique<bubble_examples::ExplorerSimAgent>(p);
 }
 

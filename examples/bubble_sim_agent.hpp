@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "bubble/sim/agent.hpp"
 #include "bubble/sim/lidar.hpp"
@@ -24,7 +26,13 @@ struct AgentOptions {
   std::uint64_t seed = 1;
   /// ExplorerParams::map_free_space_range_m; < 0 keeps the explorer's default.
   double free_range_m = -1.0;
+  /// ExplorerParams overrides (--param NAME=VALUE), applied in order; the
+  /// names are listed by explorerParamNames().
+  std::vector<std::pair<std::string, std::string>> params;
 };
+
+/// The ExplorerParams fields --param can set, comma-separated.
+std::string explorerParamNames();
 
 /// The agent for `planner` ("bubble", "fuel" or "greedy"). Throws
 /// std::runtime_error with a one-line message when the planner is unknown or

@@ -335,6 +335,7 @@ void Explorer::Impl::noteNewObstacles(const std::vector<Vec3d>& cells, double st
 void Explorer::Impl::adoptTrajectory(const PlanResult& r) {
   current = r;
   has_traj = r.hasTrajectory();
+  target_closest_m = std::numeric_limits<double>::infinity();
   traj_blocked = false;
   traj_samples.clear();
   traj_sample_t.clear();
@@ -352,6 +353,7 @@ void Explorer::Impl::adoptTrajectory(const PlanResult& r) {
   }
   target_keys.clear();
   if (!r.tour.empty() && r.status == PlanStatus::Exploring) {
+    target_position = r.tour.front().position;
     for (const Vec3d& c : r.tour.front().covered_cells) {
       map::CellKey k;
       if (grid.coordToKeyChecked(c, k)) target_keys.push_back(k);
@@ -362,6 +364,8 @@ void Explorer::Impl::adoptTrajectory(const PlanResult& r) {
 bool Explorer::Impl::needsReplan(const VehicleState& state, double t_s) {
   if (!has_traj) return true;
   if (traj_blocked) return true;
+  if (state.position.allFinite())
+    target_closest_m = std::min(target_closest_m, (state.position - target_position).norm());
   const double tau = t_s - current.start_time_s;
   const double T = current.trajectory.duration();
   if (!(tau >= 0.0)) return true;

@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <limits>
 #include <unordered_map>
 #include <utility>
 #include <vector>
@@ -86,6 +87,16 @@ struct Explorer::Impl {
   /// where the vehicle faces when arriving (see the .cpp).
   bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const Vec3d& look) const;
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
+  /// fly_through: appends to r.path the straight known-free legs along
+  /// r.tour while the path is shorter than horizon_m; fills pass_yaws.
+  void extendAlongTour(PlanResult& r);
+  /// Viewpoints the current plan's path passes before its end: position and
+  /// yaw (buildYaw turns to each while passing it).
+  struct PassYaw {
+    Vec3d position;
+    double yaw_rad;
+  };
+  std::vector<PassYaw> pass_yaws;
   /// Vehicle start for A*: the position itself, or the nearest traversable
   /// cell within reach when the position is inside the inflation.
   bool searchStart(const Vec3d& pos, Vec3d& start);
@@ -120,7 +131,8 @@ struct Explorer::Impl {
   // A* lengths between viewpoints, keyed by their quantised positions.
   struct CachedCost {
     double cost = 0.0;
-    std::size_t plan = 0;
+    std::size_t plan = 0;  ///< computed in
+    std::size_t used = 0;  ///< last read in
   };
   std::unordered_map<std::pair<std::uint64_t, std::uint64_t>, CachedCost, PairHash> pair_cost;
   std::uint64_t quantKey(const Vec3d& x) const;
@@ -159,6 +171,10 @@ struct Explorer::Impl {
   Aabb traj_bbox;
   std::vector<map::CellKey> target_keys;
   std::uint64_t target_uid = 0;
+  Vec3d target_position = Vec3d::Zero();
+  /// Closest the vehicle came to target_position since the plan (needsReplan
+  /// samples it): with fly_through the vehicle passes its target.
+  double target_closest_m = std::numeric_limits<double>::infinity();
 
   Vec3d current_state_position = Vec3d::Zero();  ///< of the plan() running
   bool home_set = false;

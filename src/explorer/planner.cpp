@@ -16,6 +16,9 @@ namespace explorer {
 
 namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
+// Node budget of the A* legs of fly_through (a 26-connected search of a few
+// metres round a trunk settles in a few thousand).
+constexpr std::size_t kLegExpansions = 20000;
 
 double wrapAngle(double a) { return std::remainder(a, 2.0 * M_PI); }
 
@@ -57,8 +60,14 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // Arrived at the previous target but its cells are still frontier (seen
   // at grazing angles, or unobservable): do not fly there again at once, and
   // never after the second visit.
-  if (target_uid != 0 && has_traj && !current.stats.horizon_cut && !current.tour.empty() &&
-      (state.position - current.goal).norm() < 0.5) {
+  // With fly_through the vehicle passes its target: a closest approach
+  // within 1 m counts (needsReplan samples it; the smooth trajectory cuts
+  // the corner at the viewpoint by up to about half a metre).
+  const bool arrived = !current.stats.horizon_cut && current.stats.passed_viewpoints == 0 &&
+                       (state.position - current.goal).norm() < 0.5;
+  const bool passed = current.stats.passed_viewpoints > 0 &&
+                      std::min(target_closest_m, (state.position - target_position).norm()) < 1.0;
+  if (target_uid != 0 && has_traj && !current.tour.empty() && (arrived || passed)) {
     Skip& sk = skip[target_uid];
     ++sk.visits;
     sk.until_plan = sk.visits >= 2 ? std::numeric_limits<std::size_t>::max()
@@ -79,6 +88,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
       stagnation_window_s > 0.0 && state.stamp_s - known_history.front().first >= stagnation_window_s &&
       static_cast<double>(grid.knownCellCount()) <
           (1.0 + p.stagnation_growth) * static_cast<double>(known_history.front().second);
+  pass_yaws.clear();
   if (fe.clusters().empty() || stagnant) {
     if (p.return_home && (state.position - home).norm() > 0.5) {
       StartPath sp = pathFromStart(home, true, r.stats);
@@ -126,12 +136,23 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
       break;
     }
     ScopedStageTimer t(r.timings, "trajectory");
-    ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
+    const std::vector<Vec3d> to_target = r.path;
+    extendAlongTour(r);
+    ok = planTrajectory(state, r.path, r.tour[r.stats.passed_viewpoints].yaw_rad, true, r);
+    if (!ok && r.stats.passed_viewpoints > 0) {
+      // The legs beyond the target may be what failed (e.g. they end next
+      // to unknown space): the target alone.
+      r.path = to_target;
+      r.stats.passed_viewpoints = 0;
+      pass_yaws.clear();
+      ok = planTrajectory(state, r.path, r.tour.front().yaw_rad, true, r);
+    }
     // Do not insist on a target we cannot fly to now.
     if (!ok) markUnreachable(target_uid);
   }
   if (!ok) {
     ScopedStageTimer t(r.timings, "trajectory");
+    pass_yaws.clear();
     brakeTrajectory(state, r);
   }
   if (!ok) return finish(PlanStatus::Failed, "no safe trajectory to the target (" + r.message + ")");
@@ -176,7 +197,7 @@ void Explorer::Impl::refreshViewpoints() {
   for (std::uint64_t u : dead_uids) skip.erase(u);
   if (plan_count % 16 == 0) {
     for (auto it = pair_cost.begin(); it != pair_cost.end();) {
-      if (plan_count - it->second.plan > p.cost_cache_max_age_plans)
+      if (plan_count - it->second.used > p.cost_cache_max_age_plans)
         it = pair_cost.erase(it);
       else
         ++it;
@@ -290,9 +311,16 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
   // entry is recomputed after cost_cache_max_age_plans plans (the map grew).
   const std::uint64_t ua = quantKey(pa), ub = quantKey(pb);
   const auto key = std::make_pair(std::min(ua, ub), std::max(ua, ub));
+  // Fuel keeps an entry while it is used: FUEL's frontier information
+  // structure holds the connection costs of a cluster, computed once when
+  // the cluster is created (Zhou et al. 2021, Sec. IV); recomputing
+  // every pair of its all-cluster matrix each cost_cache_max_age_plans was
+  // most of its planning time (1.1-1.3 s per plan on Building and Forest).
   auto it = pair_cost.find(key);
-  if (it != pair_cost.end() && plan_count - it->second.plan <= p.cost_cache_max_age_plans) {
+  if (it != pair_cost.end() &&
+      (p.strategy == Strategy::Fuel || plan_count - it->second.plan <= p.cost_cache_max_age_plans)) {
     ++stats.cached_costs;
+    it->second.used = plan_count;
     return it->second.cost;
   }
   const double euclid = (pa - pb).norm();
@@ -310,7 +338,7 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
     // tour stays defined (the flight path is searched again from the vehicle).
     cost = pr ? pr.length_m : p.cost_fallback_factor * euclid;
   }
-  pair_cost[key] = CachedCost{cost, plan_count};
+  pair_cost[key] = CachedCost{cost, plan_count, plan_count};
   return cost;
 }
 
@@ -543,6 +571,55 @@ void Explorer::Impl::planGreedy(const VehicleState& s, PlanResult& r) {
 
 // ---------------------------------------------------------------- local planner
 
+void Explorer::Impl::extendAlongTour(PlanResult& r) {
+  pass_yaws.clear();
+  r.stats.passed_viewpoints = 0;
+  if (!p.fly_through || r.tour.size() < 2 || r.path.size() < 2) return;
+  // Stopping at every viewpoint halves the mean speed (the viewpoints of a
+  // cluttered scene are 1-3 m apart: session-3 Forest runs flew 1.1 m/s
+  // at v_max 2.5). Only straight legs in known free space (the flown path
+  // must be known free; a leg A* would cost a full search per viewpoint).
+  // The legs are checked as trajectoryKnownFree will check them: a viewpoint
+  // sits next to its frontier, so the vehicle's sphere there often reaches
+  // unknown cells; it is then the end of the path (backOffArrival handles
+  // the end), not a point the vehicle flies through.
+  const double step = 0.5 * p.map_resolution_m;
+  // Samples of the leg a -> b up to 1.5 m before b (the end, if b is the
+  // last, is backOffArrival's), a itself always.
+  const auto legKnown = [&](const std::vector<Vec3d>& leg) {
+    double to_end = map::pathLength(leg);
+    for (std::size_t i = 0; i + 1 < leg.size(); ++i) {
+      const Vec3d a = leg[i], b = leg[i + 1];
+      const double l = (b - a).norm();
+      for (double t = 0.0; t < l && (t == 0.0 || to_end - t > 1.5); t += step)
+        if (!shellKnown(a + (b - a) * (t / std::max(l, 1e-9)), Vec3d::Zero())) return false;
+      to_end -= l;
+    }
+    return true;
+  };
+  double len = map::pathLength(r.path);
+  for (std::size_t k = 1; k < r.tour.size() && len < p.horizon_m; ++k) {
+    const Vec3d a = r.path.back(), b = r.tour[k].position;
+    std::vector<Vec3d> leg;
+    if (fly_planner.segmentFree(a, b)) {
+      leg = {a, b};
+    } else {
+      // Around an obstacle: a small search (a leg is a few metres; the
+      // budget keeps a dead end cheap).
+      ++r.stats.astar_calls;
+      map::PathResult pr = fly_planner.findPath(a, b, kLegExpansions);
+      if (!pr || pr.length_m > 2.0 * (b - a).norm() + 2.0) break;
+      leg = fly_planner.shortenPath(pr.path);
+      leg.front() = a;
+    }
+    if (!legKnown(leg)) break;
+    pass_yaws.push_back(PassYaw{a, r.tour[k - 1].yaw_rad});
+    r.path.insert(r.path.end(), leg.begin() + 1, leg.end());
+    len += map::pathLength(leg);
+    ++r.stats.passed_viewpoints;
+  }
+}
+
 bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start,
                                          const Vec3d& look) const {
   // The corridor only knows obstacles that were seen; the trajectory must
@@ -588,14 +665,43 @@ void Explorer::Impl::buildYaw(const VehicleState& s, double target_yaw, bool tur
   r.yaw_rad.push_back(yaw);
   double heading = yaw;
   const double extra_max = M_PI / rate + 0.5;
+  // When the trajectory passes each viewpoint of pass_yaws (closest approach
+  // within 1 m, in order): the yaw turns to the viewpoint's in time and
+  // holds it for 0.3 s past it.
+  std::vector<std::pair<double, double>> passes;  // (time, yaw)
+  {
+    double t0 = 0.0;
+    for (const PassYaw& py : pass_yaws) {
+      double best = kInf, best_t = t0;
+      for (double t = t0; t <= T + 1e-9; t += dt) {
+        const double d = (r.trajectory.position(std::min(t, T)) - py.position).squaredNorm();
+        if (d < best) {
+          best = d;
+          best_t = t;
+        } else if (best < 1.0 && d > best + 1.0) {
+          break;  // moving away again
+        }
+      }
+      if (best >= 1.0) break;
+      passes.emplace_back(best_t, py.yaw_rad);
+      t0 = best_t;
+    }
+  }
+  std::size_t next_pass = 0;
   for (double t = dt;; t += dt) {
     double desired;
+    while (next_pass < passes.size() && t > passes[next_pass].first + 0.3) ++next_pass;
     if (t <= T) {
       const Vec3d v = r.trajectory.velocity(t);
       const double vh = std::hypot(v.x(), v.y());
       if (vh > 0.3) heading = std::atan2(v.y(), v.x());
-      const double turn_time = std::abs(wrapAngle(target_yaw - yaw)) / rate;
-      desired = (turn_at_end && T - t < turn_time + 0.3) ? target_yaw : heading;
+      if (next_pass < passes.size()) {
+        const double turn_time = std::abs(wrapAngle(passes[next_pass].second - yaw)) / rate;
+        desired = passes[next_pass].first - t < turn_time + 0.3 ? passes[next_pass].second : heading;
+      } else {
+        const double turn_time = std::abs(wrapAngle(target_yaw - yaw)) / rate;
+        desired = (turn_at_end && T - t < turn_time + 0.3) ? target_yaw : heading;
+      }
     } else {
       desired = turn_at_end ? target_yaw : heading;
     }

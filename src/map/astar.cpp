@@ -650,6 +650,15 @@ const AStarParams& PathPlanner::params() const { return impl_->p; }
 PathResult PathPlanner::findPath(const Vec3d& start, const Vec3d& goal) {
   return std::move(impl_->costsFrom(start, {goal})[0]);
 }
+PathResult PathPlanner::findPath(const Vec3d& start, const Vec3d& goal, std::size_t max_expansions) {
+  struct Restore {
+    std::size_t& field;
+    std::size_t value;
+    ~Restore() { field = value; }
+  } restore{impl_->p.max_expansions, impl_->p.max_expansions};
+  impl_->p.max_expansions = std::max<std::size_t>(1, max_expansions);
+  return std::move(impl_->costsFrom(start, {goal})[0]);
+}
 std::vector<PathResult> PathPlanner::pathCostsFrom(const Vec3d& start, const std::vector<Vec3d>& goals) {
   return impl_->costsFrom(start, goals);
 }

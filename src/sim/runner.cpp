@@ -112,7 +112,7 @@ RunResult runClosedLoop(const Scene& scene, const LidarModel& lidar, Exploration
     return static_cast<double>(sample_known) / static_cast<double>(sample_total);
   };
 
-  std::vector<double> plan_times;
+  std::vector<double> plan_times, plan_cpu_times;
   std::vector<std::pair<std::string, std::vector<double>>> stage_samples;
   double planner_since_sample = 0.0;
   double coverage = 0.0;
@@ -124,8 +124,10 @@ RunResult runClosedLoop(const Scene& scene, const LidarModel& lidar, Exploration
     VehicleState st = vehicle.state();
     st.stamp_s = t;
     Stopwatch w;
+    const double c0 = threadCpuSeconds();
     AgentCommand cmd = agent.plan(st);
     const double el = w.elapsedSeconds();
+    plan_cpu_times.push_back(threadCpuSeconds() - c0);
     plan_times.push_back(el);
     planner_since_sample += el;
     ++r.plan_calls;
@@ -272,6 +274,7 @@ RunResult runClosedLoop(const Scene& scene, const LidarModel& lidar, Exploration
   r.finished = r.status == RunStatus::Finished;
   r.collided = r.status == RunStatus::Collided;
   r.planner_time = TimeStats::of(plan_times);
+  r.planner_cpu_time = TimeStats::of(plan_cpu_times);
   for (auto& s : stage_samples) r.stage_times.emplace_back(s.first, TimeStats::of(std::move(s.second)));
   r.limit_violations = vehicle.limitViolations();
   r.sim_overhead_s = sim_overhead;

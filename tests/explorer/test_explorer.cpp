@@ -255,10 +255,27 @@ TEST_P(PlanInvariants, QueueTourPathAndTrajectory) {
     EXPECT_TRUE(isPermutationOf(r.tour, r.queue));
   }
 
-  // Path from the vehicle to tour[0], collision-free in the known map.
+  // Path from the vehicle to tour[0] and on through the next
+  // passed_viewpoints viewpoints of the tour, in tour order (fly_through),
+  // each leg segmentFree in the known map.
   ASSERT_GE(r.path.size(), 2u);
   EXPECT_LT((r.path.front() - w.state.position).norm(), 1e-9);
-  EXPECT_LT((r.path.back() - r.tour[0].position).norm(), 1e-9);
+  ASSERT_LT(r.stats.passed_viewpoints, r.tour.size());
+  EXPECT_LT((r.path.back() - r.tour[r.stats.passed_viewpoints].position).norm(), 1e-9);
+  {
+    std::size_t at = 0;
+    for (std::size_t k = 0; k <= r.stats.passed_viewpoints; ++k) {
+      while (at < r.path.size() && (r.path[at] - r.tour[k].position).norm() > 1e-9) ++at;
+      EXPECT_LT(at, r.path.size()) << "tour[" << k << "] is not on the path (in order)";
+    }
+    map::PathPlanner check(w.ex->grid(), [&] {
+      map::AStarParams a;
+      a.vehicle_radius_m = p.vehicle_radius_m + p.safety_margin_m;
+      return a;
+    }());
+    for (std::size_t i = 2; i < r.path.size(); ++i)  // the first leg may start inside the inflation
+      EXPECT_TRUE(check.segmentFree(r.path[i - 1], r.path[i])) << "leg " << i;
+  }
 
   // Trajectory starts at the vehicle, is safe and within limits.
   EXPECT_LT((r.trajectory.position(0.0) - w.state.position).norm(), 1e-6);
@@ -266,7 +283,7 @@ TEST_P(PlanInvariants, QueueTourPathAndTrajectory) {
   expectSafe(*w.ex, r);
   // Ends at the target or at the horizon point of the path.
   if (!r.stats.horizon_cut) {
-    EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - r.tour[0].position).norm(), 0.05);
+    EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - r.path.back()).norm(), 0.05);
   } else {
     EXPECT_GT(r.stats.path_length_m, p.horizon_m * 0.5);
   }
@@ -369,6 +386,60 @@ TEST(Explorer, FastVehicleFlyingAwayFromThePathStillGetsATrajectory) {
     expectSafe(*w.ex, r);
   }
   ASSERT_GT(tried, 0) << "no direction with a clear run-out in the test scene";
+}
+
+TEST(Explorer, FlyThroughPassesViewpointsWithoutStoppingAndFacesThem) {
+  // fly_through: the trajectory continues along the tour through the next
+  // viewpoints; the vehicle passes tour[0] at speed, and the yaw reference
+  // turns to each passed viewpoint's yaw by the time it is closest to it
+  // (where the rate limit allows: checked as "closer than when it started").
+  Warm on(test_scenes::smallRoom());
+  int passes_seen = 0;
+  for (int step = 0; step < 6 && passes_seen == 0; ++step) {
+    const auto r = on.ex->plan(on.state);
+    ASSERT_EQ(r.status, PlanStatus::Exploring) << r.message;
+    expectSafe(*on.ex, r);
+    if (r.stats.passed_viewpoints > 0 && !r.stats.horizon_cut) {
+      ++passes_seen;
+      // Closest approach to tour[0] along the trajectory, and the speed there.
+      const double T = r.trajectory.duration();
+      double best = 1e9, t_best = 0.0;
+      for (double t = 0.0; t <= T; t += 0.01) {
+        const double d = (r.trajectory.position(t) - r.tour[0].position).norm();
+        if (d < best) {
+          best = d;
+          t_best = t;
+        }
+      }
+      EXPECT_LT(best, 1.0);  // the smooth trajectory cuts the corner at tour[0]
+      EXPECT_LT(t_best, T - 0.2) << "the trajectory ends at tour[0]";
+      EXPECT_GT(r.trajectory.velocity(t_best).norm(), 0.2) << "the vehicle stops at tour[0]";
+      const double yaw_err0 = std::abs(std::remainder(r.yawAt(0.0) - r.tour[0].yaw_rad, 2 * M_PI));
+      const double yaw_err = std::abs(std::remainder(r.yawAt(t_best) - r.tour[0].yaw_rad, 2 * M_PI));
+      EXPECT_LE(yaw_err, std::max(0.05, yaw_err0 - on.params.yaw_rate_max_rps * 0.5 * t_best))
+          << "yaw at the pass " << r.yawAt(t_best) << ", viewpoint yaw " << r.tour[0].yaw_rad;
+    }
+    // Move on along the trajectory to get a different situation.
+    on.state.position = r.trajectory.position(std::min(1.0, r.trajectory.duration()));
+    on.state.stamp_s += 1.0;
+    on.scanAt(on.state.position, r.yawAt(1.0), on.state.stamp_s);
+  }
+  EXPECT_GT(passes_seen, 0) << "no plan passed a viewpoint in the test scene";
+}
+
+TEST(Explorer, WithoutFlyThroughTheTrajectoryEndsAtTheTarget) {
+  Warm w(test_scenes::smallRoom());
+  w.params.fly_through = false;
+  w.ex = std::make_unique<Explorer>(w.params);
+  for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+  const auto r = w.ex->plan(w.state);
+  ASSERT_EQ(r.status, PlanStatus::Exploring) << r.message;
+  EXPECT_EQ(r.stats.passed_viewpoints, 0u);
+  EXPECT_LT((r.path.back() - r.tour[0].position).norm(), 1e-9);
+  if (!r.stats.horizon_cut) {
+    EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - r.tour[0].position).norm(),
+              w.params.arrival_backoff_max_m + 0.05);
+  }
 }
 
 TEST(Explorer, ReplanNearTheEndOfTheTrajectory) {

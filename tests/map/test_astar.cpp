@@ -169,6 +169,18 @@ TEST(AStar, StatusesForBlockedUnreachableBudgetAndBounds) {
   AStarParams tight = p;
   tight.max_expansions = 5;
   EXPECT_EQ(bubble::map::findPath(g, a, b, tight).status, PathStatus::BudgetExceeded);
+  {
+    // A planner's per-query budget: the same answers, and its own budget
+    // does not stick (the next plain query uses params().max_expansions).
+    bubble::map::PathPlanner pl(g, p);
+    EXPECT_EQ(pl.findPath(a, b, 5).status, PathStatus::BudgetExceeded);
+    EXPECT_EQ(pl.findPath(a, b, 0).status, PathStatus::BudgetExceeded);
+    const PathResult full = pl.findPath(a, b);
+    ASSERT_TRUE(full);
+    EXPECT_DOUBLE_EQ(full.length_m, r.length_m);
+    EXPECT_DOUBLE_EQ(pl.findPath(a, b, full.expansions + 10).length_m, r.length_m);
+    EXPECT_EQ(pl.params().max_expansions, p.max_expansions);
+  }
   // Start / goal blocked.
   EXPECT_EQ(bubble::map::findPath(g, g.keyToCoord(CellKey(15, 0, 0)), b, p).status, PathStatus::StartBlocked);
   EXPECT_EQ(bubble::map::findPath(g, a, g.keyToCoord(CellKey(15, 0, 0)), p).status, PathStatus::GoalBlocked);

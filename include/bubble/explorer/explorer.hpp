@@ -109,6 +109,14 @@ struct ExplorerParams {
   /// (other than on the side it faces), the trajectory stops up to this far
   /// back along the path, where it does not [m]. 0 = never. [0, 5].
   double arrival_backoff_max_m = 1.0;
+  /// Fly through the tour instead of stopping at each viewpoint: the path to
+  /// tour[0] continues along the tour, through the next viewpoints (legs
+  /// that are straight and known free), until it is horizon_m long; the yaw
+  /// turns to each viewpoint's yaw while passing it. The trajectory still
+  /// ends at rest (at the last viewpoint or the horizon point), so a failed
+  /// replan never leaves the vehicle without a safe stop. false: the
+  /// trajectory ends at tour[0] (the vehicle stops at every viewpoint).
+  bool fly_through = true;
   Strategy strategy = Strategy::Bubble;
   /// Seeds every random choice (viewpoint sampling, ATSP).
   std::uint64_t seed = 1;
@@ -145,7 +153,9 @@ struct ExplorerParams {
   /// (n_q + 1) n_q / 2.
   std::size_t matrix_astar_calls_per_plan = 300;
   /// Cost-matrix entries are cached between plans under the end points
-  /// quantised to this size [m] (> 0) and reused for this many plans.
+  /// quantised to this size [m] (> 0) and reused for this many plans
+  /// (Fuel: reused while they are read at least once per this many plans,
+  /// never recomputed, as FUEL updates its matrix only for new clusters).
   double cost_cache_quantum_m = 0.5;
   std::size_t cost_cache_max_age_plans = 30;
   /// ATSP wall-clock budget per plan [s]. > 0.
@@ -216,6 +226,7 @@ struct PlanStats {
   std::size_t unreachable = 0;         ///< candidates dropped as unreachable
   std::size_t trajectory_attempts = 0;
   double path_length_m = 0.0;          ///< A* path to the target
+  std::size_t passed_viewpoints = 0;   ///< tour viewpoints after tour[0] on the path (fly_through)
   bool horizon_cut = false;            ///< the trajectory ends at the horizon, not the target
 };
 
@@ -228,7 +239,8 @@ struct PlanResult {
   /// Viewpoints in visiting order (tour[0] is the current target); a
   /// permutation of `queue` for Bubble and Fuel.
   std::vector<viewpoint::Viewpoint> tour;
-  /// Collision-free path vehicle -> tour[0] (shortened A*).
+  /// Collision-free path vehicle -> tour[0] (shortened A*), continued
+  /// through stats.passed_viewpoints further tour viewpoints (fly_through).
   std::vector<Vec3d> path;
   /// The corridor the trajectory was optimised in.
   trajectory::Corridor corridor;

@@ -126,6 +126,9 @@ class PathPlanner {
 
   const AStarParams& params() const;
   PathResult findPath(const Vec3d& start, const Vec3d& goal);
+  /// Same with a node budget of its own for this query (>= 1; 0 counts as
+  /// 1) instead of params().max_expansions.
+  PathResult findPath(const Vec3d& start, const Vec3d& goal, std::size_t max_expansions);
   bool segmentFree(const Vec3d& a, const Vec3d& b);
   std::vector<Vec3d> shortenPath(const std::vector<Vec3d>& path);
   std::vector<PathResult> pathCostsFrom(const Vec3d& start, const std::vector<Vec3d>& goals);

@@ -107,6 +107,10 @@ struct RunResult {
   double explored_volume_m3 = 0.0;
   double explorable_volume_m3 = 0.0;
   TimeStats planner_time;              ///< per plan() call, wall clock
+  /// Per plan() call, CPU time of the calling thread: on a shared machine
+  /// the measure that other processes do not inflate (plan() runs on the
+  /// caller's thread; equal to the wall clock on an idle machine).
+  TimeStats planner_cpu_time;
   /// Per-stage statistics from ExplorationAgent::lastPlanTimings(), in first-seen order.
   std::vector<std::pair<std::string, TimeStats>> stage_times;
   std::size_t plan_calls = 0;
