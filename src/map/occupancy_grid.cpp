@@ -1,11 +1,13 @@
 #include "bubble/map/occupancy_grid.hpp"
 
 #include <algorithm>
-#include <cstring>
 #include <array>
 #include <atomic>
+#include <condition_variable>
+#include <cstring>
 #include <exception>
 #include <limits>
+#include <mutex>
 #include <system_error>
 #include <thread>
 
@@ -400,12 +402,107 @@ struct PrepPart {
   std::vector<CellKey> far_hits, near_hits;
 };
 
+/// Waiting step of a spin loop: a few hundred CPU pause hints first (the
+/// other thread is usually microseconds away, and a system call costs about
+/// as much on this virtualised machine), then yield, so that on a busy
+/// machine the waiting thread gives its core to whoever is runnable.
+inline void backoff(int spin) {
+  if (spin < 256) {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+  } else {
+    std::this_thread::yield();
+  }
+}
+
+/// The persistent second thread of integrate() with num_threads = 2. Why not
+/// a std::thread per scan: creating and joining one costs ~0.1 ms on an idle
+/// machine and, on a loaded one, the new thread waits for the scheduler like
+/// any other (and each new thread's allocations went to a fresh malloc
+/// arena). The thread starts on the first post() and sleeps on a condition
+/// variable between jobs; the destructor stops and joins it. One job at a
+/// time, posted and waited for by the same (integrating) thread.
+class IntegrateWorker {
+ public:
+  IntegrateWorker() = default;
+  IntegrateWorker(const IntegrateWorker&) = delete;
+  IntegrateWorker& operator=(const IntegrateWorker&) = delete;
+  ~IntegrateWorker() {
+    if (!thread_.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lk(m_);
+      stop_ = true;
+    }
+    cv_.notify_one();
+    thread_.join();
+  }
+
+  /// Hands fn(ctx) to the worker thread (fn must not throw). False when no
+  /// thread could be started (then nothing was posted).
+  bool post(void (*fn)(void*), void* ctx) {
+    if (!thread_.joinable()) {
+      try {
+        thread_ = std::thread([this] { loop(); });
+      } catch (const std::system_error&) {
+        return false;
+      }
+    }
+    {
+      std::lock_guard<std::mutex> lk(m_);
+      fn_ = fn;
+      ctx_ = ctx;
+      ++posted_;
+    }
+    cv_.notify_one();
+    return true;
+  }
+
+  /// Returns once the last posted job has returned; everything the job wrote
+  /// is then visible to the caller (release/acquire on finished_).
+  void wait() const {
+    for (int spin = 0; finished_.load(std::memory_order_acquire) != posted_; ++spin) backoff(spin);
+  }
+
+ private:
+  void loop() {
+    std::uint64_t seen = 0;
+    while (true) {
+      void (*fn)(void*) = nullptr;
+      void* ctx = nullptr;
+      {
+        std::unique_lock<std::mutex> lk(m_);
+        cv_.wait(lk, [&] { return stop_ || posted_ != seen; });
+        if (stop_) return;  // only set while no job is pending (the grid is being destroyed)
+        seen = posted_;
+        fn = fn_;
+        ctx = ctx_;
+      }
+      fn(ctx);
+      finished_.store(seen, std::memory_order_release);
+    }
+  }
+
+  std::mutex m_;
+  std::condition_variable cv_;
+  void (*fn_)(void*) = nullptr;  ///< guarded by m_
+  void* ctx_ = nullptr;          ///< guarded by m_
+  /// Jobs posted; written under m_ by the posting thread only, which may
+  /// therefore read it without the lock.
+  std::uint64_t posted_ = 0;
+  bool stop_ = false;  ///< guarded by m_
+  alignas(64) std::atomic<std::uint64_t> finished_{0};  ///< jobs returned
+  std::thread thread_;
+};
+
 struct IntegrateScratch {
   std::vector<std::uint64_t> order, tmp;    ///< (direction key << 32) | point index
   PrepPart part[kPrepBlocks];
   std::vector<Remainder> rem;               ///< per far ray (part 0's, then part 1's)
   MapChange far_change;                     ///< the far half's records, appended after the near half's
   HalfWorker near_w, far_w;
+  /// Last member: destroyed (stopped and joined) first.
+  IntegrateWorker worker;
 };
 
 }  // namespace detail
@@ -943,7 +1040,8 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   // the same scan (OctoMap's rule) and rays passing through another ray's end
   // cell do not clear it: a side's hit cells are all on that side.
   std::atomic<std::size_t> far_done{0};
-  std::atomic<bool> far_failed{false};  // the worker threw (bad_alloc): stop, rethrow after join
+  std::atomic<bool> far_failed{false};  // the far half threw (bad_alloc) on the worker: stop, rethrow
+  double far_cpu_on_main = 0.0;         // far half run by this thread (taken over), excluded from near_half_s
   const auto runFar = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.far_w;
@@ -963,6 +1061,14 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     far_done.store(j, std::memory_order_release);
     change.cpu.far_half_s = threadCpuSeconds() - t0;
   };
+  // Who runs the far half: the worker claims it when it gets there; if it
+  // has not when this thread has finished its own near rays (the worker was
+  // descheduled on a busy machine, or is slow to wake), this thread takes it
+  // over, so a late worker never costs more than one thread would. The
+  // halves write disjoint chunks and records, so who runs which (and when)
+  // does not change the result.
+  enum : int { kFarFree = 0, kFarWorker = 1, kFarMain = 2 };
+  std::atomic<int> far_owner{kFarFree};
   const auto runNear = [&] {
     const double t0 = threadCpuSeconds();
     detail::HalfWorker& hw = S.near_w;
@@ -974,18 +1080,25 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
         int run = 0;
         hw.trace<false>(walk, r.skip_first, run, 0, 0, false);
       }
+    int free_slot = kFarFree;
+    if (far_owner.load(std::memory_order_relaxed) == kFarFree &&
+        far_owner.compare_exchange_strong(free_slot, kFarMain, std::memory_order_acq_rel)) {
+      const double tf = threadCpuSeconds();
+      runFar();
+      far_cpu_on_main = threadCpuSeconds() - tf;
+    }
     // The far rays' near-side remainders, in far order, as the far half
     // releases them.
     std::size_t avail = 0;  // remainders known to be released
     for (std::size_t j = 0; j < S.rem.size(); ++j) {
       if (j >= avail) {
-        while ((avail = far_done.load(std::memory_order_acquire)) <= j) std::this_thread::yield();
+        for (int spin = 0; (avail = far_done.load(std::memory_order_acquire)) <= j; ++spin) detail::backoff(spin);
         if (far_failed.load(std::memory_order_acquire)) break;
       }
       detail::Remainder& rm = S.rem[j];
       if (rm.valid) hw.trace<false>(rm.walk, false, rm.run, 0, 0, false);
     }
-    change.cpu.near_half_s = threadCpuSeconds() - t0;
+    change.cpu.near_half_s = threadCpuSeconds() - t0 - far_cpu_on_main;
   };
 
   // Blocks of phases A and C are claimed by whichever thread is free.
@@ -1005,39 +1118,43 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
 
   // Two threads: both claim phase A blocks; this thread decides the split
   // (main_stage 1), both claim phase C blocks, this thread sets the halves
-  // up (main_stage 2), then the worker runs the far half and this thread the
-  // near half. main_stage -1: this thread failed, the worker stops.
+  // up (main_stage 2), then the worker runs the far half (unless this thread
+  // took it over) and this thread the near half. main_stage -1: this thread
+  // failed, the worker stops. The worker is the grid's persistent thread
+  // (detail::IntegrateWorker): the job below is handed to it through a
+  // mutex and condition variable (it sleeps between scans), and this thread
+  // waits for the job to return before anything the job refers to goes out
+  // of scope.
   std::atomic<int> main_stage{0};
   std::exception_ptr err;
-  std::thread t;
-  if (params_.num_threads >= 2 && n_points >= 2) {
+  const auto job = [&] {
+    const auto waitMain = [&](int stage) {
+      int s;
+      for (int spin = 0; (s = main_stage.load(std::memory_order_acquire)) < stage && s >= 0; ++spin)
+        detail::backoff(spin);
+      return s >= 0;
+    };
     try {
-      t = std::thread([&] {
-        const auto waitMain = [&](int stage) {
-          int s;
-          while ((s = main_stage.load(std::memory_order_acquire)) < stage && s >= 0) std::this_thread::yield();
-          return s >= 0;
-        };
-        try {
-          claimA();
-          if (!waitMain(1)) return;
-          claimC();
-          if (!waitMain(2)) return;
-          runFar();
-        } catch (...) {
-          err = std::current_exception();
-          far_failed.store(true, std::memory_order_release);
-          far_done.store(std::numeric_limits<std::size_t>::max(), std::memory_order_release);
-        }
-      });
-    } catch (const std::system_error&) {
-      // No thread available: run everything here (same result).
+      claimA();
+      if (!waitMain(1)) return;
+      claimC();
+      if (!waitMain(2)) return;
+      int free_slot = kFarFree;
+      if (far_owner.compare_exchange_strong(free_slot, kFarWorker, std::memory_order_acq_rel)) runFar();
+    } catch (...) {
+      err = std::current_exception();
+      far_failed.store(true, std::memory_order_release);
+      far_done.store(std::numeric_limits<std::size_t>::max(), std::memory_order_release);
     }
-  }
-  if (t.joinable()) {
+  };
+  using Job = decltype(job);
+  const bool two = params_.num_threads >= 2 && n_points >= 2 &&
+                   S.worker.post([](void* j) { (*static_cast<const Job*>(j))(); }, const_cast<void*>(static_cast<const void*>(&job)));
+  if (two) {
     const auto waitBlocks = [&](const std::atomic<int>& done) {
-      while (done.load(std::memory_order_acquire) < kBlocks && !far_failed.load(std::memory_order_acquire))
-        std::this_thread::yield();
+      for (int spin = 0;
+           done.load(std::memory_order_acquire) < kBlocks && !far_failed.load(std::memory_order_acquire); ++spin)
+        detail::backoff(spin);
       return !far_failed.load(std::memory_order_acquire);
     };
     try {
@@ -1055,10 +1172,10 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
       }
     } catch (...) {
       main_stage.store(-1, std::memory_order_release);
-      t.join();
+      S.worker.wait();
       throw;
     }
-    t.join();
+    S.worker.wait();
     if (err) std::rethrow_exception(err);
   } else {
     claimA();
@@ -1066,10 +1183,10 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     claimC();
     finishPrepare();
     change.cpu.prepare_s = threadCpuSeconds() - t_start;
+    far_owner.store(kFarMain, std::memory_order_relaxed);
     runFar();
     runNear();
   }
-
   const double t_merge = threadCpuSeconds();
   // Merge: the halves' new chunks (near first, each in creation order), the
   // far half's records after the near half's.
