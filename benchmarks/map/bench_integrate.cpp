@@ -1,13 +1,24 @@
 // Scan integration: OccupancyGrid::integrate vs octomap::OcTree::insertPointCloud
 // and vs a plain dense-array DDA, on the same AVIA-like scans in the same run.
 // Each benchmark integrates the scan sequence in order into one persistent map
-// (cycling), so later scans update a populated map, as in flight. Counter
-// scan_cpu_ms: median per-scan thread CPU time; for ours also crit_path_ms,
-// the 2-thread critical path (prepare + max(halves) + merge) from MapChange::cpu.
+// (cycling; a fresh map per repetition), so the first 16 scans map new space
+// and later ones update a populated map, as in flight.
+//
+// Reported time (every row): the wall clock of the integrate() /
+// insertPointCloud call alone (manual time, steady_clock), so the Time column
+// is the MEAN wall time per scan over the repetition, cold first scan
+// included. Counters (medians over the repetition's scans): wall_ms (all
+// scans; the target's figure), wall_new_ms (the first 16 scans: new space),
+// wall_seen_ms (the later scans), first_scan_ms (the first scan into the
+// empty map: every vector and chunk slab grows from nothing); for ours also
+// the library's own per-stage thread CPU record (MapChange::cpu): prep, near,
+// far, merge, crit_path_ms (prepare + max(halves) + merge) and scan_cpu_ms
+// (their sum, the total work).
 #include <benchmark/benchmark.h>
 #include <octomap/OcTree.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstring>
 #include <ctime>
 #include <memory>
@@ -30,6 +41,28 @@ double medianOf(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0.0 : v[v.size() / 2];
 }
+double wallMs() {
+  return 1e-6 * static_cast<double>(
+                    std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
+                        .count());
+}
+/// Wall-clock record of one repetition: per-scan ms, split at the first pass.
+struct WallRecord {
+  std::vector<double> all, fresh, seen;
+  double first = 0.0;
+  void add(benchmark::State& st, std::size_t scan_index, std::size_t n_scans, double ms) {
+    st.SetIterationTime(1e-3 * ms);
+    if (all.empty()) first = ms;
+    all.push_back(ms);
+    (scan_index < n_scans ? fresh : seen).push_back(ms);
+  }
+  void report(benchmark::State& st) const {
+    st.counters["wall_ms"] = medianOf(all);
+    st.counters["wall_new_ms"] = medianOf(fresh);
+    st.counters["wall_seen_ms"] = medianOf(seen);
+    st.counters["first_scan_ms"] = first;
+  }
+};
 using bubble::Vec3d;
 
 const std::vector<PointCloud>& scans() {
@@ -43,8 +76,12 @@ void runOurs(benchmark::State& st, bubble::map::OccupancyGridParams p) {
   std::size_t i = 0, visits = 0, changed = 0, n = 0;
   bubble::map::MapChange ch;
   std::vector<double> crit, total, prep, near_h, far_h, merge;
+  WallRecord wall;
   for (auto _ : st) {
-    grid.integrate(sc[i++ % sc.size()], ch);
+    const double w0 = wallMs();
+    grid.integrate(sc[i % sc.size()], ch);
+    wall.add(st, i, sc.size(), wallMs() - w0);
+    ++i;
     visits += ch.cells_visited;
     changed += ch.changed_cells.size();
     ++n;
@@ -63,6 +100,7 @@ void runOurs(benchmark::State& st, bubble::map::OccupancyGridParams p) {
   // Thread CPU times from the library's own record: with 2 threads the
   // critical path (prepare + max(halves) + merge) is what an idle 2-core
   // machine would take; the process CPU time is the total work.
+  wall.report(st);
   st.counters["crit_path_ms"] = median_ms(crit);
   st.counters["scan_cpu_ms"] = median_ms(total);
   st.counters["prep_ms"] = median_ms(prep);
@@ -92,6 +130,12 @@ void BM_Integrate_Ours_FreeRange10_1T(benchmark::State& st) {
   p.num_threads = 1;
   runOurs(st, p);
 }
+void BM_Integrate_Ours_FreeRange10_2T(benchmark::State& st) {
+  bubble::map::OccupancyGridParams p;
+  p.free_space_range_m = 10.0;
+  p.num_threads = 2;
+  runOurs(st, p);
+}
 void BM_Integrate_Ours_Exact_1T(benchmark::State& st) {
   bubble::map::OccupancyGridParams p;
   p.early_termination_cells = 0;
@@ -112,15 +156,20 @@ void BM_Integrate_OctoMap(benchmark::State& st) {
     for (const auto& p : sc[k].points) clouds[k].push_back(p.x(), p.y(), p.z());
   std::size_t i = 0;
   std::vector<double> per_scan;
+  WallRecord wall;
   for (auto _ : st) {
-    const std::size_t k = i++ % sc.size();
+    const std::size_t k = i % sc.size();
+    const double w0 = wallMs();
     const double t0 = threadCpuMs();
     const Vec3d& o = sc[k].origin();
     tree.insertPointCloud(clouds[k], octomap::point3d(static_cast<float>(o.x()), static_cast<float>(o.y()),
                                                       static_cast<float>(o.z())),
                           30.0);
     per_scan.push_back(threadCpuMs() - t0);
+    wall.add(st, i, sc.size(), wallMs() - w0);
+    ++i;
   }
+  wall.report(st);
   st.counters["scan_cpu_ms"] = medianOf(per_scan);
 }
 
@@ -203,23 +252,38 @@ void BM_Integrate_DenseDDA(benchmark::State& st) {
   const auto& sc = scans();
   std::size_t i = 0, visits = 0, n = 0;
   std::vector<double> per_scan;
+  WallRecord wall;
   for (auto _ : st) {
+    const double w0 = wallMs();
     const double t0 = threadCpuMs();
-    visits += grid->integrate(sc[i++ % sc.size()]);
+    visits += grid->integrate(sc[i % sc.size()]);
     per_scan.push_back(threadCpuMs() - t0);
+    // The dense array is built once and never "new" (its cost does not
+    // depend on what it has seen), so every scan counts as seen.
+    wall.add(st, sc.size() + i, sc.size(), wallMs() - w0);
+    ++i;
     ++n;
   }
+  wall.report(st);
+  st.counters.erase("wall_new_ms");
+  st.counters.erase("first_scan_ms");
   st.counters["scan_cpu_ms"] = medianOf(per_scan);
   st.counters["cell_visits_per_scan"] = static_cast<double>(visits) / static_cast<double>(n);
 }
 
 }  // namespace
 
-BENCHMARK(BM_Integrate_Ours_1T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
-BENCHMARK(BM_Integrate_Ours_2T)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
-BENCHMARK(BM_Integrate_Ours_FreeRange10_1T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
-BENCHMARK(BM_Integrate_Ours_Exact_1T)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
-BENCHMARK(BM_Integrate_DenseDDA)->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true);
-BENCHMARK(BM_Integrate_OctoMap)->Unit(benchmark::kMillisecond)->Iterations(3)->Repetitions(1);
+// UseManualTime: the Time column is the wall clock of the integrate() calls
+// only (see the header comment); the CPU column is the benchmark thread's
+// CPU time (process CPU time for the 2-thread row: both threads).
+#define BUBBLE_INTEGRATE_BENCH(fn) \
+  BENCHMARK(fn)->UseManualTime()->Unit(benchmark::kMillisecond)->Iterations(48)->Repetitions(3)->ReportAggregatesOnly(true)
+BUBBLE_INTEGRATE_BENCH(BM_Integrate_Ours_1T);
+BUBBLE_INTEGRATE_BENCH(BM_Integrate_Ours_2T)->MeasureProcessCPUTime();
+BUBBLE_INTEGRATE_BENCH(BM_Integrate_Ours_FreeRange10_1T);
+BUBBLE_INTEGRATE_BENCH(BM_Integrate_Ours_FreeRange10_2T)->MeasureProcessCPUTime();
+BUBBLE_INTEGRATE_BENCH(BM_Integrate_Ours_Exact_1T);
+BUBBLE_INTEGRATE_BENCH(BM_Integrate_DenseDDA);
+BENCHMARK(BM_Integrate_OctoMap)->UseManualTime()->Unit(benchmark::kMillisecond)->Iterations(3)->Repetitions(1);
 
 BENCHMARK_MAIN();

@@ -580,7 +580,8 @@ OccupancyGrid::OccupancyGrid(const OccupancyGrid& o)
       q_min_(o.q_min_),
       q_max_(o.q_max_),
       q_occ_(o.q_occ_),
-      scan_count_(o.scan_count_) {
+      scan_count_(o.scan_count_),
+      split_far_bias_(o.split_far_bias_) {
   chunks_.reserve(o.chunks_.size());
   pools_[0].reserve(o.chunks_.size());
   for (const detail::GridChunk* c : o.chunks_) chunks_.push_back(new (pools_[0].allocate()) detail::GridChunk(*c));
@@ -765,6 +766,7 @@ void OccupancyGrid::clear() {
   table_.clear();
   known_cells_ = 0;
   scan_count_ = 0;
+  split_far_bias_ = 1.0;
 }
 
 // ---- integration -------------------------------------------------------------
@@ -915,6 +917,7 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
   // The split depends only on the scan, never on num_threads.
   int split_axis = 0;
   std::int32_t plane = 0;
+  double est_far = 0.0, est_near = 0.0;  // the estimate at the chosen plane
   bool far_is_above = true;
   const double res = params_.resolution_m;
   const auto decideSplit = [&] {
@@ -973,13 +976,16 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
           }
         }
       }
+    // split_far_bias_: how much more a unit of estimated far-side work cost
+    // than a unit of near-side work in the previous scans (below).
     int split_k = 1;
     double best = std::numeric_limits<double>::infinity();
+    const double bias = split_far_bias_;
     for (int a = 0; a < 3; ++a)
       for (int kk = -K + 1; kk <= K; ++kk) {
         const double f = far_est[a][kk + kMaxK];
-        const double cost = std::max(f, total_est - f);
-        if (cost < best) best = cost, split_axis = a, split_k = kk;
+        const double cost = std::max(bias * f, total_est - f);
+        if (cost < best) best = cost, split_axis = a, split_k = kk, est_far = f, est_near = total_est - f;
       }
     plane = (ocv[split_axis] + split_k) * detail::kChunkDim;
     far_is_above = split_k >= 1;
@@ -1198,11 +1204,35 @@ void OccupancyGrid::integrateImpl(const PointCloud& cloud, MapChange& change) {
     hw->fresh.clear();
     known_cells_ += hw->known_delta;
   }
+  const std::size_t near_changes = change.changed_cells.size();
   append(change.changed_cells, fc.changed_cells);
   append(change.newly_occupied, fc.newly_occupied);
   append(change.newly_freed, fc.newly_freed);
   append(change.changed_chunks, fc.changed_chunks);
   change.cells_visited = S.near_w.visits + S.far_w.visits;
+  // Split feedback. The estimate above models where along a ray the work is
+  // (ray density) but not what the grid already knows: in new space most
+  // far-side steps also change a cell (Unknown -> Free), which costs ~2.5
+  // steps (least-squares fit of the halves' thread CPU time to their visits
+  // and changes over the benchmark's scans: 6.8 ms per 10^6 visits, 17 ms
+  // per 10^6 changes), so there the far half came out 1.4-2.5x the near one.
+  // The measured ratio (in those work units, counts only, so the same for 1
+  // and 2 threads and deterministic) of actual to estimated far/near work
+  // corrects the next scan's choice, smoothed over scans (geometric mean
+  // with the previous bias) and clamped, since the ratio moves with the
+  // split.
+  {
+    constexpr double kChangeCost = 2.5;  // in DDA visits
+    const double work_near = static_cast<double>(S.near_w.visits) + kChangeCost * static_cast<double>(near_changes);
+    const double work_far =
+        static_cast<double>(S.far_w.visits) + kChangeCost * static_cast<double>(fc.changed_cells.size());
+    if (est_far > 0.0 && est_near > 0.0 && work_near > 0.0 && work_far > 0.0) {
+      const double ratio = (work_far / est_far) / (work_near / est_near);
+      split_far_bias_ = std::min(3.0, std::max(1.0 / 3.0, std::sqrt(split_far_bias_ * ratio)));
+    }
+  }
+  change.near_work = MapChange::HalfWork{S.near_w.visits, near_changes, S.near_w.fresh_keys.size()};
+  change.far_work = MapChange::HalfWork{S.far_w.visits, fc.changed_cells.size(), S.far_w.fresh_keys.size()};
   if (!change.changed_cells.empty()) {
     const double r = params_.resolution_m;
     std::int32_t mn[3], mx[3];

@@ -7,12 +7,15 @@
 #include <random>
 #include <set>
 #include <string>
+#include <thread>
 #include <unordered_map>
 
 #include "bubble/core/error.hpp"
 #include "bubble/map/detail/dda.hpp"
 #include "bubble/map/occupancy_grid.hpp"
 #include "scenes.hpp"
+
+#include <sched.h>
 
 using bubble::Aabb;
 using bubble::PointCloud;
@@ -620,6 +623,103 @@ TEST(OccupancyGrid, OneAndTwoThreadsGiveIdenticalGridAndChanges) {
       }
     }
   }
+}
+
+TEST(OccupancyGrid, SplitFeedbackIsGridStateThatCopiesAndMovesCarry) {
+  // The split plane of a scan depends on the work the previous scans' halves
+  // did (integrate()'s split feedback), i.e. on the grid's history. A copy or
+  // a moved-to grid must continue exactly as the original would, on either
+  // thread count, and the per-half work record must add up.
+  const std::vector<PointCloud> scans = clutterScans(8, 4000, 7.0, 33);
+  OccupancyGridParams p1;
+  p1.max_range_m = 7.0;
+  OccupancyGridParams p2 = p1;
+  p2.num_threads = 2;
+  OccupancyGrid g1(p1), g2(p2);
+  for (std::size_t s = 0; s < 4; ++s) {
+    const MapChange c1 = g1.integrate(scans[s]);
+    const MapChange c2 = g2.integrate(scans[s]);
+    expectSameChange(c1, c2, "scan " + std::to_string(s));
+    for (const MapChange* c : {&c1, &c2}) {
+      EXPECT_EQ(c->near_work.visits + c->far_work.visits, c->cells_visited);
+      EXPECT_EQ(c->near_work.changes + c->far_work.changes, c->changed_cells.size());
+    }
+    EXPECT_EQ(c1.near_work.visits, c2.near_work.visits);
+    EXPECT_EQ(c1.far_work.changes, c2.far_work.changes);
+    EXPECT_EQ(c1.far_work.new_chunks, c2.far_work.new_chunks);
+  }
+  OccupancyGrid copy2 = g2;  // 2 threads, its own worker
+  OccupancyGrid tmp = g1;
+  OccupancyGrid moved1 = std::move(tmp);
+  OccupancyGrid assigned(p2);
+  assigned = g1;  // takes g1's params (1 thread) and history
+  for (std::size_t s = 4; s < scans.size(); ++s) {
+    const std::string what = "scan " + std::to_string(s);
+    const MapChange ref = g1.integrate(scans[s]);
+    expectSameChange(ref, g2.integrate(scans[s]), what + " (2 threads)");
+    expectSameChange(ref, copy2.integrate(scans[s]), what + " (copy)");
+    expectSameChange(ref, moved1.integrate(scans[s]), what + " (moved)");
+    expectSameChange(ref, assigned.integrate(scans[s]), what + " (assigned)");
+  }
+  const auto cells = cellList(g1);
+  EXPECT_TRUE(cellList(g2) == cells);
+  EXPECT_TRUE(cellList(copy2) == cells);
+  EXPECT_TRUE(cellList(moved1) == cells);
+  EXPECT_TRUE(cellList(assigned) == cells);
+}
+
+TEST(OccupancyGrid, TwoThreadWorkerLifecycleAndOneCpu) {
+  // The 2-thread grid's persistent worker: grids destroyed without ever
+  // integrating, right after integrating, after clear(); integrate() called
+  // from different threads in turn; and the process pinned to one CPU, where
+  // the integrating thread usually finishes its near rays before the worker
+  // runs and takes the far half over. The result is always the 1-thread one.
+  const std::vector<PointCloud> scans = clutterScans(3, 2000, 7.0, 5);
+  OccupancyGridParams p1;
+  p1.max_range_m = 7.0;
+  OccupancyGridParams p2 = p1;
+  p2.num_threads = 2;
+  std::vector<MapChange> ref;
+  {
+    OccupancyGrid g(p1);
+    for (const PointCloud& pc : scans) ref.push_back(g.integrate(pc));
+  }
+  for (int i = 0; i < 10; ++i) {
+    OccupancyGrid idle(p2);  // never integrates: no thread to stop
+    OccupancyGrid g(p2);
+    expectSameChange(ref[0], g.integrate(scans[0]), "short-lived grid " + std::to_string(i));
+    if (i % 2) {
+      g.clear();
+      expectSameChange(ref[0], g.integrate(scans[0]), "after clear");
+    }
+  }
+  {
+    OccupancyGrid g(p2);
+    for (std::size_t s = 0; s < scans.size(); ++s) {
+      MapChange c;
+      std::thread t([&] { c = g.integrate(scans[s]); });  // a different caller each scan
+      t.join();
+      expectSameChange(ref[s], c, "caller thread, scan " + std::to_string(s));
+    }
+  }
+  cpu_set_t old_set;
+  ASSERT_EQ(sched_getaffinity(0, sizeof(old_set), &old_set), 0);
+  int cpu = 0;
+  while (cpu < CPU_SETSIZE && !CPU_ISSET(cpu, &old_set)) ++cpu;
+  cpu_set_t one;
+  CPU_ZERO(&one);
+  CPU_SET(cpu, &one);
+  ASSERT_EQ(sched_setaffinity(0, sizeof(one), &one), 0);
+  {
+    OccupancyGrid g(p2);  // its worker inherits the one-CPU mask
+    for (int round = 0; round < 3; ++round)
+      for (std::size_t s = 0; s < scans.size(); ++s) {
+        OccupancyGrid fresh(p2);
+        expectSameChange(ref[0], fresh.integrate(scans[0]), "one CPU, fresh grid");
+        if (round == 0) expectSameChange(ref[s], g.integrate(scans[s]), "one CPU, scan " + std::to_string(s));
+      }
+  }
+  ASSERT_EQ(sched_setaffinity(0, sizeof(old_set), &old_set), 0);
 }
 
 TEST(OccupancyGrid, ExactScanEqualsUnionOfRayCellsAcrossTheSplit) {

@@ -165,6 +165,11 @@ struct MapChange {
   struct CpuTimes {
     double prepare_s = 0.0, near_half_s = 0.0, far_half_s = 0.0, merge_s = 0.0;
   } cpu;
+  /// Work of each half (deterministic, the same for 1 and 2 threads): DDA
+  /// cell visits, state changes recorded and chunks created.
+  struct HalfWork {
+    std::size_t visits = 0, changes = 0, new_chunks = 0;
+  } near_work, far_work;
 
   bool empty() const { return changed_cells.empty(); }
 };
@@ -417,6 +422,9 @@ class OccupancyGrid {
   float scale_ = 1.0f;  ///< log-odds -> fixed point
   int q_hit_ = 0, q_miss_ = 0, q_min_ = 0, q_max_ = 0, q_occ_ = 0;
   std::uint64_t scan_count_ = 0;
+  /// Split feedback of integrate(): measured / estimated far-side work ratio
+  /// of the previous scans (counts, so deterministic; copied with the grid).
+  double split_far_bias_ = 1.0;
   /// Per-scan working memory of integrate() (rays, orders, the second
   /// half's records), kept so that its capacity is reused. Not copied.
   std::unique_ptr<detail::IntegrateScratch> scratch_;
