@@ -34,7 +34,9 @@
 // order of their direction (neighbouring rays walk neighbouring cells, so the
 // chunks they touch stay in cache), and the scan is split by an axis-aligned
 // plane on a chunk boundary (any axis, within max range of the sensor),
-// chosen to balance the estimated cost of the two halves.
+// chosen to balance the estimated cost of the two halves (a ray-density
+// model, corrected by the measured work of the previous scans' halves:
+// counts, so the choice is deterministic and part of the grid's state).
 // The far half (rays ending beyond the plane, up to the plane) and the near
 // half (rays ending on the sensor side, then the far rays' remainders, in
 // order) touch disjoint chunks, so with num_threads = 2 they run on two
@@ -42,9 +44,12 @@
 // threads, so the grid and the MapChange are identical.
 //
 // Threading: const queries may run concurrently from many threads while no
-// thread calls a non-const method (integrate() with num_threads = 2 starts
-// one worker thread per call and joins it before returning). Use an Accessor (cheap, per thread) for
-// fast repeated lookups; it caches the last chunk.
+// thread calls a non-const method. With num_threads = 2 the grid owns one
+// persistent worker thread, started by the first integrate() and stopped
+// and joined by the destructor (it sleeps between scans); integrate() hands
+// it the far half and waits for it before returning, so nothing runs in the
+// background between calls. Use an Accessor (cheap, per thread) for fast
+// repeated lookups; it caches the last chunk.
 #pragma once
 
 #include <algorithm>
@@ -125,7 +130,8 @@ struct OccupancyGridParams {
   /// Worker threads for integrate(), 1 or 2. The result (grid and MapChange,
   /// including the order of its lists) does not depend on it: the scan is
   /// always split in two halves that write disjoint chunks (header comment);
-  /// 2 runs the halves concurrently.
+  /// 2 runs the halves concurrently, the second on a persistent thread the
+  /// grid owns.
   int num_threads = 1;
 
   /// Throws InvalidArgument naming the field when a value is out of range.
