@@ -46,10 +46,13 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
                    1e3 * r->timings.get("cost_matrix"), 1e3 * r->timings.get("tsp"),
                    1e3 * r->timings.get("trajectory"), r->message.c_str());
       if (!r->tour.empty())
-        std::fprintf(stderr, "   at %.2f %.2f %.2f -> target %.2f %.2f %.2f yaw %.2f cov %zu r %.2f cluster %llu\n",
+        std::fprintf(stderr,
+                     "   at %.2f %.2f %.2f -> target %.2f %.2f %.2f yaw %.2f cov %zu r %.2f cluster %llu | T %.2f "
+                     "goal %.2f %.2f %.2f\n",
                      state.position.x(), state.position.y(), state.position.z(), r->tour[0].position.x(),
                      r->tour[0].position.y(), r->tour[0].position.z(), r->tour[0].yaw_rad, r->tour[0].coverage,
-                     r->tour[0].sphere_radius_m, (unsigned long long)r->tour[0].cluster_id);
+                     r->tour[0].sphere_radius_m, (unsigned long long)r->tour[0].cluster_id, r->trajectory.duration(),
+                     r->goal.x(), r->goal.y(), r->goal.z());
     }
     last_status_ = r->status;
     bubble::sim::AgentCommand cmd;

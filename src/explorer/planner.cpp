@@ -600,6 +600,12 @@ void Explorer::Impl::extendAlongTour(PlanResult& r) {
   double len = map::pathLength(r.path);
   for (std::size_t k = 1; k < r.tour.size() && len < p.horizon_m; ++k) {
     const Vec3d a = r.path.back(), b = r.tour[k].position;
+    // Not back to where the path has been (a tour may end near the
+    // vehicle): that viewpoint waits for a later plan.
+    bool revisits = false;
+    for (std::size_t i = 0; i + 1 < r.path.size() && !revisits; ++i)
+      revisits = (r.path[i] - b).norm() < 1.0;
+    if (revisits) break;
     std::vector<Vec3d> leg;
     if (fly_planner.segmentFree(a, b)) {
       leg = {a, b};
@@ -726,7 +732,25 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   const trajectory::BoundaryState start(s.position, v0, a0);
 
   std::vector<std::vector<Vec3d>> seeds;
-  seeds.push_back(fly_planner.shortenPath(path));
+  // Shortened between the viewpoints it passes (fly_through), never across
+  // them: a tour that comes back near the vehicle would otherwise shorten
+  // to the straight segment to its end (measured: a Forest vehicle sat for
+  // 80 s at a viewpoint next to it, re-planning the same short hop).
+  {
+    std::vector<Vec3d> shortened, piece;
+    std::size_t next = 0;
+    for (std::size_t i = 0; i < path.size(); ++i) {
+      piece.push_back(path[i]);
+      const bool split = next < pass_yaws.size() && i > 0 && (path[i] - pass_yaws[next].position).norm() < 1e-9;
+      if (split || i + 1 == path.size()) {
+        if (split) ++next;
+        const std::vector<Vec3d> sp = fly_planner.shortenPath(piece);
+        shortened.insert(shortened.end(), sp.begin() + (shortened.empty() ? 0 : 1), sp.end());
+        piece = {path[i]};
+      }
+    }
+    seeds.push_back(std::move(shortened));
+  }
   if (seeds.front().size() != path.size()) seeds.push_back(path);  // else the same polyline
   // A viewpoint sits next to the frontier it observes, often with unknown
   // space right above, below or beside it, within the vehicle's radius:

@@ -284,6 +284,12 @@ TEST_P(PlanInvariants, QueueTourPathAndTrajectory) {
   // Ends at the target or at the horizon point of the path.
   if (!r.stats.horizon_cut) {
     EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - r.path.back()).norm(), 0.05);
+    // It goes to the target (a path through further viewpoints must not
+    // be shortened past it).
+    double closest = 1e9;
+    for (double t = 0.0; t <= r.trajectory.duration(); t += 0.01)
+      closest = std::min(closest, (r.trajectory.position(t) - r.tour[0].position).norm());
+    EXPECT_LT(closest, std::max(1.0, p.arrival_backoff_max_m + 0.05));
   } else {
     EXPECT_GT(r.stats.path_length_m, p.horizon_m * 0.5);
   }
@@ -395,7 +401,7 @@ TEST(Explorer, FlyThroughPassesViewpointsWithoutStoppingAndFacesThem) {
   // (where the rate limit allows: checked as "closer than when it started").
   Warm on(test_scenes::smallRoom());
   int passes_seen = 0;
-  for (int step = 0; step < 6 && passes_seen == 0; ++step) {
+  for (int step = 0; step < 20 && passes_seen == 0; ++step) {
     const auto r = on.ex->plan(on.state);
     ASSERT_EQ(r.status, PlanStatus::Exploring) << r.message;
     expectSafe(*on.ex, r);
