@@ -8,6 +8,8 @@
 #include "avia_scene.hpp"
 #include "bubble/frontier/frontier_extractor.hpp"
 #include "bubble/map/occupancy_grid.hpp"
+#include "frontier_s3_baseline.hpp"
+#include "frontier_s3_baseline.inc"  // the session-3 code, same run baseline
 
 namespace {
 
@@ -114,39 +116,64 @@ double threadCpuSeconds() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
+double medianOf(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const std::size_t m = v.size();
+  return m % 2 ? v[m / 2] : 0.5 * (v[m / 2 - 1] + v[m / 2]);
+}
+
+/// Minimum thread-CPU time [s] of `reps` update(ch) calls, each on a fresh
+/// copy of fe (same state, same change; copies made outside the timed call).
+template <class Extractor>
+double bestUpdateSeconds(const Extractor& fe, const bubble::map::MapChange& ch, int reps) {
+  double best = 1e30;
+  for (int r = 0; r < reps; ++r) {
+    Extractor copy(fe);
+    const double t0 = threadCpuSeconds();
+    copy.update(ch);
+    best = std::min(best, threadCpuSeconds() - t0);
+  }
+  return best;
+}
+
+template <class Params>
+Params paramsOf(int block_chunks = 2) {
+  Params p;
+  p.box = bubble::Aabb(bubble::Vec3d(-30, -30, 0.1), bubble::Vec3d(30, 30, 5.0));
+  p.component_block_chunks = block_chunks;
+  return p;
+}
+
 /// The figure, made robust to a loaded machine: along the 16-scan
 /// path at free range state.range(0) m (0 = 30 m), each scan's update() is
 /// run 7 times on copies of the extractor (same state, same MapChange) and
 /// its thread-CPU minimum kept; counters: median and mean over the scans of
-/// those minima [ms]. (Copies are made outside the timed call; the extractor
-/// that walks the path is updated once per scan as usual.)
+/// those minima [ms]. The session-3 code (bubble::frontier_s3, the same-run
+/// baseline) is measured the same way, interleaved scan by scan (its 7 runs
+/// right after the current code's), and `ratio` = median / s3_median.
+/// (The extractors that walk the path are updated once per scan as usual.)
 void BM_FrontierUpdate_PerScanMin(benchmark::State& st) {
   const auto& sc = scans();
-  std::vector<double> best_ms;
+  std::vector<double> best_ms, base_ms;
   for (auto _ : st) {
     bubble::map::OccupancyGrid grid(gridParams(static_cast<double>(st.range(0))));
     bubble::frontier::FrontierExtractor fe(grid, params());
+    bubble::frontier_s3::FrontierExtractor base(grid, paramsOf<bubble::frontier_s3::FrontierParams>());
     bubble::map::MapChange ch;
     for (const auto& s : sc) {
       grid.integrate(s, ch);
-      double best = 1e30;
-      for (int r = 0; r < 7; ++r) {
-        bubble::frontier::FrontierExtractor copy(fe);
-        const double t0 = threadCpuSeconds();
-        copy.update(ch);
-        best = std::min(best, threadCpuSeconds() - t0);
-      }
+      best_ms.push_back(bestUpdateSeconds(fe, ch, 7) * 1e3);
+      base_ms.push_back(bestUpdateSeconds(base, ch, 7) * 1e3);
       fe.update(ch);
-      best_ms.push_back(best * 1e3);
+      base.update(ch);
     }
   }
-  std::vector<double> sorted = best_ms;
-  std::sort(sorted.begin(), sorted.end());
   double sum = 0;
-  for (const double v : sorted) sum += v;
-  const std::size_t m = sorted.size();
-  st.counters["median_scan_ms"] = m % 2 ? sorted[m / 2] : 0.5 * (sorted[m / 2 - 1] + sorted[m / 2]);
-  st.counters["mean_scan_ms"] = sum / static_cast<double>(m);
+  for (const double v : best_ms) sum += v;
+  st.counters["median_scan_ms"] = medianOf(best_ms);
+  st.counters["mean_scan_ms"] = sum / static_cast<double>(best_ms.size());
+  st.counters["s3_median_ms"] = medianOf(base_ms);
+  st.counters["ratio"] = medianOf(best_ms) / medianOf(base_ms);
 }
 
 }  // namespace

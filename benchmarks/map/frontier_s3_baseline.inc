@@ -1,0 +1,987 @@
+// Session-3 FrontierExtractor implementation (see frontier_s3_baseline.hpp).
+#include "frontier_s3_baseline.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <iterator>
+#include <limits>
+
+#include "bubble/core/error.hpp"
+
+namespace bubble {
+namespace frontier_s3 {
+
+namespace {
+constexpr int kWordsPublic = map::detail::kChunkCells / 64;
+}  // namespace
+
+using map::CellKey;
+using map::CellState;
+
+void FrontierParams::validate() const {
+  BUBBLE_CHECK_PARAM(!box.isEmpty(), "FrontierParams.box (empty)", box.extent().norm());
+  BUBBLE_CHECK_PARAM(box.min.allFinite() && box.max.allFinite(), "FrontierParams.box (not finite)",
+                     box.extent().norm());
+  BUBBLE_CHECK_PARAM(min_cluster_size >= 1, "FrontierParams.min_cluster_size", min_cluster_size);
+  BUBBLE_CHECK_PARAM(std::isfinite(max_cluster_extent_m) && max_cluster_extent_m > 0.0,
+                     "FrontierParams.max_cluster_extent_m", max_cluster_extent_m);
+  BUBBLE_CHECK_PARAM(component_block_chunks >= 0 && component_block_chunks <= 64,
+                     "FrontierParams.component_block_chunks", component_block_chunks);
+}
+
+FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const FrontierParams& params)
+    : grid_(grid), params_(params) {
+  params_.validate();
+  // Cells whose centre lies in the box.
+  const double inv = 1.0 / grid.resolution();
+  const double lim = static_cast<double>(map::detail::kKeyLimit - 2);
+  const auto lo = [&](double v) {
+    return static_cast<std::int32_t>(std::max(-lim, std::min(lim, std::ceil(v * inv - 0.5))));
+  };
+  const auto hi = [&](double v) {
+    return static_cast<std::int32_t>(std::max(-lim, std::min(lim, std::floor(v * inv - 0.5))));
+  };
+  kmin_ = CellKey(lo(params_.box.min.x()), lo(params_.box.min.y()), lo(params_.box.min.z()));
+  kmax_ = CellKey(hi(params_.box.max.x()), hi(params_.box.max.y()), hi(params_.box.max.z()));
+  block_cells_ = params_.component_block_chunks * map::detail::kChunkDim;
+  // Blocks of 1, 2 or 4 chunks: a block column (16, 32 or 64 cells in z) fits
+  // one machine word, so components are grown on bit columns.
+  const int bc = params_.component_block_chunks;
+  block_shift_ = bc == 1 ? 0 : bc == 2 ? 1 : bc == 4 ? 2 : -1;
+  box_has_cells_ = kmin_.x <= kmax_.x && kmin_.y <= kmax_.y && kmin_.z <= kmax_.z;
+  // Chunks whose 16^3 cells all lie in the box: their in-box mask is all ones.
+  const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
+  for (int a = 0; a < 3; ++a) {
+    ckin_min_[a] = (kmn[a] + map::detail::kChunkMask) >> map::detail::kChunkBits;
+    ckin_max_[a] = ((kmx[a] + 1) >> map::detail::kChunkBits) - 1;
+  }
+}
+
+bool FrontierExtractor::evalFrontier(const map::OccupancyGrid::Accessor& acc, std::int32_t x, std::int32_t y,
+                                     std::int32_t z) const {
+  if (!inBox(x, y, z)) return false;
+  if (acc.state(x, y, z) != CellState::Free) return false;
+  static constexpr int kN[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  for (const auto& n : kN) {
+    const std::int32_t nx = x + n[0], ny = y + n[1], nz = z + n[2];
+    if (inBox(nx, ny, nz) && acc.state(nx, ny, nz) == CellState::Unknown) return true;
+  }
+  return false;
+}
+
+bool FrontierExtractor::isFrontierCellInGrid(const CellKey& k) const {
+  const map::OccupancyGrid::Accessor acc(grid_);
+  return evalFrontier(acc, k.x, k.y, k.z);
+}
+
+bool FrontierExtractor::isFrontier(const CellKey& k) const {
+  const Mask* m = findMask(map::detail::chunkOfKey(k.x, k.y, k.z));
+  if (!m) return false;
+  const int li = map::detail::localIndexOfKey(k.x, k.y, k.z);
+  return ((*m)[li >> 6] >> (li & 63)) & 1ull;
+}
+
+std::vector<CellKey> FrontierExtractor::frontierCells() const {
+  std::vector<CellKey> out;
+  out.reserve(frontier_count_);
+  for (std::size_t i = 0; i < masks_.size(); ++i) {
+    std::int32_t cx, cy, cz;
+    map::detail::unpackChunk(mask_keys_[i], cx, cy, cz);
+    for (int w = 0; w < kWordsPublic; ++w)
+      for (std::uint64_t v = masks_[i][w]; v; v &= v - 1) {
+        const int li = (w << 6) | __builtin_ctzll(v);
+        out.emplace_back(cx * map::detail::kChunkDim + (li >> (2 * map::detail::kChunkBits)),
+                         cy * map::detail::kChunkDim + ((li >> map::detail::kChunkBits) & map::detail::kChunkMask),
+                         cz * map::detail::kChunkDim + (li & map::detail::kChunkMask));
+      }
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+void FrontierExtractor::clearChangedFlags() {
+  for (FrontierCluster& c : clusters_) c.changed = false;
+  removed_ids_.clear();
+}
+
+std::uint32_t FrontierExtractor::newComponentSlot() {
+  if (!free_slots_.empty()) {
+    const std::uint32_t s = free_slots_.back();
+    free_slots_.pop_back();
+    return s;
+  }
+  components_.emplace_back();
+  return static_cast<std::uint32_t>(components_.size() - 1);
+}
+
+void FrontierExtractor::markAffected(std::uint32_t comp) {
+  Component& c = components_[comp];
+  if (!c.affected) {
+    c.affected = true;
+    affected_.push_back(comp);
+  }
+}
+
+namespace {
+/// localIndex offsets of the 26 neighbours (valid when all lie in the chunk).
+struct NeighbourOffsets {
+  int off[26];
+  int d[26][3];
+  NeighbourOffsets() {
+    int n = 0;
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          if (dx == 0 && dy == 0 && dz == 0) continue;
+          off[n] = dx * (1 << (2 * map::detail::kChunkBits)) + dy * (1 << map::detail::kChunkBits) + dz;
+          d[n][0] = dx, d[n][1] = dy, d[n][2] = dz;
+          ++n;
+        }
+  }
+};
+const NeighbourOffsets kN26;
+/// True when all 26 neighbours of k lie in k's chunk (hence in its block).
+inline bool chunkInterior(const CellKey& k) {
+  const unsigned lx = static_cast<unsigned>(k.x & map::detail::kChunkMask) - 1u;
+  const unsigned ly = static_cast<unsigned>(k.y & map::detail::kChunkMask) - 1u;
+  const unsigned lz = static_cast<unsigned>(k.z & map::detail::kChunkMask) - 1u;
+  constexpr unsigned lim = map::detail::kChunkMask - 2u;  // local 1..14
+  return lx <= lim && ly <= lim && lz <= lim;
+}
+constexpr std::uint64_t kLaneTop = 0x8000800080008000ull;     // z = 15 of each column
+constexpr std::uint64_t kLaneBottom = 0x0001000100010001ull;  // z = 0 of each column
+constexpr int kWords = map::detail::kChunkCells / 64;
+/// Bit count without a libgcc call (the library is built without -mpopcnt);
+/// frontier columns hold one or two bits most of the time.
+inline int popcount64(std::uint64_t v) {
+  if ((v & (v - 1)) == 0) return v != 0;
+  v = v - ((v >> 1) & 0x5555555555555555ull);
+  v = (v & 0x3333333333333333ull) + ((v >> 2) & 0x3333333333333333ull);
+  v = (v + (v >> 4)) & 0x0F0F0F0F0F0F0F0Full;
+  return static_cast<int>((v * 0x0101010101010101ull) >> 56);
+}
+}  // namespace
+
+FrontierExtractor::Mask* FrontierExtractor::storedMask(std::uint64_t packed, bool create) {
+  std::uint32_t i = mask_table_.find(packed);
+  if (i == map::detail::ChunkTable::kNone) {
+    if (!create) return nullptr;
+    i = static_cast<std::uint32_t>(masks_.size());
+    masks_.emplace_back();
+    masks_.back().fill(0);
+    mask_keys_.push_back(packed);
+    mask_table_.insert(packed, i);
+  }
+  return &masks_[i];
+}
+
+const FrontierExtractor::Mask* FrontierExtractor::findMask(std::uint64_t packed) const {
+  const std::uint32_t i = mask_table_.find(packed);
+  return i == map::detail::ChunkTable::kNone ? nullptr : &masks_[i];
+}
+
+void FrontierExtractor::inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const {
+  if (cx >= ckin_min_[0] && cx <= ckin_max_[0] && cy >= ckin_min_[1] && cy <= ckin_max_[1] && cz >= ckin_min_[2] &&
+      cz <= ckin_max_[2]) {
+    out.fill(~0ull);
+    return;
+  }
+  const std::int32_t base[3] = {cx * map::detail::kChunkDim, cy * map::detail::kChunkDim,
+                                cz * map::detail::kChunkDim};
+  const std::int32_t kmin[3] = {kmin_.x, kmin_.y, kmin_.z}, kmax[3] = {kmax_.x, kmax_.y, kmax_.z};
+  int lo[3], hi[3];
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = static_cast<int>(std::max<std::int64_t>(0, static_cast<std::int64_t>(kmin[a]) - base[a]));
+    hi[a] = static_cast<int>(std::min<std::int64_t>(map::detail::kChunkMask,
+                                                    static_cast<std::int64_t>(kmax[a]) - base[a]));
+    if (lo[a] > hi[a]) {
+      out.fill(0);
+      return;
+    }
+  }
+  const std::uint64_t zl = ((1ull << (hi[2] - lo[2] + 1)) - 1) << lo[2];
+  for (int w = 0; w < kWords; ++w) {
+    const int x = w >> 2;
+    std::uint64_t v = 0;
+    if (x >= lo[0] && x <= hi[0])
+      for (int j = 0; j < 4; ++j) {
+        const int y = ((w & 3) << 2) | j;
+        if (y >= lo[1] && y <= hi[1]) v |= zl << (16 * j);
+      }
+    out[w] = v;
+  }
+}
+
+void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz,
+                                             Mask& out) const {
+  const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
+  out.fill(0);
+  if (!g) return;
+  const auto whollyInBox = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    return x >= ckin_min_[0] && x <= ckin_max_[0] && y >= ckin_min_[1] && y <= ckin_max_[1] && z >= ckin_min_[2] &&
+           z <= ckin_max_[2];
+  };
+  Mask box;
+  const bool full = whollyInBox(cx, cy, cz);
+  if (!full) inBoxMask(cx, cy, cz, box);
+  Mask cand;
+  std::uint64_t any = 0;
+  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & (full ? ~0ull : box[w]);
+  if (any == 0) return;
+  // Unknown-and-in-box of this chunk, and of the face planes of its 6 face
+  // neighbours that the dilation reads (only those words are formed).
+  Mask u;
+  for (int w = 0; w < kWords; ++w) u[w] = (full ? ~0ull : box[w]) & ~(g->free_bits[w] | g->occ_bits[w]);
+  struct Nbr {
+    const map::detail::GridChunk* g = nullptr;
+    bool full = true;
+    Mask box;
+  };
+  const auto prepare = [&](std::int32_t x, std::int32_t y, std::int32_t z, Nbr& n) {
+    n.g = grid_.findChunkPacked(map::detail::packChunk(x, y, z));
+    n.full = whollyInBox(x, y, z);
+    if (!n.full) inBoxMask(x, y, z, n.box);
+  };
+  const auto unknownWord = [](const Nbr& n, int w) {
+    const std::uint64_t b = n.full ? ~0ull : n.box[w];
+    return n.g ? b & ~(n.g->free_bits[w] | n.g->occ_bits[w]) : b;
+  };
+  Nbr nb;
+  std::uint64_t xp[4], xm[4], yp[16], ym[16];
+  Mask zp, zm;
+  prepare(cx + 1, cy, cz, nb);
+  for (int j = 0; j < 4; ++j) xp[j] = unknownWord(nb, j);  // its x = 0 plane
+  prepare(cx - 1, cy, cz, nb);
+  for (int j = 0; j < 4; ++j) xm[j] = unknownWord(nb, ((kWords / 4 - 1) << 2) | j);  // its x = 15 plane
+  prepare(cx, cy + 1, cz, nb);
+  for (int x = 0; x < 16; ++x) yp[x] = unknownWord(nb, x << 2);  // y = 0 lanes
+  prepare(cx, cy - 1, cz, nb);
+  for (int x = 0; x < 16; ++x) ym[x] = unknownWord(nb, (x << 2) | 3);  // y = 15 lanes
+  prepare(cx, cy, cz + 1, nb);
+  for (int w = 0; w < kWords; ++w) zp[w] = unknownWord(nb, w) & kLaneBottom;
+  prepare(cx, cy, cz - 1, nb);
+  for (int w = 0; w < kWords; ++w) zm[w] = unknownWord(nb, w) & kLaneTop;
+  for (int w = 0; w < kWords; ++w) {
+    if (cand[w] == 0) continue;
+    const int x = w >> 2, yg = w & 3;
+    // Bit of cell c in each term = unknown at c + e (one per face direction).
+    const std::uint64_t n_zp = ((u[w] >> 1) & ~kLaneTop) | (zp[w] << 15);
+    const std::uint64_t n_zm = ((u[w] << 1) & ~kLaneBottom) | (zm[w] >> 15);
+    const std::uint64_t nxt = yg < 3 ? u[w + 1] : yp[x];
+    const std::uint64_t prv = yg > 0 ? u[w - 1] : ym[x];
+    const std::uint64_t n_yp = (u[w] >> 16) | ((nxt & 0xFFFFull) << 48);
+    const std::uint64_t n_ym = (u[w] << 16) | (prv >> 48);
+    const std::uint64_t n_xp = x < map::detail::kChunkMask ? u[w + 4] : xp[yg];
+    const std::uint64_t n_xm = x > 0 ? u[w - 4] : xm[yg];
+    out[w] = cand[w] & (n_zp | n_zm | n_yp | n_ym | n_xp | n_xm);
+  }
+}
+
+void FrontierExtractor::update(const map::MapChange& change) {
+  timings_.clear();
+  if (change.changed_cells.empty() || !box_has_cells_) return;
+  Stopwatch sw;
+  std::vector<CellKey> seeds;
+  affected_.clear();
+
+  // Chunks to re-examine: those with a changed cell and their face
+  // neighbours (a cell's frontier status depends on its 6-neighbours only).
+  std::vector<std::uint64_t>& dirty = dirty_;
+  dirty.clear();
+  const auto addWithNeighbours = [&](std::uint64_t packed) {
+    std::int32_t cx, cy, cz;
+    map::detail::unpackChunk(packed, cx, cy, cz);
+    dirty.push_back(packed);
+    dirty.push_back(map::detail::packChunk(cx + 1, cy, cz));
+    dirty.push_back(map::detail::packChunk(cx - 1, cy, cz));
+    dirty.push_back(map::detail::packChunk(cx, cy + 1, cz));
+    dirty.push_back(map::detail::packChunk(cx, cy - 1, cz));
+    dirty.push_back(map::detail::packChunk(cx, cy, cz + 1));
+    dirty.push_back(map::detail::packChunk(cx, cy, cz - 1));
+  };
+  if (!change.changed_chunks.empty()) {
+    for (const std::uint64_t c : change.changed_chunks) addWithNeighbours(c);
+  } else {  // hand-made MapChange: derive the chunks from the cells
+    std::uint64_t last = ~0ull;
+    for (const CellKey& k : change.changed_cells) {
+      const std::uint64_t c = map::detail::chunkOfKey(k.x, k.y, k.z);
+      if (c != last) addWithNeighbours(c);
+      last = c;
+    }
+  }
+  std::sort(dirty.begin(), dirty.end());
+  dirty.erase(std::unique(dirty.begin(), dirty.end()), dirty.end());
+
+  const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
+                                 kmin_.z >> map::detail::kChunkBits};
+  const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
+                                 kmax_.z >> map::detail::kChunkBits};
+  Mask fresh;
+  dirty_blocks_.clear();
+  for (const std::uint64_t packed : dirty) {
+    std::int32_t cx, cy, cz;
+    map::detail::unpackChunk(packed, cx, cy, cz);
+    if (cx < ckmin[0] || cx > ckmax[0] || cy < ckmin[1] || cy > ckmax[1] || cz < ckmin[2] || cz > ckmax[2])
+      continue;
+    computeChunkFrontier(cx, cy, cz, fresh);
+    Mask* old = storedMask(packed, false);
+    std::uint64_t any = 0;
+    for (const std::uint64_t w : fresh) any |= w;
+    if (!old) {
+      if (any == 0) continue;
+      old = storedMask(packed, true);
+    }
+    if (block_shift_ >= 0) {
+      // Column path: only the masks and the count here; components are
+      // regrown per block from the masks below.
+      bool changed = false;
+      for (int w = 0; w < kWords; ++w) {
+        if ((*old)[w] == fresh[w]) continue;
+        frontier_count_ += static_cast<std::size_t>(popcount64(fresh[w]));
+        frontier_count_ -= static_cast<std::size_t>(popcount64((*old)[w]));
+        (*old)[w] = fresh[w];
+        changed = true;
+      }
+      if (changed)
+        dirty_blocks_.push_back(map::detail::packChunk(cx >> block_shift_, cy >> block_shift_, cz >> block_shift_));
+      continue;
+    }
+    const std::int32_t bx = cx * map::detail::kChunkDim, by = cy * map::detail::kChunkDim,
+                       bz = cz * map::detail::kChunkDim;
+    for (int w = 0; w < kWords; ++w) {
+      std::uint64_t diff = (*old)[w] ^ fresh[w];
+      if (diff == 0) continue;
+      const std::uint64_t added = diff & fresh[w];
+      (*old)[w] = fresh[w];
+      while (diff) {
+        const int b = __builtin_ctzll(diff);
+        diff &= diff - 1;
+        const int li = (w << 6) | b;
+        const CellKey k(bx + (li >> (2 * map::detail::kChunkBits)),
+                        by + ((li >> map::detail::kChunkBits) & map::detail::kChunkMask),
+                        bz + (li & map::detail::kChunkMask));
+        std::uint32_t& slot = comp_of_.at(k.x, k.y, k.z);
+        if (!(added >> b & 1ull)) {  // no longer a frontier cell
+          if (slot != kPending && slot != kNone) markAffected(slot);
+          slot = kNone;
+          --frontier_count_;
+          continue;
+        }
+        slot = kPending;
+        ++frontier_count_;
+        seeds.push_back(k);
+        // A new frontier cell merges every component it touches.
+        if (chunkInterior(k)) {
+          const std::uint32_t* base = comp_of_.chunkData(k.x, k.y, k.z) + li;
+          for (int j = 0; j < 26; ++j) {
+            const std::uint32_t c = base[kN26.off[j]];
+            if (c != kNone && c != kPending) markAffected(c);
+          }
+        } else {
+          for (int j = 0; j < 26; ++j) {
+            const std::int32_t nx = k.x + kN26.d[j][0], ny = k.y + kN26.d[j][1], nz = k.z + kN26.d[j][2];
+            if (!sameBlock(k, nx, ny, nz)) continue;  // never joined
+            const std::uint32_t c = comp_of_.get(nx, ny, nz);
+            if (c != kNone && c != kPending) markAffected(c);
+          }
+        }
+      }
+    }
+  }
+
+  if (block_shift_ >= 0) {
+    timings_.add("frontier/detect", sw.elapsedSeconds());
+    sw.restart();
+    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
+    dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
+    std::vector<std::uint64_t> dead_ids;
+    for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    dropClusters(dead_ids);
+    timings_.add("frontier/cluster", sw.elapsedSeconds());
+    return;
+  }
+  // Affected components dissolve: their remaining cells become seeds again.
+  if (!affected_.empty()) {
+    std::vector<std::uint64_t> dead_ids;
+    for (const std::uint32_t ci : affected_) {
+      Component& c = components_[ci];
+      for (const CellKey& k : c.cells) {
+        std::uint32_t& slot = comp_of_.at(k.x, k.y, k.z);
+        if (slot == ci) {
+          slot = kPending;
+          seeds.push_back(k);
+        }
+      }
+      dead_ids.insert(dead_ids.end(), c.cluster_ids.begin(), c.cluster_ids.end());
+      c = Component();
+      free_slots_.push_back(ci);
+    }
+    dropClusters(dead_ids);
+  }
+  timings_.add("frontier/detect", sw.elapsedSeconds());
+  sw.restart();
+  rebuildFrom(seeds);
+  timings_.add("frontier/cluster", sw.elapsedSeconds());
+}
+
+void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
+  if (dead_ids.empty()) return;
+  std::sort(dead_ids.begin(), dead_ids.end());
+  removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
+  clusters_.erase(std::remove_if(clusters_.begin(), clusters_.end(),
+                                 [&](const FrontierCluster& fc) {
+                                   return std::binary_search(dead_ids.begin(), dead_ids.end(), fc.id);
+                                 }),
+                  clusters_.end());
+}
+
+void FrontierExtractor::recomputeAll() {
+  timings_.clear();
+  Stopwatch sw;
+  for (FrontierCluster& c : clusters_) {
+    removed_ids_.push_back(c.id);
+    // Keep the storage for the clusters about to be emitted (as update does).
+    if (key_pool_.size() < 4096 && c.keys.capacity() > 0) {
+      c.keys.clear();
+      key_pool_.push_back(std::move(c.keys));
+    }
+    if (cell_pool_.size() < 4096 && c.cells.capacity() > 0) {
+      c.cells.clear();
+      cell_pool_.push_back(std::move(c.cells));
+    }
+  }
+  clusters_.clear();
+  components_.clear();
+  free_slots_.clear();
+  comp_of_.clear();
+  mask_table_.clear();
+  masks_.clear();
+  mask_keys_.clear();
+  block_comps_.clear();
+  frontier_count_ = 0;
+  std::vector<CellKey> seeds;
+  if (box_has_cells_) {
+    const map::OccupancyGrid::Accessor acc(grid_);
+    const double r = grid_.resolution();
+    const Aabb cells_box(Vec3d((kmin_.x + 0.5) * r, (kmin_.y + 0.5) * r, (kmin_.z + 0.5) * r),
+                         Vec3d((kmax_.x + 0.5) * r, (kmax_.y + 0.5) * r, (kmax_.z + 0.5) * r));
+    grid_.forEachCellInBox(cells_box, [&](const CellKey& k, CellState s) {
+      if (s != CellState::Free || !evalFrontier(acc, k.x, k.y, k.z)) return;
+      ++frontier_count_;
+      if (block_shift_ < 0) {
+        comp_of_.at(k.x, k.y, k.z) = kPending;
+        seeds.push_back(k);
+      }
+      const int li = map::detail::localIndexOfKey(k.x, k.y, k.z);
+      (*storedMask(map::detail::chunkOfKey(k.x, k.y, k.z), true))[li >> 6] |= 1ull << (li & 63);
+    });
+  }
+  timings_.add("frontier/detect", sw.elapsedSeconds());
+  sw.restart();
+  if (block_shift_ >= 0) {
+    dirty_blocks_.clear();
+    for (const std::uint64_t c : mask_keys_) {
+      std::int32_t cx, cy, cz;
+      map::detail::unpackChunk(c, cx, cy, cz);
+      dirty_blocks_.push_back(map::detail::packChunk(cx >> block_shift_, cy >> block_shift_, cz >> block_shift_));
+    }
+    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
+    dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
+    std::vector<std::uint64_t> dead_ids;
+    for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+  } else {
+    rebuildFrom(seeds);
+  }
+  timings_.add("frontier/cluster", sw.elapsedSeconds());
+}
+
+void FrontierExtractor::sortKeys(std::vector<CellKey>& keys) {
+  // All keys lie in the box: packed as 21-bit offsets from its minimum corner,
+  // one integer compare orders them like CellKey::operator< (x, y, z).
+  constexpr std::int64_t kSpan = std::int64_t{1} << 21;
+  if (static_cast<std::int64_t>(kmax_.x) - kmin_.x >= kSpan || static_cast<std::int64_t>(kmax_.y) - kmin_.y >= kSpan ||
+      static_cast<std::int64_t>(kmax_.z) - kmin_.z >= kSpan || keys.size() < 64) {
+    std::sort(keys.begin(), keys.end());
+    return;
+  }
+  std::vector<std::uint64_t>& packed = sort_scratch_;
+  packed.resize(keys.size());
+  for (std::size_t i = 0; i < keys.size(); ++i)
+    packed[i] = (static_cast<std::uint64_t>(keys[i].x - kmin_.x) << 42) |
+                (static_cast<std::uint64_t>(keys[i].y - kmin_.y) << 21) |
+                static_cast<std::uint64_t>(keys[i].z - kmin_.z);
+  std::sort(packed.begin(), packed.end());
+  constexpr std::uint64_t m = (std::uint64_t{1} << 21) - 1;
+  for (std::size_t i = 0; i < keys.size(); ++i)
+    keys[i] = CellKey(kmin_.x + static_cast<std::int32_t>(packed[i] >> 42),
+                      kmin_.y + static_cast<std::int32_t>((packed[i] >> 21) & m),
+                      kmin_.z + static_cast<std::int32_t>(packed[i] & m));
+}
+
+void FrontierExtractor::rebuildFrom(std::vector<CellKey>& seeds) {
+  // Deterministic: components are grown from seeds in key order, and each
+  // component's cells are sorted before PCA, so the result does not depend on
+  // the order in which the scan reported its cells.
+  sortKeys(seeds);
+  std::vector<CellKey> stack;
+  for (const CellKey& s : seeds) {
+    std::uint32_t& s_slot = comp_of_.at(s.x, s.y, s.z);
+    if (s_slot != kPending) continue;
+    const std::uint32_t ci = newComponentSlot();
+    s_slot = ci;
+    std::vector<CellKey> cells;
+    stack.clear();
+    stack.push_back(s);
+    while (!stack.empty()) {
+      const CellKey k = stack.back();
+      stack.pop_back();
+      cells.push_back(k);
+      if (chunkInterior(k) && k.x > kmin_.x && k.x < kmax_.x && k.y > kmin_.y && k.y < kmax_.y &&
+          k.z > kmin_.z && k.z < kmax_.z) {
+        // Fast path: all 26 neighbours in this chunk (so in the block) and box.
+        std::uint32_t* base = comp_of_.chunkData(k.x, k.y, k.z) + map::detail::localIndexOfKey(k.x, k.y, k.z);
+        for (int j = 0; j < 26; ++j) {
+          std::uint32_t& slot = base[kN26.off[j]];
+          if (slot == kPending) {
+            slot = ci;
+            stack.emplace_back(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
+          }
+        }
+        continue;
+      }
+      for (int j = 0; j < 26; ++j) {
+        const CellKey n(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
+        if (!inBox(n.x, n.y, n.z) || !sameBlock(s, n.x, n.y, n.z)) continue;
+        std::uint32_t* slot = const_cast<std::uint32_t*>(comp_of_.find(n.x, n.y, n.z));
+        if (slot && *slot == kPending) {
+          *slot = ci;
+          stack.push_back(n);
+        }
+      }
+    }
+    sortKeys(cells);
+    Component& comp = components_[ci];
+    comp.alive = true;
+    comp.affected = false;
+    comp.cells = std::move(cells);
+    comp.cluster_ids.clear();
+    if (comp.cells.size() >= params_.min_cluster_size) {
+      split_keys_.assign(comp.cells.begin(), comp.cells.end());
+      emitClusters(split_keys_, comp.cluster_ids);
+    }
+  }
+}
+
+namespace {
+/// Moments of a cell set, coordinates relative to a reference cell, in
+/// doubles: integer sums stay exact below 2^53 (a block's offsets are < 64,
+/// so a block component's sums are < 2^31), and doubles keep the partition
+/// loop's accumulators in vector registers. Plus the set's key bounds.
+struct Moments {
+  double n = 0, s[3] = {0, 0, 0}, ss[6] = {0, 0, 0, 0, 0, 0};  // xx xy xz yy yz zz
+  std::int32_t lo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
+                        std::numeric_limits<std::int32_t>::max()};
+  std::int32_t hi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
+                        std::numeric_limits<std::int32_t>::min()};
+  /// Sums of (this - o); bounds are not subtracted (set by the caller).
+  Moments minus(const Moments& o) const {
+    Moments m;
+    m.n = n - o.n;
+    for (int i = 0; i < 3; ++i) m.s[i] = s[i] - o.s[i];
+    for (int i = 0; i < 6; ++i) m.ss[i] = ss[i] - o.ss[i];
+    return m;
+  }
+};
+/// Accumulators of Moments in locals (so they live in registers).
+struct MomentSums {
+  double n = 0, sx = 0, sy = 0, sz = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+  void add(double x, double y, double z) {
+    n += 1.0, sx += x, sy += y, sz += z;
+    xx += x * x, xy += x * y, xz += x * z, yy += y * y, yz += y * z, zz += z * z;
+  }
+  void store(Moments& m) const {
+    m.n = n, m.s[0] = sx, m.s[1] = sy, m.s[2] = sz;
+    m.ss[0] = xx, m.ss[1] = xy, m.ss[2] = xz, m.ss[3] = yy, m.ss[4] = yz, m.ss[5] = zz;
+  }
+};
+}  // namespace
+
+void FrontierExtractor::retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids) {
+  // clusters_ is sorted by id (new clusters get larger ids and are appended).
+  for (const std::uint64_t id : ids) {
+    dead_ids.push_back(id);
+    const auto it = std::lower_bound(clusters_.begin(), clusters_.end(), id,
+                                     [](const FrontierCluster& c, std::uint64_t v) { return c.id < v; });
+    if (it == clusters_.end() || it->id != id) continue;
+    // Keep the storage: the next cluster of similar size reuses it instead
+    // of a fresh allocation (a scan re-emits ~2e5 cells, see docs/frontier.md).
+    if (key_pool_.size() < 4096 && it->keys.capacity() > 0) {
+      it->keys.clear();
+      key_pool_.push_back(std::move(it->keys));
+    }
+    if (cell_pool_.size() < 4096 && it->cells.capacity() > 0) {
+      it->cells.clear();
+      cell_pool_.push_back(std::move(it->cells));
+    }
+  }
+}
+
+void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::uint64_t>& ids) {
+  // FUEL's splitLargeFrontiers in 3-D: cut by the plane through the centroid
+  // normal to the first principal axis while the extent along that axis
+  // exceeds max_cluster_extent_m. One pass per level and cell: the pass
+  // projects the cells of a part, measures the extent and, speculatively,
+  // partitions them into the other of two buffers (side "a" forward from the
+  // part's start, side "b" backward from its end, so "b" lies reversed) with
+  // the moments and key bounds of both halves (b's moments are the
+  // difference). If the extent is within the limit the part stays where it
+  // was (the written copy is ignored). Every part is thus a sorted range,
+  // read forward or backward. A part whose bounding box, projected on the
+  // axis, is within the limit cannot be cut and skips the pass.
+  if (a.empty()) return;
+  const double r = grid_.resolution();
+  const CellKey ref = a.front();
+  std::vector<CellKey>& tmp = split_tmp_;
+  if (tmp.size() < a.size()) tmp.resize(a.size());
+  CellKey* const buf[2] = {a.data(), tmp.data()};
+  Moments all;
+  {
+    MomentSums ms;
+    std::int32_t ylo = all.lo[1], yhi = all.hi[1], zlo = all.lo[2], zhi = all.hi[2];
+    for (const CellKey& k : a) {
+      ms.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
+      ylo = std::min(ylo, k.y), yhi = std::max(yhi, k.y);
+      zlo = std::min(zlo, k.z), zhi = std::max(zhi, k.z);
+    }
+    ms.store(all);
+    all.lo[0] = a.front().x, all.hi[0] = a.back().x;  // sorted by x first
+    all.lo[1] = ylo, all.hi[1] = yhi, all.lo[2] = zlo, all.hi[2] = zhi;
+  }
+  struct Part {
+    std::size_t begin, end;
+    int buf;   // which buffer holds it
+    bool rev;  // stored in descending order
+    Moments m;
+  };
+  std::vector<Part> work;
+  work.push_back(Part{0, a.size(), 0, false, all});
+  // Box bound with a relative margin, so rounding in the projections can
+  // never give an uncut part an extent above the limit.
+  const double safe_cells = params_.max_cluster_extent_m / r * (1.0 - 1e-9);
+  while (!work.empty()) {
+    const Part part = work.back();
+    work.pop_back();
+    const std::size_t n = part.end - part.begin;
+    const double inv_n = 1.0 / part.m.n;
+    const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
+    Vec3d axis = Vec3d::UnitX();
+    if (n > 1) {
+      Eigen::Matrix3d cov;
+      cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
+      cov(0, 1) = cov(1, 0) = part.m.ss[1] * inv_n - mean.x() * mean.y();
+      cov(0, 2) = cov(2, 0) = part.m.ss[2] * inv_n - mean.x() * mean.z();
+      cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
+      cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
+      cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
+      // Closed-form 3x3 solver: much cheaper than the iterative one, and a
+      // scan emits ~10^3 parts. Its accuracy only moves the cut plane.
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+      es.computeDirect(cov);
+      axis = es.eigenvectors().col(2);  // eigenvalues ascending
+      if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
+      axis.normalize();
+      // Canonical sign, so equal inputs split identically.
+      int big = 0;
+      for (int i = 1; i < 3; ++i)
+        if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
+      if (axis[big] < 0) axis = -axis;
+    }
+    // Projection of cell k: (k - ref - mean) . axis = k' . axis - c0.
+    const double c0 = mean.dot(axis);
+    const double box_proj = std::abs(axis.x()) * (part.m.hi[0] - part.m.lo[0]) +
+                            std::abs(axis.y()) * (part.m.hi[1] - part.m.lo[1]) +
+                            std::abs(axis.z()) * (part.m.hi[2] - part.m.lo[2]);
+    const CellKey* src = buf[part.buf] + part.begin;
+    const std::ptrdiff_t step = part.rev ? -1 : 1;
+    if (part.rev) src = buf[part.buf] + part.end - 1;
+    double spec_pmin = 0.0, spec_pmax = 0.0;  // extent from a speculative pass
+    bool have_extent = false;
+    if (n > 1 && box_proj >= safe_cells) {
+      CellKey* dst = buf[1 - part.buf];
+      std::size_t wa = part.begin, wb = part.end;
+      double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+      const double ax = axis.x(), ay = axis.y(), az = axis.z();
+      // Lean loop (project, extent, partition); the halves' moments and
+      // bounds are summed afterwards, only when the part is cut, in two
+      // branch-free reductions (fewer live values: no register spills).
+      const CellKey* s = src;
+      for (std::size_t i = 0; i < n; ++i, s += step) {
+        const CellKey k = *s;
+        const double p = (k.x - ref.x) * ax + (k.y - ref.y) * ay + (k.z - ref.z) * az - c0;
+        pmin = std::min(pmin, p);
+        pmax = std::max(pmax, p);
+        if (p < 0.0)
+          dst[wa++] = k;
+        else
+          dst[--wb] = k;
+      }
+      if ((pmax - pmin) * r > params_.max_cluster_extent_m && wa > part.begin && wb < part.end) {
+        MomentSums ma;
+        std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+        std::int32_t zlo = ylo, zhi = yhi;
+        for (std::size_t i = part.begin; i < wa; ++i) {
+          const CellKey k = dst[i];
+          ma.add(k.x - ref.x, k.y - ref.y, k.z - ref.z);
+          ylo = std::min(ylo, k.y), yhi = std::max(yhi, k.y);
+          zlo = std::min(zlo, k.z), zhi = std::max(zhi, k.z);
+        }
+        Moments mA;
+        ma.store(mA);
+        Moments rest = part.m.minus(mA);
+        // Side a lies forward in [begin, wa), side b backward in [wb, end).
+        mA.lo[0] = dst[part.begin].x, mA.hi[0] = dst[wa - 1].x;
+        mA.lo[1] = ylo, mA.hi[1] = yhi, mA.lo[2] = zlo, mA.hi[2] = zhi;
+        ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+        zlo = ylo, zhi = yhi;
+        for (std::size_t i = wb; i < part.end; ++i) {
+          const CellKey k = dst[i];
+          ylo = std::min(ylo, k.y), yhi = std::max(yhi, k.y);
+          zlo = std::min(zlo, k.z), zhi = std::max(zhi, k.z);
+        }
+        rest.lo[0] = dst[part.end - 1].x, rest.hi[0] = dst[wb].x;
+        rest.lo[1] = ylo, rest.hi[1] = yhi, rest.lo[2] = zlo, rest.hi[2] = zhi;
+        const Moments& ma_m = mA;
+        // Push b first so a (lower side) is emitted first: deterministic order.
+        work.push_back(Part{wb, part.end, 1 - part.buf, true, rest});
+        work.push_back(Part{part.begin, wa, 1 - part.buf, false, ma_m});
+        continue;
+      }
+      // Within the limit (or, which cannot happen for n > 1 distinct cells,
+      // all on one side): a cluster, read from where it was.
+      spec_pmin = pmin, spec_pmax = pmax, have_extent = true;
+    }
+    // Output pass: keys, centres and the extent along the axis in one sweep,
+    // into storage recycled from retired clusters when there is some.
+    FrontierCluster fc;
+    if (!key_pool_.empty()) {
+      fc.keys = std::move(key_pool_.back());
+      key_pool_.pop_back();
+    }
+    if (!cell_pool_.empty()) {
+      fc.cells = std::move(cell_pool_.back());
+      cell_pool_.pop_back();
+    }
+    if (part.rev) {
+      const std::reverse_iterator<const CellKey*> rb(buf[part.buf] + part.end), re(buf[part.buf] + part.begin);
+      fc.keys.assign(rb, re);
+    } else {
+      fc.keys.assign(buf[part.buf] + part.begin, buf[part.buf] + part.end);
+    }
+    fc.cells.resize(n);  // Vec3d's default constructor does not initialise
+    const CellKey* kd = fc.keys.data();
+    Vec3d* cd = fc.cells.data();
+    for (std::size_t i = 0; i < n; ++i) {
+      const CellKey k = kd[i];
+      cd[i] = Vec3d((k.x + 0.5) * r, (k.y + 0.5) * r, (k.z + 0.5) * r);
+    }
+    double pmin = spec_pmin, pmax = spec_pmax;
+    if (!have_extent) {
+      pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+      const double ax = axis.x(), ay = axis.y(), az = axis.z();
+      for (std::size_t i = 0; i < n; ++i) {
+        const CellKey k = kd[i];
+        const double p = (k.x - ref.x) * ax + (k.y - ref.y) * ay + (k.z - ref.z) * az - c0;
+        pmin = std::min(pmin, p);
+        pmax = std::max(pmax, p);
+      }
+    }
+    const std::int32_t* lo = part.m.lo;
+    const std::int32_t* hi = part.m.hi;
+    fc.bbox = Aabb(Vec3d(lo[0] * r, lo[1] * r, lo[2] * r), Vec3d((hi[0] + 1) * r, (hi[1] + 1) * r, (hi[2] + 1) * r));
+    fc.centroid = (Vec3d(ref.x, ref.y, ref.z) + mean + Vec3d::Constant(0.5)) * r;
+    fc.principal_axis = axis;
+    fc.extent_m = (pmax - pmin) * r;
+    fc.id = next_id_++;
+    fc.changed = true;
+    ids.push_back(fc.id);
+    clusters_.push_back(std::move(fc));
+  }
+}
+
+namespace {
+/// Cells of `prop` connected along z (within the word) to a cell of `gen`
+/// (gen is a subset of prop): Kogge-Stone occluded fill, both directions.
+inline std::uint64_t fillRuns(std::uint64_t gen, std::uint64_t prop) {
+  std::uint64_t up = gen, pu = prop;
+  up |= pu & (up << 1), pu &= pu << 1;
+  up |= pu & (up << 2), pu &= pu << 2;
+  up |= pu & (up << 4), pu &= pu << 4;
+  up |= pu & (up << 8), pu &= pu << 8;
+  up |= pu & (up << 16), pu &= pu << 16;
+  up |= pu & (up << 32);
+  std::uint64_t dn = gen, pd = prop;
+  dn |= pd & (dn >> 1), pd &= pd >> 1;
+  dn |= pd & (dn >> 2), pd &= pd >> 2;
+  dn |= pd & (dn >> 4), pd &= pd >> 4;
+  dn |= pd & (dn >> 8), pd &= pd >> 8;
+  dn |= pd & (dn >> 16), pd &= pd >> 16;
+  dn |= pd & (dn >> 32);
+  return up | dn;
+}
+}  // namespace
+
+void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std::uint64_t>& dead_ids) {
+  // Region growing on bit columns: the block's frontier cells as one word per
+  // (x, y) column (bit = z), grown by word operations: a column's new cells
+  // are closed along z (fillRuns, skipped when no remaining cell of the
+  // column touches them), dilated by one in z, and intersected with the 8
+  // neighbouring columns' remaining cells (26-connectivity). The column
+  // array has a one-column empty border, so neighbours need no bounds test.
+  // Seeds are taken in (x, y) column order and from low z, so components
+  // come out ordered by (first column, lowest bit): the same order as the
+  // block's stored components, which are matched by a merge.
+  std::int32_t bx, by, bz;
+  map::detail::unpackChunk(packed_block, bx, by, bz);
+  const int kb = 1 << block_shift_;
+  const int W = kb * map::detail::kChunkDim;
+  const int P = W + 2;  // padded column rows
+  const std::size_t PP = static_cast<std::size_t>(P) * static_cast<std::size_t>(P);
+  const std::uint64_t zmask = W == 64 ? ~0ull : ((1ull << W) - 1);
+  cols_.assign(PP, 0);
+  if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
+  const std::size_t nbw = (PP + 63) / 64;
+  if (touched_bits_.size() != nbw) touched_bits_.assign(nbw, 0);
+  if (col_x_.size() != PP) {  // padded column -> (x, y), no division per column
+    col_x_.resize(PP);
+    col_y_.resize(PP);
+    for (std::size_t c = 0; c < PP; ++c) {
+      col_x_[c] = static_cast<std::uint8_t>(c / static_cast<std::size_t>(P));
+      col_y_[c] = static_cast<std::uint8_t>(c % static_cast<std::size_t>(P));
+    }
+  }
+  bool any = false;
+  std::size_t block_bits = 0;
+  for (int ix = 0; ix < kb; ++ix)
+    for (int iy = 0; iy < kb; ++iy)
+      for (int iz = 0; iz < kb; ++iz) {
+        const Mask* m = findMask(map::detail::packChunk(bx * kb + ix, by * kb + iy, bz * kb + iz));
+        if (!m) continue;
+        for (int w = 0; w < kWords; ++w) {
+          const std::uint64_t v = (*m)[w];
+          if (!v) continue;
+          any = true;
+          block_bits += static_cast<std::size_t>(popcount64(v));
+          const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
+          const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
+          for (int j = 0; j < 4; ++j) {
+            const std::uint64_t seg = (v >> (16 * j)) & 0xFFFFull;
+            if (seg) cols_[x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j)] |= seg << (16 * iz);
+          }
+        }
+      }
+  if (queue_.size() < block_bits + 9) queue_.resize(block_bits + 9);
+  if (touched_.size() < PP) touched_.resize(PP);
+  std::vector<BlockComp> old;
+  auto it = block_comps_.find(packed_block);
+  if (it != block_comps_.end()) old.swap(it->second);
+  std::size_t oi = 0;  // next stored component not yet matched or retired
+  std::vector<BlockComp> now;
+  const std::int32_t ox = bx * W - 1, oy = by * W - 1, oz = bz * W;  // -1: padding
+  const std::ptrdiff_t off[8] = {-P - 1, -P, -P + 1, -1, 1, P - 1, P, P + 1};
+  std::uint64_t* cols = cols_.data();
+  std::vector<std::uint16_t>& sc_col = scratch_col_;
+  std::vector<std::uint64_t>& sc_bits = scratch_bits_;
+  for (std::size_t c0 = static_cast<std::size_t>(P) + 1; any && c0 + static_cast<std::size_t>(P) + 1 < PP; ++c0) {
+    while (cols[c0]) {
+      const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
+      cols[c0] &= ~seed;
+      // Branch-free pushes: a slot is always written and the top advances
+      // only for a real entry (every entry takes at least one bit out of
+      // cols, so block_bits + 9 slots suffice).
+      std::pair<std::uint32_t, std::uint64_t>* q = queue_.data();
+      std::uint32_t* tch = touched_.data();
+      std::size_t top = 0, nt = 0;
+      q[top++] = {static_cast<std::uint32_t>(c0), seed};
+      std::size_t count = 0;
+      while (top) {
+        --top;
+        const std::uint32_t ci = q[top].first;
+        const std::uint64_t add = q[top].second;
+        std::uint64_t g = add;
+        const std::uint64_t rest = cols[ci];
+        if (rest & ((add << 1) | (add >> 1))) {
+          g = fillRuns(add, add | rest);
+          cols[ci] = rest & ~g;
+        }
+        tch[nt] = ci;
+        nt += comp_bits_[ci] == 0;
+        comp_bits_[ci] |= g;
+        count += static_cast<std::size_t>(popcount64(g));
+        const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
+        for (const std::ptrdiff_t o : off) {
+          const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
+          const std::uint64_t hit = cols[nc] & d;
+          cols[nc] &= ~hit;
+          q[top] = {static_cast<std::uint32_t>(nc), hit};
+          top += hit != 0;
+        }
+      }
+      if (count < params_.min_cluster_size) {  // no cluster: nothing to keep
+        for (std::size_t i = 0; i < nt; ++i) comp_bits_[tch[i]] = 0;
+        continue;
+      }
+      // The component in column form, columns ascending (via a bitmap).
+      for (std::size_t i = 0; i < nt; ++i) touched_bits_[tch[i] >> 6] |= 1ull << (tch[i] & 63);
+      sc_col.clear();
+      sc_bits.clear();
+      for (std::size_t w = c0 >> 6; w < nbw; ++w) {
+        for (std::uint64_t v = touched_bits_[w]; v; v &= v - 1) {
+          const std::size_t ci = (w << 6) | static_cast<std::size_t>(__builtin_ctzll(v));
+          sc_col.push_back(static_cast<std::uint16_t>(ci));
+          sc_bits.push_back(comp_bits_[ci]);
+          comp_bits_[ci] = 0;
+        }
+        touched_bits_[w] = 0;
+        if (sc_col.size() == nt) break;
+      }
+      // Stored components ordered before this one no longer exist.
+      const auto orderKey = [](std::size_t col, std::uint64_t bits) {
+        return (static_cast<std::uint64_t>(col) << 6) | static_cast<std::uint64_t>(__builtin_ctzll(bits));
+      };
+      const std::uint64_t key = orderKey(c0, seed);
+      while (oi < old.size() && orderKey(old[oi].col.front(), old[oi].bits.front()) < key) {
+        retireClusters(old[oi].cluster_ids, dead_ids);
+        ++oi;
+      }
+      // Unchanged component (same cell set as before): keep its clusters.
+      if (oi < old.size() && old[oi].col == sc_col && old[oi].bits == sc_bits) {
+        now.push_back(std::move(old[oi]));
+        ++oi;
+        continue;
+      }
+      std::vector<CellKey>& keys = split_keys_;
+      keys.resize(count);
+      CellKey* kp = keys.data();
+      for (std::size_t i = 0; i < sc_col.size(); ++i) {
+        const std::int32_t x = ox + col_x_[sc_col[i]], y = oy + col_y_[sc_col[i]];
+        for (std::uint64_t v = sc_bits[i]; v; v &= v - 1) *kp++ = CellKey(x, y, oz + __builtin_ctzll(v));
+      }
+      now.emplace_back();
+      now.back().col = sc_col;
+      now.back().bits = sc_bits;
+      emitClusters(keys, now.back().cluster_ids);
+    }
+  }
+  for (; oi < old.size(); ++oi) retireClusters(old[oi].cluster_ids, dead_ids);
+  if (now.empty()) {
+    if (it != block_comps_.end()) block_comps_.erase(it);
+  } else if (it != block_comps_.end()) {
+    it->second.swap(now);
+  } else {
+    block_comps_.emplace(packed_block, std::move(now));
+  }
+}
+
+}  // namespace frontier_s3
+}  // namespace bubble
