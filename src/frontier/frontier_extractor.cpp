@@ -762,15 +762,7 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     }
     // Output pass: keys, centres and the extent along the axis in one sweep,
     // into storage recycled from retired clusters when there is some.
-    FrontierCluster fc;
-    if (!key_pool_.empty()) {
-      fc.keys = std::move(key_pool_.back());
-      key_pool_.pop_back();
-    }
-    if (!cell_pool_.empty()) {
-      fc.cells = std::move(cell_pool_.back());
-      cell_pool_.pop_back();
-    }
+    FrontierCluster fc = takePooledCluster();
     if (part.rev) {
       const std::reverse_iterator<const CellKey*> rb(buf[part.buf] + part.end), re(buf[part.buf] + part.begin);
       fc.keys.assign(rb, re);
@@ -799,6 +791,289 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     const std::int32_t* hi = part.m.hi;
     fc.bbox = Aabb(Vec3d(lo[0] * r, lo[1] * r, lo[2] * r), Vec3d((hi[0] + 1) * r, (hi[1] + 1) * r, (hi[2] + 1) * r));
     fc.centroid = (Vec3d(ref.x, ref.y, ref.z) + mean + Vec3d::Constant(0.5)) * r;
+    fc.principal_axis = axis;
+    fc.extent_m = (pmax - pmin) * r;
+    fc.id = next_id_++;
+    fc.changed = true;
+    ids.push_back(fc.id);
+    clusters_.push_back(std::move(fc));
+  }
+}
+
+FrontierCluster FrontierExtractor::takePooledCluster() {
+  FrontierCluster fc;
+  if (!key_pool_.empty()) {
+    fc.keys = std::move(key_pool_.back());
+    key_pool_.pop_back();
+  }
+  if (!cell_pool_.empty()) {
+    fc.cells = std::move(cell_pool_.back());
+    cell_pool_.pop_back();
+  }
+  return fc;
+}
+
+namespace {
+/// Count, sum and sum of squares of the bit positions of each byte value.
+struct ByteSums {
+  std::uint16_t n[256], s[256], q[256];
+  ByteSums() {
+    for (int v = 0; v < 256; ++v) {
+      n[v] = s[v] = q[v] = 0;
+      for (int b = 0; b < 8; ++b)
+        if (v >> b & 1) ++n[v], s[v] = static_cast<std::uint16_t>(s[v] + b), q[v] = static_cast<std::uint16_t>(q[v] + b * b);
+    }
+  }
+};
+const ByteSums kByteSums;
+/// Count, sum and sum of squares of the bit positions of b (bits >= 8 *
+/// nbytes are zero), in exact integers, by byte table.
+inline void columnSums(std::uint64_t b, int nbytes, std::int64_t& n, std::int64_t& sz, std::int64_t& szz) {
+  std::int64_t cn = 0, cs = 0, cq = 0;
+  for (int k = 0; k < nbytes; ++k) {
+    const unsigned v = static_cast<unsigned>(b >> (8 * k)) & 0xFFu;
+    const std::int64_t c = kByteSums.n[v], t = kByteSums.s[v], o = 8 * k;
+    cn += c;
+    cs += t + o * c;
+    cq += kByteSums.q[v] + 2 * o * t + o * o * c;
+  }
+  n = cn, sz = cs, szz = cq;
+}
+inline std::uint64_t lowBits(std::int64_t t) { return t >= 64 ? ~0ull : t <= 0 ? 0 : (1ull << t) - 1; }
+}  // namespace
+
+void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_t* bits, std::size_t ncols,
+                                    std::int32_t ox, std::int32_t oy, std::int32_t oz,
+                                    std::vector<std::uint64_t>& ids) {
+  // The split of emitClusters on columns: a cut plane p(x, y, z) = A(x, y) +
+  // a_z z, p < 0 on side "a", is monotone in z along a column, so each
+  // column's cells on side a are one contiguous z range, found from the
+  // column's lowest and highest cell and, when they straddle the plane, a
+  // threshold (exactly the cells with p < 0 as evaluated in doubles). Both
+  // sides stay sorted (a subsequence of the sorted columns). Coordinates are
+  // local: padded column x, y and bit z (all < 66), so the moments are exact
+  // integers.
+  if (ncols == 0) return;
+  const double r = grid_.resolution();
+  std::vector<std::uint16_t>& ac = arena_col_;
+  std::vector<std::uint64_t>& ab = arena_bits_;
+  std::vector<ColSums>& as = arena_sums_;
+  ac.assign(col, col + ncols);
+  ab.assign(bits, bits + ncols);
+  const std::uint8_t* colx = col_x_.data();
+  const std::uint8_t* coly = col_y_.data();
+  const int nbytes = (map::detail::kChunkDim << block_shift_) / 8;
+  // Each arena column carries its cells' count, sum and sum of squares of z:
+  // a column wholly on one side of a cut keeps them, only the columns the
+  // plane crosses are summed again.
+  as.resize(ncols);
+  for (std::size_t i = 0; i < ncols; ++i) {
+    std::int64_t n, sz, szz;
+    columnSums(bits[i], nbytes, n, sz, szz);
+    as[i] = ColSums{static_cast<std::int32_t>(n), static_cast<std::int32_t>(sz), static_cast<std::int32_t>(szz)};
+  }
+  const auto sums = [&](std::size_t b0, std::size_t e0) {
+    std::int64_t n = 0, sx = 0, sy = 0, szs = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+    std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+    std::int32_t zlo = ylo, zhi = yhi;
+    for (std::size_t i = b0; i < e0; ++i) {
+      const std::int64_t x = colx[ac[i]], y = coly[ac[i]];
+      const std::uint64_t w = ab[i];
+      const std::int64_t nc = as[i].n, sc = as[i].sz, scc = as[i].szz;
+      n += nc, sx += x * nc, sy += y * nc, szs += sc;
+      xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+      ylo = std::min(ylo, static_cast<std::int32_t>(y)), yhi = std::max(yhi, static_cast<std::int32_t>(y));
+      zlo = std::min(zlo, static_cast<std::int32_t>(__builtin_ctzll(w)));
+      zhi = std::max(zhi, static_cast<std::int32_t>(63 - __builtin_clzll(w)));
+    }
+    Moments m;
+    m.n = static_cast<double>(n);
+    m.s[0] = static_cast<double>(sx), m.s[1] = static_cast<double>(sy), m.s[2] = static_cast<double>(szs);
+    m.ss[0] = static_cast<double>(xx), m.ss[1] = static_cast<double>(xy), m.ss[2] = static_cast<double>(xz);
+    m.ss[3] = static_cast<double>(yy), m.ss[4] = static_cast<double>(yz), m.ss[5] = static_cast<double>(zz);
+    m.lo[0] = colx[ac[b0]], m.hi[0] = colx[ac[e0 - 1]];  // columns sorted by x first
+    m.lo[1] = ylo, m.hi[1] = yhi, m.lo[2] = zlo, m.hi[2] = zhi;
+    return m;
+  };
+  struct Part {
+    std::size_t begin, end;
+    Moments m;
+  };
+  std::vector<Part> work;
+  work.push_back(Part{0, ncols, sums(0, ncols)});
+  const double safe_cells = params_.max_cluster_extent_m / r * (1.0 - 1e-9);
+  while (!work.empty()) {
+    const Part part = work.back();
+    work.pop_back();
+    const double inv_n = 1.0 / part.m.n;
+    const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
+    Vec3d axis = Vec3d::UnitX();
+    if (part.m.n > 1.5) {
+      Eigen::Matrix3d cov;
+      cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
+      cov(0, 1) = cov(1, 0) = part.m.ss[1] * inv_n - mean.x() * mean.y();
+      cov(0, 2) = cov(2, 0) = part.m.ss[2] * inv_n - mean.x() * mean.z();
+      cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
+      cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
+      cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+      es.computeDirect(cov);
+      axis = es.eigenvectors().col(2);
+      if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
+      axis.normalize();
+      int big = 0;
+      for (int i = 1; i < 3; ++i)
+        if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
+      if (axis[big] < 0) axis = -axis;
+    }
+    const double ax = axis.x(), ay = axis.y(), az = axis.z();
+    const double c0 = mean.dot(axis);
+    const double box_proj = std::abs(ax) * (part.m.hi[0] - part.m.lo[0]) + std::abs(ay) * (part.m.hi[1] - part.m.lo[1]) +
+                            std::abs(az) * (part.m.hi[2] - part.m.lo[2]);
+    const std::size_t len = part.end - part.begin;
+    double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+    bool have_extent = false;
+    const auto extentPass = [&]() {
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const std::uint64_t w = ab[i];
+        const double A = colx[ac[i]] * ax + coly[ac[i]] * ay - c0;
+        const double p1 = A + az * static_cast<double>(__builtin_ctzll(w));
+        const double p2 = A + az * static_cast<double>(63 - __builtin_clzll(w));
+        pmin = std::min(pmin, std::min(p1, p2));
+        pmax = std::max(pmax, std::max(p1, p2));
+      }
+    };
+    if (part.m.n > 1.5 && box_proj >= safe_cells) {
+      // A lean pass for the extent first: most parts that get here are
+      // within the limit (leaves), and the partition pass costs ~4x more.
+      extentPass();
+      have_extent = true;
+    }
+    if (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m) {
+      // Partition into the arena's end: side a at [E, E + na),
+      // side b at [E + len, E + len + nb), b then moved down behind a.
+      const std::size_t E = ac.size();
+      ac.resize(E + 2 * len);
+      ab.resize(E + 2 * len);
+      as.resize(E + 2 * len);
+      std::size_t na = 0, nb = 0;
+      // Side a's moments (side b's are the difference) and both sides' y/z
+      // bounds, summed in the same pass.
+      std::int64_t sn = 0, sx = 0, sy = 0, szs = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+      std::int32_t bnd[8] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
+                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
+                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
+                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const std::uint16_t c = ac[i];
+        const std::uint64_t w = ab[i];
+        const std::int32_t cxi = colx[c], cyi = coly[c];
+        const double A = cxi * ax + cyi * ay - c0;
+        const std::int64_t zl = __builtin_ctzll(w), zh = 63 - __builtin_clzll(w);
+        const double p1 = A + az * static_cast<double>(zl), p2 = A + az * static_cast<double>(zh);
+        std::uint64_t ma;
+        if (p1 < 0.0 && p2 < 0.0) {
+          ma = w;
+        } else if (p1 >= 0.0 && p2 >= 0.0) {
+          ma = 0;
+        } else if (az > 0.0) {  // side a: z below the first z with p >= 0
+          std::int64_t t = static_cast<std::int64_t>(std::ceil(-A / az));
+          t = std::max(zl, std::min(zh + 1, t));
+          while (t > zl && A + az * static_cast<double>(t - 1) >= 0.0) --t;
+          while (t <= zh && A + az * static_cast<double>(t) < 0.0) ++t;
+          ma = w & lowBits(t);
+        } else {  // az < 0 (az == 0 gives p1 == p2): side a from the first z with p < 0
+          std::int64_t t = static_cast<std::int64_t>(std::floor(-A / az)) + 1;
+          t = std::max(zl, std::min(zh + 1, t));
+          while (t > zl && A + az * static_cast<double>(t - 1) < 0.0) --t;
+          while (t <= zh && A + az * static_cast<double>(t) >= 0.0) ++t;
+          ma = w & ~lowBits(t);
+        }
+        const std::uint64_t mb = w & ~ma;
+        ColSums sa = as[i], sb{0, 0, 0};
+        if (ma != w) {
+          if (ma == 0) {
+            sb = sa, sa = ColSums{0, 0, 0};
+          } else {
+            std::int64_t n1, s1, q1;
+            columnSums(ma, nbytes, n1, s1, q1);
+            sb = ColSums{sa.n - static_cast<std::int32_t>(n1), sa.sz - static_cast<std::int32_t>(s1),
+                         sa.szz - static_cast<std::int32_t>(q1)};
+            sa = ColSums{static_cast<std::int32_t>(n1), static_cast<std::int32_t>(s1), static_cast<std::int32_t>(q1)};
+          }
+        }
+        if (ma) {
+          const std::int64_t nc = sa.n, sc = sa.sz, scc = sa.szz;
+          const std::int64_t x = cxi, y = cyi;
+          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
+          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
+          bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(__builtin_ctzll(ma)));
+          bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(63 - __builtin_clzll(ma)));
+        }
+        if (mb) {
+          bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
+          bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(__builtin_ctzll(mb)));
+          bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(63 - __builtin_clzll(mb)));
+        }
+        ac[E + na] = c, ab[E + na] = ma, as[E + na] = sa;
+        na += ma != 0;
+        ac[E + len + nb] = c, ab[E + len + nb] = mb, as[E + len + nb] = sb;
+        nb += mb != 0;
+      }
+      if (na > 0 && nb > 0) {
+        std::copy(ac.begin() + static_cast<std::ptrdiff_t>(E + len), ac.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
+                  ac.begin() + static_cast<std::ptrdiff_t>(E + na));
+        std::copy(ab.begin() + static_cast<std::ptrdiff_t>(E + len), ab.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
+                  ab.begin() + static_cast<std::ptrdiff_t>(E + na));
+        std::copy(as.begin() + static_cast<std::ptrdiff_t>(E + len), as.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
+                  as.begin() + static_cast<std::ptrdiff_t>(E + na));
+        ac.resize(E + na + nb);
+        ab.resize(E + na + nb);
+        as.resize(E + na + nb);
+        Moments ma_m;
+        ma_m.n = static_cast<double>(sn);
+        ma_m.s[0] = static_cast<double>(sx), ma_m.s[1] = static_cast<double>(sy), ma_m.s[2] = static_cast<double>(szs);
+        ma_m.ss[0] = static_cast<double>(xx), ma_m.ss[1] = static_cast<double>(xy), ma_m.ss[2] = static_cast<double>(xz);
+        ma_m.ss[3] = static_cast<double>(yy), ma_m.ss[4] = static_cast<double>(yz), ma_m.ss[5] = static_cast<double>(zz);
+        Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
+        ma_m.lo[0] = colx[ac[E]], ma_m.hi[0] = colx[ac[E + na - 1]];
+        ma_m.lo[1] = bnd[0], ma_m.hi[1] = bnd[1], ma_m.lo[2] = bnd[2], ma_m.hi[2] = bnd[3];
+        mb_m.lo[0] = colx[ac[E + na]], mb_m.hi[0] = colx[ac[E + na + nb - 1]];
+        mb_m.lo[1] = bnd[4], mb_m.hi[1] = bnd[5], mb_m.lo[2] = bnd[6], mb_m.hi[2] = bnd[7];
+        // Push b first so a (lower side) is emitted first: deterministic order.
+        work.push_back(Part{E + na, E + na + nb, mb_m});
+        work.push_back(Part{E, E + na, ma_m});
+        continue;
+      }
+      // All on one side (cannot happen for an extent above the limit, > 0):
+      // the part stays as it is.
+      ac.resize(E);
+      ab.resize(E);
+      as.resize(E);
+    }
+    if (!have_extent) extentPass();
+    // Output: keys and centres, columns ascending and z ascending (CellKey order).
+    FrontierCluster fc = takePooledCluster();
+    const std::size_t n = static_cast<std::size_t>(part.m.n);
+    fc.keys.clear();
+    fc.keys.reserve(n);
+    fc.cells.resize(n);  // Vec3d's default constructor does not initialise
+    Vec3d* cd = fc.cells.data();
+    for (std::size_t i = part.begin; i < part.end; ++i) {
+      const std::int32_t x = ox + colx[ac[i]], y = oy + coly[ac[i]];
+      const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
+      for (std::uint64_t v = ab[i]; v; v &= v - 1) {
+        const std::int32_t z = oz + __builtin_ctzll(v);
+        fc.keys.emplace_back(x, y, z);
+        *cd++ = Vec3d(xr, yr, (z + 0.5) * r);
+      }
+    }
+    const std::int32_t* lo = part.m.lo;
+    const std::int32_t* hi = part.m.hi;
+    fc.bbox = Aabb(Vec3d((ox + lo[0]) * r, (oy + lo[1]) * r, (oz + lo[2]) * r),
+                   Vec3d((ox + hi[0] + 1) * r, (oy + hi[1] + 1) * r, (oz + hi[2] + 1) * r));
+    fc.centroid = (Vec3d(ox, oy, oz) + mean + Vec3d::Constant(0.5)) * r;
     fc.principal_axis = axis;
     fc.extent_m = (pmax - pmin) * r;
     fc.id = next_id_++;
@@ -879,7 +1154,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           }
         }
       }
-  if (queue_.size() < block_bits + 9) queue_.resize(block_bits + 9);
+  if (stack_.size() < block_bits + 9) stack_.resize(block_bits + 9);
+  if (pend_.size() != PP) pend_.assign(PP, 0);
   if (touched_.size() < PP) touched_.resize(PP);
   std::vector<BlockComp> old;
   auto it = block_comps_.find(packed_block);
@@ -895,18 +1171,23 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     while (cols[c0]) {
       const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
       cols[c0] &= ~seed;
-      // Branch-free pushes: a slot is always written and the top advances
-      // only for a real entry (every entry takes at least one bit out of
-      // cols, so block_bits + 9 slots suffice).
-      std::pair<std::uint32_t, std::uint64_t>* q = queue_.data();
+      // Depth-first over columns. A column's newly reached cells wait in
+      // pend_ until it is popped, so a column reached from several
+      // neighbours is queued once. Branch-free pushes: a slot is always
+      // written and the top advances only for a column not yet waiting
+      // (every push takes at least one bit out of cols, so block_bits + 9
+      // slots suffice).
+      std::uint32_t* q = stack_.data();
+      std::uint64_t* pend = pend_.data();
       std::uint32_t* tch = touched_.data();
       std::size_t top = 0, nt = 0;
-      q[top++] = {static_cast<std::uint32_t>(c0), seed};
+      q[top++] = static_cast<std::uint32_t>(c0);
+      pend[c0] = seed;
       std::size_t count = 0;
       while (top) {
-        --top;
-        const std::uint32_t ci = q[top].first;
-        const std::uint64_t add = q[top].second;
+        const std::uint32_t ci = q[--top];
+        const std::uint64_t add = pend[ci];
+        pend[ci] = 0;
         std::uint64_t g = add;
         const std::uint64_t rest = cols[ci];
         if (rest & ((add << 1) | (add >> 1))) {
@@ -922,8 +1203,9 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
           const std::uint64_t hit = cols[nc] & d;
           cols[nc] &= ~hit;
-          q[top] = {static_cast<std::uint32_t>(nc), hit};
-          top += hit != 0;
+          q[top] = static_cast<std::uint32_t>(nc);
+          top += (hit != 0) & (pend[nc] == 0);
+          pend[nc] |= hit;
         }
       }
       if (count < params_.min_cluster_size) {  // no cluster: nothing to keep
@@ -959,17 +1241,10 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         ++oi;
         continue;
       }
-      std::vector<CellKey>& keys = split_keys_;
-      keys.resize(count);
-      CellKey* kp = keys.data();
-      for (std::size_t i = 0; i < sc_col.size(); ++i) {
-        const std::int32_t x = ox + col_x_[sc_col[i]], y = oy + col_y_[sc_col[i]];
-        for (std::uint64_t v = sc_bits[i]; v; v &= v - 1) *kp++ = CellKey(x, y, oz + __builtin_ctzll(v));
-      }
       now.emplace_back();
       now.back().col = sc_col;
       now.back().bits = sc_bits;
-      emitClusters(keys, now.back().cluster_ids);
+      emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, now.back().cluster_ids);
     }
   }
   for (; oi < old.size(); ++oi) retireClusters(old[oi].cluster_ids, dead_ids);

@@ -160,6 +160,14 @@ class FrontierExtractor {
   /// clusters' ranges, each still sorted) into clusters appended to clusters_
   /// with fresh ids; their ids are appended to `ids`.
   void emitClusters(std::vector<map::CellKey>& keys, std::vector<std::uint64_t>& ids);
+  /// Column path: the same split on a component in column form (ncols padded
+  /// column indices, ascending, and their z bits; (ox, oy, oz) = key of
+  /// padded column (0, 0), bit 0). Cuts whole z-runs per column, so the work
+  /// is per column, not per cell (frontier columns hold ~7 cells on average).
+  void emitColumns(const std::uint16_t* col, const std::uint64_t* bits, std::size_t ncols, std::int32_t ox,
+                   std::int32_t oy, std::int32_t oz, std::vector<std::uint64_t>& ids);
+  /// A cluster object with storage recycled from retired clusters.
+  FrontierCluster takePooledCluster();
   /// Marks the clusters with these ids dead (their vectors go to the pool
   /// for reuse by emitClusters) and appends the ids to `dead_ids`.
   void retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids);
@@ -203,16 +211,22 @@ class FrontierExtractor {
   std::unordered_map<std::uint64_t, std::vector<BlockComp>> block_comps_;  ///< column path
   std::vector<std::uint64_t> dirty_blocks_;
   // Column-path scratch (one block at a time).
-  std::vector<std::uint64_t> cols_, comp_bits_;
+  std::vector<std::uint64_t> cols_, comp_bits_, pend_;
+  std::vector<std::uint32_t> stack_;
   std::vector<std::uint32_t> touched_;
   std::vector<std::uint64_t> touched_bits_;  ///< bitmap over padded columns
   std::vector<std::uint16_t> scratch_col_;
   std::vector<std::uint8_t> col_x_, col_y_;  ///< padded column index -> x + 1, y + 1
   std::vector<std::uint64_t> scratch_bits_;
+  std::vector<std::uint16_t> arena_col_;  ///< emitColumns: parts as column ranges
+  std::vector<std::uint64_t> arena_bits_;
+  struct ColSums {
+    std::int32_t n, sz, szz;  ///< count, sum and sum of squares of the column's z bits
+  };
+  std::vector<ColSums> arena_sums_;
   std::vector<std::vector<map::CellKey>> key_pool_;  ///< retired clusters' vectors, reused
   std::vector<std::vector<Vec3d>> cell_pool_;
   std::int32_t ckin_min_[3] = {0, 0, 0}, ckin_max_[3] = {-1, -1, -1};  ///< chunks wholly in the box
-  std::vector<std::pair<std::uint32_t, std::uint64_t>> queue_;
   std::vector<map::CellKey> split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
