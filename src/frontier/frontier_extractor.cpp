@@ -49,12 +49,6 @@ FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const Front
   const int bc = params_.component_block_chunks;
   block_shift_ = bc == 1 ? 0 : bc == 2 ? 1 : bc == 4 ? 2 : -1;
   box_has_cells_ = kmin_.x <= kmax_.x && kmin_.y <= kmax_.y && kmin_.z <= kmax_.z;
-  // Chunks whose 16^3 cells all lie in the box: their in-box mask is all ones.
-  const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
-  for (int a = 0; a < 3; ++a) {
-    ckin_min_[a] = (kmn[a] + map::detail::kChunkMask) >> map::detail::kChunkBits;
-    ckin_max_[a] = ((kmx[a] + 1) >> map::detail::kChunkBits) - 1;
-  }
 }
 
 bool FrontierExtractor::evalFrontier(const map::OccupancyGrid::Accessor& acc, std::int32_t x, std::int32_t y,
@@ -180,70 +174,60 @@ const FrontierExtractor::Mask* FrontierExtractor::findMask(std::uint64_t packed)
   return i == map::detail::ChunkTable::kNone ? nullptr : &masks_[i];
 }
 
-void FrontierExtractor::inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const {
-  if (cx >= ckin_min_[0] && cx <= ckin_max_[0] && cy >= ckin_min_[1] && cy <= ckin_max_[1] && cz >= ckin_min_[2] &&
-      cz <= ckin_max_[2]) {
-    out.fill(~0ull);
-    return;
-  }
-  const std::int32_t base[3] = {cx * map::detail::kChunkDim, cy * map::detail::kChunkDim,
-                                cz * map::detail::kChunkDim};
-  const std::int32_t kmin[3] = {kmin_.x, kmin_.y, kmin_.z}, kmax[3] = {kmax_.x, kmax_.y, kmax_.z};
-  int lo[3], hi[3];
-  for (int a = 0; a < 3; ++a) {
-    lo[a] = static_cast<int>(std::max<std::int64_t>(0, static_cast<std::int64_t>(kmin[a]) - base[a]));
-    hi[a] = static_cast<int>(std::min<std::int64_t>(map::detail::kChunkMask,
-                                                    static_cast<std::int64_t>(kmax[a]) - base[a]));
-    if (lo[a] > hi[a]) {
-      out.fill(0);
-      return;
-    }
-  }
-  const std::uint64_t zl = ((1ull << (hi[2] - lo[2] + 1)) - 1) << lo[2];
-  for (int w = 0; w < kWords; ++w) {
+namespace {
+/// In-box cells of one chunk, separably: word w (x = w >> 2, y lanes of
+/// group w & 3) holds lane[w & 3] when x lies in [xlo, xhi], else 0.
+struct BoxWords {
+  int xlo = 0, xhi = -1;
+  std::uint64_t lane[4] = {0, 0, 0, 0};
+  std::uint64_t word(int w) const {
     const int x = w >> 2;
-    std::uint64_t v = 0;
-    if (x >= lo[0] && x <= hi[0])
-      for (int j = 0; j < 4; ++j) {
-        const int y = ((w & 3) << 2) | j;
-        if (y >= lo[1] && y <= hi[1]) v |= zl << (16 * j);
-      }
-    out[w] = v;
+    return x >= xlo && x <= xhi ? lane[w & 3] : 0;
   }
-}
+};
+}  // namespace
 
 void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz,
                                              Mask& out) const {
   const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
   out.fill(0);
   if (!g) return;
-  const auto whollyInBox = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
-    return x >= ckin_min_[0] && x <= ckin_max_[0] && y >= ckin_min_[1] && y <= ckin_max_[1] && z >= ckin_min_[2] &&
-           z <= ckin_max_[2];
+  const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
+  const auto boxWords = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    BoxWords b;
+    const std::int32_t c[3] = {x, y, z};
+    int lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      const std::int64_t base = static_cast<std::int64_t>(c[a]) * map::detail::kChunkDim;
+      lo[a] = static_cast<int>(std::max<std::int64_t>(0, kmn[a] - base));
+      hi[a] = static_cast<int>(std::min<std::int64_t>(map::detail::kChunkMask, kmx[a] - base));
+      if (lo[a] > hi[a]) return b;  // no cell in the box
+    }
+    b.xlo = lo[0], b.xhi = hi[0];
+    const std::uint64_t zl = ((1ull << (hi[2] - lo[2] + 1)) - 1) << lo[2];
+    for (int j = 0; j < 16; ++j)
+      if (j >= lo[1] && j <= hi[1]) b.lane[j >> 2] |= zl << (16 * (j & 3));
+    return b;
   };
-  Mask box;
-  const bool full = whollyInBox(cx, cy, cz);
-  if (!full) inBoxMask(cx, cy, cz, box);
+  const BoxWords box = boxWords(cx, cy, cz);
   Mask cand;
   std::uint64_t any = 0;
-  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & (full ? ~0ull : box[w]);
+  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & box.word(w);
   if (any == 0) return;
   // Unknown-and-in-box of this chunk, and of the face planes of its 6 face
   // neighbours that the dilation reads (only those words are formed).
   Mask u;
-  for (int w = 0; w < kWords; ++w) u[w] = (full ? ~0ull : box[w]) & ~(g->free_bits[w] | g->occ_bits[w]);
+  for (int w = 0; w < kWords; ++w) u[w] = box.word(w) & ~(g->free_bits[w] | g->occ_bits[w]);
   struct Nbr {
     const map::detail::GridChunk* g = nullptr;
-    bool full = true;
-    Mask box;
+    BoxWords box;
   };
   const auto prepare = [&](std::int32_t x, std::int32_t y, std::int32_t z, Nbr& n) {
     n.g = grid_.findChunkPacked(map::detail::packChunk(x, y, z));
-    n.full = whollyInBox(x, y, z);
-    if (!n.full) inBoxMask(x, y, z, n.box);
+    n.box = boxWords(x, y, z);
   };
   const auto unknownWord = [](const Nbr& n, int w) {
-    const std::uint64_t b = n.full ? ~0ull : n.box[w];
+    const std::uint64_t b = n.box.word(w);
     return n.g ? b & ~(n.g->free_bits[w] | n.g->occ_bits[w]) : b;
   };
   Nbr nb;
@@ -309,8 +293,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
       last = c;
     }
   }
-  std::sort(dirty.begin(), dirty.end());
-  dirty.erase(std::unique(dirty.begin(), dirty.end()), dirty.end());
+  dedupe(dirty);  // the detection result does not depend on the order
 
   const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
                                  kmin_.z >> map::detail::kChunkBits};
@@ -392,8 +375,8 @@ void FrontierExtractor::update(const map::MapChange& change) {
   if (block_shift_ >= 0) {
     timings_.add("frontier/detect", sw.elapsedSeconds());
     sw.restart();
-    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
-    dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
+    dedupe(dirty_blocks_);
+    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());  // deterministic cluster order
     std::vector<std::uint64_t> dead_ids;
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
     dropClusters(dead_ids);
@@ -422,6 +405,34 @@ void FrontierExtractor::update(const map::MapChange& change) {
   sw.restart();
   rebuildFrom(seeds);
   timings_.add("frontier/cluster", sw.elapsedSeconds());
+}
+
+void FrontierExtractor::dedupe(std::vector<std::uint64_t>& v) {
+  // Open addressing on packed chunk keys (never ~0): keeps the first
+  // occurrence of each value, in order; no sort of the ~10^4 entries.
+  std::size_t cap = 64;
+  while (cap < 2 * v.size()) cap <<= 1;
+  dedupe_table_.assign(cap, ~0ull);
+  const std::size_t mask = cap - 1;
+  int shift = 64;
+  for (std::size_t c = cap; c > 1; c >>= 1) --shift;
+  std::size_t out = 0;
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    const std::uint64_t key = v[i];
+    std::size_t h = static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> shift) & mask;
+    bool seen = false;
+    while (dedupe_table_[h] != ~0ull) {
+      if (dedupe_table_[h] == key) {
+        seen = true;
+        break;
+      }
+      h = (h + 1) & mask;
+    }
+    if (seen) continue;
+    dedupe_table_[h] = key;
+    v[out++] = key;
+  }
+  v.resize(out);
 }
 
 void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {

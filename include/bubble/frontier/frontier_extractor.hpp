@@ -172,6 +172,8 @@ class FrontierExtractor {
   /// for reuse by emitClusters) and appends the ids to `dead_ids`.
   void retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids);
   std::uint32_t newComponentSlot();
+  /// Removes repeated values, keeping the first occurrence of each in order.
+  void dedupe(std::vector<std::uint64_t>& v);
   /// Removes the clusters with these ids (sorted here) and records them.
   void dropClusters(std::vector<std::uint64_t>& dead_ids);
   /// Column path (block of 1, 2 or 4 chunks): all components of one block
@@ -181,7 +183,6 @@ class FrontierExtractor {
   using Mask = map::detail::ChunkMask;
   /// Frontier mask of chunk (cx, cy, cz) from the grid's state bits.
   void computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
-  void inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   Mask* storedMask(std::uint64_t packed, bool create);
   const Mask* findMask(std::uint64_t packed) const;
 
@@ -226,10 +227,10 @@ class FrontierExtractor {
   std::vector<ColSums> arena_sums_;
   std::vector<std::vector<map::CellKey>> key_pool_;  ///< retired clusters' vectors, reused
   std::vector<std::vector<Vec3d>> cell_pool_;
-  std::int32_t ckin_min_[3] = {0, 0, 0}, ckin_max_[3] = {-1, -1, -1};  ///< chunks wholly in the box
   std::vector<map::CellKey> split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
+  std::vector<std::uint64_t> dedupe_table_;
   std::vector<FrontierCluster> clusters_;
   std::vector<std::uint64_t> removed_ids_;
   std::uint64_t next_id_ = 1;
