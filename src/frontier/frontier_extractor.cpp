@@ -25,8 +25,9 @@ void FrontierParams::validate() const {
   BUBBLE_CHECK_PARAM(min_cluster_size >= 1, "FrontierParams.min_cluster_size", min_cluster_size);
   BUBBLE_CHECK_PARAM(std::isfinite(max_cluster_extent_m) && max_cluster_extent_m > 0.0,
                      "FrontierParams.max_cluster_extent_m", max_cluster_extent_m);
-  BUBBLE_CHECK_PARAM(component_block_chunks >= 0 && component_block_chunks <= 64,
-                     "FrontierParams.component_block_chunks", component_block_chunks);
+  BUBBLE_CHECK_PARAM(component_block_chunks == 0 || component_block_chunks == 1 || component_block_chunks == 2 ||
+                         component_block_chunks == 4,
+                     "FrontierParams.component_block_chunks (0, 1, 2 or 4)", component_block_chunks);
 }
 
 FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const FrontierParams& params)
@@ -379,6 +380,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
     std::sort(dirty_blocks_.begin(), dirty_blocks_.end());  // deterministic cluster order
     std::vector<std::uint64_t> dead_ids;
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    resolveSmallPieces(dirty_blocks_, true, dead_ids);
     dropClusters(dead_ids);
     timings_.add("frontier/cluster", sw.elapsedSeconds());
     return;
@@ -500,6 +502,7 @@ void FrontierExtractor::recomputeAll() {
     dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
     std::vector<std::uint64_t> dead_ids;
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    resolveSmallPieces(dirty_blocks_, false, dead_ids);
   } else {
     rebuildFrom(seeds);
   }
@@ -1133,6 +1136,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   const int P = W + 2;  // padded column rows
   const std::size_t PP = static_cast<std::size_t>(P) * static_cast<std::size_t>(P);
   const std::uint64_t zmask = W == 64 ? ~0ull : ((1ull << W) - 1);
+  const std::uint64_t edge_z = 1ull | (1ull << (W - 1));
   cols_.assign(PP, 0);
   if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
   const std::size_t nbw = (PP + 63) / 64;
@@ -1219,9 +1223,21 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           pend[nc] |= hit;
         }
       }
-      if (count < params_.min_cluster_size) {  // no cluster: nothing to keep
-        for (std::size_t i = 0; i < nt; ++i) comp_bits_[tch[i]] = 0;
-        continue;
+      const bool small = count < params_.min_cluster_size;
+      if (small) {
+        // A piece below the minimum that does not touch the block's border
+        // layer is a whole 26-component of the frontier: never a cluster,
+        // nothing to keep. One that does may belong to a larger component
+        // across the border; it is kept and resolved by resolveSmallPieces.
+        bool border = false;
+        for (std::size_t i = 0; i < nt && !border; ++i) {
+          const int x = col_x_[tch[i]], y = col_y_[tch[i]];
+          border = x == 1 || x == W || y == 1 || y == W || (comp_bits_[tch[i]] & edge_z) != 0;
+        }
+        if (!border) {
+          for (std::size_t i = 0; i < nt; ++i) comp_bits_[tch[i]] = 0;
+          continue;
+        }
       }
       // The component in column form, columns ascending (via a bitmap).
       for (std::size_t i = 0; i < nt; ++i) touched_bits_[tch[i] >> 6] |= 1ull << (tch[i] & 63);
@@ -1255,7 +1271,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       now.emplace_back();
       now.back().col = sc_col;
       now.back().bits = sc_bits;
-      emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, now.back().cluster_ids);
+      now.back().small = small;
+      if (!small) emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, now.back().cluster_ids);
     }
   }
   for (; oi < old.size(); ++oi) retireClusters(old[oi].cluster_ids, dead_ids);
@@ -1265,6 +1282,94 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     it->second.swap(now);
   } else {
     block_comps_.emplace(packed_block, std::move(now));
+  }
+}
+
+bool FrontierExtractor::componentReaches(std::uint64_t packed_block, const BlockComp& piece) {
+  // Bounded region growing over the stored frontier masks (no block limits):
+  // does the piece's 26-component hold at least min_cluster_size cells?
+  // It stops as soon as it has counted that many, so it visits fewer than
+  // min_cluster_size + 26 cells.
+  std::int32_t bx, by, bz;
+  map::detail::unpackChunk(packed_block, bx, by, bz);
+  const int W = map::detail::kChunkDim << block_shift_;
+  const std::int32_t ox = bx * W - 1, oy = by * W - 1, oz = bz * W;
+  std::vector<CellKey>& seen = reach_seen_;
+  std::vector<CellKey>& todo = reach_todo_;
+  seen.clear();
+  todo.clear();
+  for (std::size_t i = 0; i < piece.col.size(); ++i) {
+    const std::int32_t x = ox + col_x_[piece.col[i]], y = oy + col_y_[piece.col[i]];
+    for (std::uint64_t v = piece.bits[i]; v; v &= v - 1) seen.emplace_back(x, y, oz + __builtin_ctzll(v));
+  }
+  todo = seen;  // (sorted: columns ascending, z ascending)
+  const std::size_t need = params_.min_cluster_size;
+  if (seen.size() >= need) return true;
+  std::uint64_t last_chunk = ~0ull;
+  const Mask* last_mask = nullptr;
+  const auto frontierAt = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    const std::uint64_t c = map::detail::chunkOfKey(x, y, z);
+    if (c != last_chunk) last_chunk = c, last_mask = findMask(c);
+    if (!last_mask) return false;
+    const int li = map::detail::localIndexOfKey(x, y, z);
+    return (((*last_mask)[li >> 6] >> (li & 63)) & 1ull) != 0;
+  };
+  while (!todo.empty()) {
+    const CellKey k = todo.back();
+    todo.pop_back();
+    for (int j = 0; j < 26; ++j) {
+      const CellKey n(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
+      if (!frontierAt(n.x, n.y, n.z)) continue;
+      if (std::find(seen.begin(), seen.end(), n) != seen.end()) continue;
+      seen.push_back(n);
+      if (seen.size() >= need) return true;
+      todo.push_back(n);
+    }
+  }
+  return false;
+}
+
+void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blocks, bool ring,
+                                           std::vector<std::uint64_t>& dead_ids) {
+  // A block piece below min_cluster_size that touches its block's border is
+  // a cluster exactly when its (unbounded) 26-component has at least
+  // min_cluster_size cells, so the set of clustered frontier cells is the
+  // one of block-free region growing. Its status depends on the frontier
+  // cells within min_cluster_size - 1 steps of it, hence on the blocks
+  // within ceil((min_cluster_size - 1) / block edge) blocks: with `ring`,
+  // the pieces of those blocks around every dirty block are re-evaluated.
+  std::vector<std::uint64_t>& todo = resolve_blocks_;
+  todo.clear();
+  const int W = map::detail::kChunkDim << block_shift_;
+  const int rad = ring ? static_cast<int>((params_.min_cluster_size - 1 + static_cast<std::size_t>(W) - 1) /
+                                          static_cast<std::size_t>(W))
+                       : 0;
+  for (const std::uint64_t b : blocks) {
+    std::int32_t bx, by, bz;
+    map::detail::unpackChunk(b, bx, by, bz);
+    for (int dx = -rad; dx <= rad; ++dx)
+      for (int dy = -rad; dy <= rad; ++dy)
+        for (int dz = -rad; dz <= rad; ++dz) {
+          const std::uint64_t nb = map::detail::packChunk(bx + dx, by + dy, bz + dz);
+          if (block_comps_.count(nb)) todo.push_back(nb);
+        }
+  }
+  dedupe(todo);
+  std::sort(todo.begin(), todo.end());  // deterministic id order
+  for (const std::uint64_t b : todo) {
+    auto it = block_comps_.find(b);
+    std::int32_t bx, by, bz;
+    map::detail::unpackChunk(b, bx, by, bz);
+    for (BlockComp& bc : it->second) {
+      if (!bc.small) continue;
+      const bool reach = componentReaches(b, bc);
+      if (reach && bc.cluster_ids.empty()) {
+        emitColumns(bc.col.data(), bc.bits.data(), bc.col.size(), bx * W - 1, by * W - 1, bz * W, bc.cluster_ids);
+      } else if (!reach && !bc.cluster_ids.empty()) {
+        retireClusters(bc.cluster_ids, dead_ids);
+        bc.cluster_ids.clear();
+      }
+    }
   }
 }
 

@@ -129,16 +129,20 @@ std::vector<std::vector<CellKey>> components(const std::vector<CellKey>& cells, 
 TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
   // Seeds 1-3 with blocks of 1 chunk (many block borders in the room), seed 4
   // with unbounded components (per-cell path), 5 and 6 with blocks of 2 and 4
-  // chunks (column path, 32- and 64-bit columns), 7 with 3 (per-cell path
-  // with blocks). Also checks id stability: every cluster of a (blocked)
-  // component whose cell set did not change keeps its id, and a surviving id
-  // always names the same cells.
-  const int kBlock[8] = {0, 1, 1, 1, 0, 2, 4, 3};
+  // chunks (column path, 32- and 64-bit columns), 7 with 1-chunk blocks and
+  // min_cluster_size 40 (small pieces resolved over a 3-block ring). Also
+  // checks id stability: every cluster of a (blocked) component whose cell
+  // set did not change keeps its id, and a surviving id always names the
+  // same cells; and that the clustered cells are exactly those of the
+  // block-free 26-components with >= min_cluster_size cells (block borders
+  // cut clusters but drop no cell).
+  const int kBlock[8] = {0, 1, 1, 1, 0, 2, 4, 1};
   for (unsigned seed = 1; seed <= 7; ++seed) {
     const OccupancyGrid truth = bubble::test::clutteredRoom(kLo, kHi, 25, seed);
     OccupancyGrid g;
     FrontierParams fp = defaultParams();
     fp.component_block_chunks = kBlock[seed];
+    if (seed == 7) fp.min_cluster_size = 40;
     std::vector<std::vector<CellKey>> prev_comps;
     std::map<CellKey, std::uint64_t> prev_id_of;
     std::map<std::uint64_t, std::vector<CellKey>> prev_keys;
@@ -164,6 +168,15 @@ TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
       EXPECT_EQ(inc.frontierCellCount(), brute.size());
       for (const CellKey& k : brute) EXPECT_TRUE(inc.isFrontier(k));
       ASSERT_EQ(clusterSets(inc), clusterSets(oracle)) << "seed " << seed << " scan " << s;
+      {
+        std::vector<CellKey> want, got;
+        for (const auto& comp : components(brute))
+          if (comp.size() >= fp.min_cluster_size) want.insert(want.end(), comp.begin(), comp.end());
+        for (const FrontierCluster& c : inc.clusters()) got.insert(got.end(), c.keys.begin(), c.keys.end());
+        std::sort(want.begin(), want.end());
+        std::sort(got.begin(), got.end());
+        ASSERT_EQ(got, want) << "seed " << seed << " scan " << s << ": clustered cells";
+      }
       for (const FrontierCluster& c : inc.clusters()) expectConsistentCluster(c, g.resolution(), fp.max_cluster_extent_m);
       max_clusters = std::max(max_clusters, inc.clusters().size());
       // Ids unique and ascending.
@@ -209,19 +222,25 @@ TEST(FrontierExtractor, ClustersPartitionLargeComponentsAndRespectPcaBound) {
     g.integrate(bubble::test::gridScan(truth, Vec3d(0.2 * s - 0.5, 0.1, 0.8),
                                        bubble::test::randomUnit(rng), 0.7, 3.5, 3000, rng));
   for (double extent : {0.5, 1.0, 3.0, 30.0})
-  for (int block : {0, 1, 2, 3, 4}) {
+  for (int block : {0, 1, 2, 4}) {
     fp.max_cluster_extent_m = extent;
     fp.component_block_chunks = block;
     FrontierExtractor fe(g, fp);
     fe.recomputeAll();
     ASSERT_FALSE(fe.clusters().empty());
-    // Union of clusters == union of components with >= min_cluster_size cells.
+    // Union of clusters == union of the block-free components with >=
+    // min_cluster_size cells.
     std::vector<CellKey> expect, got;
-    const auto comps = components(fe.frontierCells(), block * 16);
-    if (extent > 20.0) {  // no split: the clusters are exactly the (blocked) components
-      std::multiset<std::vector<CellKey>> want;
+    const auto comps = components(fe.frontierCells());
+    if (extent > 20.0) {
+      // No split: the clusters are exactly the block pieces (the components
+      // grown inside blocks) whose block-free component is large enough.
+      std::set<CellKey> big;
       for (const auto& comp : comps)
-        if (comp.size() >= fp.min_cluster_size) want.insert(comp);
+        if (comp.size() >= fp.min_cluster_size) big.insert(comp.begin(), comp.end());
+      std::multiset<std::vector<CellKey>> want;
+      for (const auto& piece : components(fe.frontierCells(), block * 16))
+        if (big.count(piece.front())) want.insert(piece);
       EXPECT_EQ(clusterSets(fe), want) << "block " << block;
     }
     for (const auto& comp : comps)
@@ -312,6 +331,47 @@ TEST(FrontierExtractor, MinClusterSizeStableIdsAndChangedFlags) {
   EXPECT_EQ(fe.clusters().size(), 2u);
 }
 
+TEST(FrontierExtractor, BorderPiecesFollowTheirWholeComponent) {
+  // A line of free cells (every one a frontier cell) across the border of
+  // 1-chunk blocks at x = 16: piece P = x 11..15 in block 0, piece Q in
+  // block 1. With min_cluster_size 10, P is a cluster exactly while P + Q
+  // has >= 10 cells, although only block 1 changes (block 0 is not dirty).
+  OccupancyGrid g;
+  FrontierParams fp;
+  fp.box = Aabb(Vec3d(-5, -5, -5), Vec3d(5, 5, 5));
+  fp.min_cluster_size = 10;
+  fp.max_cluster_extent_m = 100.0;
+  fp.component_block_chunks = 1;
+  FrontierExtractor fe(g, fp);
+  const auto setLine = [&](int x0, int x1, CellState st) {
+    bubble::map::MapChange ch;
+    for (int x = x0; x <= x1; ++x) {
+      g.setCellState(CellKey(x, 5, 5), st);
+      ch.changed_cells.emplace_back(x, 5, 5);
+    }
+    return ch;
+  };
+  const auto clusteredCells = [&]() {
+    std::size_t n = 0;
+    for (const FrontierCluster& c : fe.clusters()) n += c.keys.size();
+    return n;
+  };
+  fe.update(setLine(11, 18, CellState::Free));  // 5 + 3 = 8 cells: no cluster
+  EXPECT_EQ(fe.frontierCellCount(), 8u);
+  EXPECT_EQ(clusteredCells(), 0u);
+  fe.update(setLine(19, 21, CellState::Free));  // block 1 only: 5 + 6 = 11
+  ASSERT_EQ(fe.clusters().size(), 2u);          // P and Q, cut by the border
+  EXPECT_EQ(clusteredCells(), 11u);
+  EXPECT_EQ(fe.clusters()[0].keys.size() + fe.clusters()[1].keys.size(), 11u);
+  FrontierExtractor oracle(g, fp);
+  oracle.recomputeAll();
+  EXPECT_EQ(clusterSets(fe), clusterSets(oracle));
+  fe.update(setLine(20, 21, CellState::Unknown));  // 5 + 4 = 9: both dropped
+  EXPECT_EQ(fe.frontierCellCount(), 9u);
+  EXPECT_EQ(clusteredCells(), 0u);
+  EXPECT_EQ(fe.removedIds().size(), 2u);
+}
+
 TEST(FrontierExtractor, UnknownOutsideTheBoxMakesNoFrontier) {
   OccupancyGrid g;
   FrontierParams fp;
@@ -343,6 +403,8 @@ TEST(FrontierExtractor, ParamsValidate) {
   p.component_block_chunks = -1;
   EXPECT_THROW(FrontierExtractor(g, p), bubble::InvalidArgument);
   p.component_block_chunks = 65;
+  EXPECT_THROW(FrontierExtractor(g, p), bubble::InvalidArgument);
+  p.component_block_chunks = 3;  // only 0, 1, 2, 4
   EXPECT_THROW(FrontierExtractor(g, p), bubble::InvalidArgument);
   p.component_block_chunks = 0;
   EXPECT_NO_THROW(FrontierExtractor(g, p));

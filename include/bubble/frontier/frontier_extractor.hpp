@@ -194,7 +194,16 @@ class FrontierExtractor {
     std::vector<std::uint16_t> col;
     std::vector<std::uint64_t> bits;
     std::vector<std::uint64_t> cluster_ids;
+    /// Below min_cluster_size and touching the block's border: a cluster
+    /// (cluster_ids not empty) only while its unbounded 26-component has at
+    /// least min_cluster_size cells.
+    bool small = false;
   };
+  /// Whether the piece's unbounded 26-component holds >= min_cluster_size cells.
+  bool componentReaches(std::uint64_t packed_block, const BlockComp& piece);
+  /// Re-evaluates the small pieces of these blocks (with `ring`, also of the
+  /// blocks near them whose pieces' status the change may have flipped).
+  void resolveSmallPieces(const std::vector<std::uint64_t>& blocks, bool ring, std::vector<std::uint64_t>& dead_ids);
 
   const map::OccupancyGrid& grid_;
   FrontierParams params_;
@@ -231,6 +240,8 @@ class FrontierExtractor {
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
   std::vector<std::uint64_t> dedupe_table_;
+  std::vector<std::uint64_t> resolve_blocks_;
+  std::vector<map::CellKey> reach_seen_, reach_todo_;
   std::vector<FrontierCluster> clusters_;
   std::vector<std::uint64_t> removed_ids_;
   std::uint64_t next_id_ = 1;
