@@ -302,6 +302,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
                                  kmax_.z >> map::detail::kChunkBits};
   Mask fresh;
   dirty_blocks_.clear();
+  changed_masks_.clear();
   for (const std::uint64_t packed : dirty) {
     std::int32_t cx, cy, cz;
     map::detail::unpackChunk(packed, cx, cy, cz);
@@ -326,8 +327,10 @@ void FrontierExtractor::update(const map::MapChange& change) {
         (*old)[w] = fresh[w];
         changed = true;
       }
-      if (changed)
+      if (changed) {
         dirty_blocks_.push_back(map::detail::packChunk(cx >> block_shift_, cy >> block_shift_, cz >> block_shift_));
+        changed_masks_.push_back(packed);
+      }
       continue;
     }
     const std::int32_t bx = cx * map::detail::kChunkDim, by = cy * map::detail::kChunkDim,
@@ -380,6 +383,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
     std::sort(dirty_blocks_.begin(), dirty_blocks_.end());  // deterministic cluster order
     std::vector<std::uint64_t> dead_ids;
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    std::sort(changed_masks_.begin(), changed_masks_.end());
     resolveSmallPieces(dirty_blocks_, true, dead_ids);
     dropClusters(dead_ids);
     timings_.add("frontier/cluster", sw.elapsedSeconds());
@@ -1272,6 +1276,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       now.back().col = sc_col;
       now.back().bits = sc_bits;
       now.back().small = small;
+      now.back().fresh = small;
       if (!small) emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, now.back().cluster_ids);
     }
   }
@@ -1285,26 +1290,63 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   }
 }
 
-bool FrontierExtractor::componentReaches(std::uint64_t packed_block, const BlockComp& piece) {
+bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& piece) {
   // Bounded region growing over the stored frontier masks (no block limits):
-  // does the piece's 26-component hold at least min_cluster_size cells?
-  // It stops as soon as it has counted that many, so it visits fewer than
-  // min_cluster_size + 26 cells.
+  // does the piece's 26-component hold at least min_cluster_size cells? It
+  // stops as soon as it has counted that many. The piece is a maximal
+  // connected set inside its block, so growth leaves it only across the
+  // block's border: from a piece cell only the neighbours outside the block
+  // are looked at, and a cell inside the block reached from outside is
+  // counted unless it is a piece cell.
   std::int32_t bx, by, bz;
   map::detail::unpackChunk(packed_block, bx, by, bz);
   const int W = map::detail::kChunkDim << block_shift_;
   const std::int32_t ox = bx * W - 1, oy = by * W - 1, oz = bz * W;
-  std::vector<CellKey>& seen = reach_seen_;
+  const std::int32_t lo[3] = {bx * W, by * W, bz * W};
+  const auto inBlock = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    return static_cast<std::uint32_t>(x - lo[0]) < static_cast<std::uint32_t>(W) &&
+           static_cast<std::uint32_t>(y - lo[1]) < static_cast<std::uint32_t>(W) &&
+           static_cast<std::uint32_t>(z - lo[2]) < static_cast<std::uint32_t>(W);
+  };
+  const auto inPiece = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    const std::uint16_t c = static_cast<std::uint16_t>((x - ox) * (W + 2) + (y - oy));
+    const auto it = std::lower_bound(piece.col.begin(), piece.col.end(), c);
+    if (it == piece.col.end() || *it != c) return false;
+    return ((piece.bits[static_cast<std::size_t>(it - piece.col.begin())] >> (z - oz)) & 1ull) != 0;
+  };
+  std::vector<CellKey>& seen = reach_seen_;  // reached cells that are not piece cells
   std::vector<CellKey>& todo = reach_todo_;
   seen.clear();
   todo.clear();
+  std::size_t count = 0;
+  std::int32_t wlo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
+                         std::numeric_limits<std::int32_t>::max()};
+  std::int32_t whi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
+                         std::numeric_limits<std::int32_t>::min()};
+  const auto widen = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    wlo[0] = std::min(wlo[0], x), wlo[1] = std::min(wlo[1], y), wlo[2] = std::min(wlo[2], z);
+    whi[0] = std::max(whi[0], x), whi[1] = std::max(whi[1], y), whi[2] = std::max(whi[2], z);
+  };
   for (std::size_t i = 0; i < piece.col.size(); ++i) {
-    const std::int32_t x = ox + col_x_[piece.col[i]], y = oy + col_y_[piece.col[i]];
-    for (std::uint64_t v = piece.bits[i]; v; v &= v - 1) seen.emplace_back(x, y, oz + __builtin_ctzll(v));
+    const int cx = col_x_[piece.col[i]], cy = col_y_[piece.col[i]];
+    const std::int32_t x = ox + cx, y = oy + cy;
+    const bool side = cx == 1 || cx == W || cy == 1 || cy == W;
+    for (std::uint64_t v = piece.bits[i]; v; v &= v - 1) {
+      const int bz = __builtin_ctzll(v);
+      ++count;
+      widen(x, y, oz + bz);
+      if (side || bz == 0 || bz == W - 1) todo.emplace_back(x, y, oz + bz);  // on the border layer
+    }
   }
-  todo = seen;  // (sorted: columns ascending, z ascending)
   const std::size_t need = params_.min_cluster_size;
-  if (seen.size() >= need) return true;
+  // The answer can only change when a frontier cell in the box of the cells
+  // looked at, grown by one, changes (true: one of those cells went; false:
+  // they were the whole component, which only a cell next to it can join).
+  const auto finish = [&](bool reach) {
+    for (int a = 0; a < 3; ++a) piece.watch_lo[a] = wlo[a] - 1, piece.watch_hi[a] = whi[a] + 1;
+    return reach;
+  };
+  if (count >= need) return finish(true);
   std::uint64_t last_chunk = ~0ull;
   const Mask* last_mask = nullptr;
   const auto frontierAt = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
@@ -1317,16 +1359,21 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, const Block
   while (!todo.empty()) {
     const CellKey k = todo.back();
     todo.pop_back();
+    const bool from_piece = inBlock(k.x, k.y, k.z) && inPiece(k.x, k.y, k.z);
     for (int j = 0; j < 26; ++j) {
       const CellKey n(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
+      const bool nin = inBlock(n.x, n.y, n.z);
+      if (from_piece && nin) continue;  // in the piece or not a frontier cell
       if (!frontierAt(n.x, n.y, n.z)) continue;
+      if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
       if (std::find(seen.begin(), seen.end(), n) != seen.end()) continue;
       seen.push_back(n);
-      if (seen.size() >= need) return true;
+      widen(n.x, n.y, n.z);
+      if (++count >= need) return finish(true);
       todo.push_back(n);
     }
   }
-  return false;
+  return finish(false);
 }
 
 void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blocks, bool ring,
@@ -1356,12 +1403,28 @@ void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blo
   }
   dedupe(todo);
   std::sort(todo.begin(), todo.end());  // deterministic id order
+  // A piece resolved before is looked at again only when its watch box (see
+  // componentReaches) meets a chunk whose frontier mask changed (sorted
+  // changed_masks_): elsewhere no frontier cell changed.
+  const auto watchTouchesChange = [&](const BlockComp& bc) {
+    std::int32_t lo[3], hi[3];
+    for (int a = 0; a < 3; ++a)
+      lo[a] = bc.watch_lo[a] >> map::detail::kChunkBits, hi[a] = bc.watch_hi[a] >> map::detail::kChunkBits;
+    for (std::int32_t x = lo[0]; x <= hi[0]; ++x)
+      for (std::int32_t y = lo[1]; y <= hi[1]; ++y)
+        for (std::int32_t z = lo[2]; z <= hi[2]; ++z)
+          if (std::binary_search(changed_masks_.begin(), changed_masks_.end(), map::detail::packChunk(x, y, z)))
+            return true;
+    return false;
+  };
   for (const std::uint64_t b : todo) {
     auto it = block_comps_.find(b);
     std::int32_t bx, by, bz;
     map::detail::unpackChunk(b, bx, by, bz);
     for (BlockComp& bc : it->second) {
       if (!bc.small) continue;
+      if (!bc.fresh && !watchTouchesChange(bc)) continue;
+      bc.fresh = false;
       const bool reach = componentReaches(b, bc);
       if (reach && bc.cluster_ids.empty()) {
         emitColumns(bc.col.data(), bc.bits.data(), bc.col.size(), bx * W - 1, by * W - 1, bz * W, bc.cluster_ids);

@@ -198,9 +198,15 @@ class FrontierExtractor {
     /// (cluster_ids not empty) only while its unbounded 26-component has at
     /// least min_cluster_size cells.
     bool small = false;
+    /// Small pieces: cell box (grown by one) of the cells the last
+    /// componentReaches looked at; the answer stands while no frontier cell
+    /// in it changes.
+    std::int32_t watch_lo[3] = {0, 0, 0}, watch_hi[3] = {0, 0, 0};
+    bool fresh = false;  ///< small piece not resolved yet
   };
-  /// Whether the piece's unbounded 26-component holds >= min_cluster_size cells.
-  bool componentReaches(std::uint64_t packed_block, const BlockComp& piece);
+  /// Whether the piece's unbounded 26-component holds >= min_cluster_size
+  /// cells; sets the piece's watch box.
+  bool componentReaches(std::uint64_t packed_block, BlockComp& piece);
   /// Re-evaluates the small pieces of these blocks (with `ring`, also of the
   /// blocks near them whose pieces' status the change may have flipped).
   void resolveSmallPieces(const std::vector<std::uint64_t>& blocks, bool ring, std::vector<std::uint64_t>& dead_ids);
@@ -241,6 +247,7 @@ class FrontierExtractor {
   std::vector<std::uint64_t> sort_scratch_;
   std::vector<std::uint64_t> dedupe_table_;
   std::vector<std::uint64_t> resolve_blocks_;
+  std::vector<std::uint64_t> changed_masks_;  ///< update(): chunks whose frontier mask changed
   std::vector<map::CellKey> reach_seen_, reach_todo_;
   std::vector<FrontierCluster> clusters_;
   std::vector<std::uint64_t> removed_ids_;
