@@ -90,14 +90,17 @@ void BM_FrontierUpdate_FromScratch(benchmark::State& st) {
 
 /// What the block cut costs the explorer: on the map after the whole path
 /// (16 scans), recomputeAll() with blocks of state.range(1) chunks (0 =
-/// unbounded, FUEL-like) at free range state.range(0) m. Counters: share of
+/// unbounded, FUEL-like) at free range state.range(0) m, keep_border_pieces =
+/// state.range(2). Counters: share of
 /// frontier cells that end up in a cluster (the rest lie in components or
 /// border pieces below min_cluster_size), clusters, clusters under 50 cells.
 void BM_FrontierClusterQuality(benchmark::State& st) {
   const auto& sc = scans();
   bubble::map::OccupancyGrid grid(gridParams(static_cast<double>(st.range(0))));
   for (const auto& s : sc) grid.integrate(s);
-  bubble::frontier::FrontierExtractor fe(grid, params(static_cast<int>(st.range(1))));
+  bubble::frontier::FrontierParams fp = params(static_cast<int>(st.range(1)));
+  fp.keep_border_pieces = st.range(2) != 0;
+  bubble::frontier::FrontierExtractor fe(grid, fp);
   for (auto _ : st) fe.recomputeAll();
   std::size_t in = 0, small = 0;
   for (const auto& c : fe.clusters()) {
@@ -180,7 +183,7 @@ void BM_FrontierUpdate_PerScanMin(benchmark::State& st) {
 
 BENCHMARK(BM_FrontierUpdate_PerScanMin)->Arg(0)->Arg(10)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK(BM_FrontierClusterQuality)
-    ->ArgsProduct({{10, 0}, {0, 1, 2, 4}})
+    ->ArgsProduct({{10, 0}, {0, 1, 2, 4}, {1, 0}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 BENCHMARK(BM_FrontierUpdate_Incremental)->Unit(benchmark::kMillisecond)->Iterations(16);

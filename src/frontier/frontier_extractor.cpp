@@ -1234,7 +1234,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         // nothing to keep. One that does may belong to a larger component
         // across the border; it is kept and resolved by resolveSmallPieces.
         bool border = false;
-        for (std::size_t i = 0; i < nt && !border; ++i) {
+        for (std::size_t i = 0; i < nt && !border && params_.keep_border_pieces; ++i) {
           const int x = col_x_[tch[i]], y = col_y_[tch[i]];
           border = x == 1 || x == W || y == 1 || y == W || (comp_bits_[tch[i]] & edge_z) != 0;
         }

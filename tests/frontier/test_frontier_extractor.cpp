@@ -130,7 +130,8 @@ TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
   // Seeds 1-3 with blocks of 1 chunk (many block borders in the room), seed 4
   // with unbounded components (per-cell path), 5 and 6 with blocks of 2 and 4
   // chunks (column path, 32- and 64-bit columns), 7 with 1-chunk blocks and
-  // min_cluster_size 40 (small pieces resolved over a 3-block ring). Also
+  // min_cluster_size 40 (small pieces resolved over a 3-block ring); seed 3
+  // with keep_border_pieces = false (cut pieces below the minimum dropped). Also
   // checks id stability: every cluster of a (blocked) component whose cell
   // set did not change keeps its id, and a surviving id always names the
   // same cells; and that the clustered cells are exactly those of the
@@ -143,6 +144,7 @@ TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
     FrontierParams fp = defaultParams();
     fp.component_block_chunks = kBlock[seed];
     if (seed == 7) fp.min_cluster_size = 40;
+    if (seed == 3) fp.keep_border_pieces = false;  // cut pieces below the minimum dropped
     std::vector<std::vector<CellKey>> prev_comps;
     std::map<CellKey, std::uint64_t> prev_id_of;
     std::map<std::uint64_t, std::vector<CellKey>> prev_keys;
@@ -168,7 +170,7 @@ TEST(FrontierExtractor, IncrementalEqualsFromScratchOverRandomScanSequences) {
       EXPECT_EQ(inc.frontierCellCount(), brute.size());
       for (const CellKey& k : brute) EXPECT_TRUE(inc.isFrontier(k));
       ASSERT_EQ(clusterSets(inc), clusterSets(oracle)) << "seed " << seed << " scan " << s;
-      {
+      if (fp.keep_border_pieces) {
         std::vector<CellKey> want, got;
         for (const auto& comp : components(brute))
           if (comp.size() >= fp.min_cluster_size) want.insert(want.end(), comp.begin(), comp.end());
@@ -222,12 +224,27 @@ TEST(FrontierExtractor, ClustersPartitionLargeComponentsAndRespectPcaBound) {
     g.integrate(bubble::test::gridScan(truth, Vec3d(0.2 * s - 0.5, 0.1, 0.8),
                                        bubble::test::randomUnit(rng), 0.7, 3.5, 3000, rng));
   for (double extent : {0.5, 1.0, 3.0, 30.0})
-  for (int block : {0, 1, 2, 4}) {
+  for (int block : {0, 1, 2, 4})
+  for (bool keep : {true, false}) {
+    if (block == 0 && !keep) continue;
     fp.max_cluster_extent_m = extent;
     fp.component_block_chunks = block;
+    fp.keep_border_pieces = keep;
     FrontierExtractor fe(g, fp);
     fe.recomputeAll();
     ASSERT_FALSE(fe.clusters().empty());
+    if (!keep) {
+      // Pieces below the minimum are dropped: the clusters' union is the
+      // union of the block pieces with >= min_cluster_size cells.
+      std::vector<CellKey> want, got;
+      for (const auto& piece : components(fe.frontierCells(), block * 16))
+        if (piece.size() >= fp.min_cluster_size) want.insert(want.end(), piece.begin(), piece.end());
+      for (const FrontierCluster& c : fe.clusters()) got.insert(got.end(), c.keys.begin(), c.keys.end());
+      std::sort(want.begin(), want.end());
+      std::sort(got.begin(), got.end());
+      EXPECT_EQ(got, want) << "block " << block;
+      continue;
+    }
     // Union of clusters == union of the block-free components with >=
     // min_cluster_size cells.
     std::vector<CellKey> expect, got;

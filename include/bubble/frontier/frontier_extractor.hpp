@@ -82,6 +82,13 @@ struct FrontierParams {
   /// border leaves below min_cluster_size is dropped (in the benchmark map
   /// 0.9% of the frontier cells, see docs/frontier.md). Range [0, 64].
   int component_block_chunks = 2;
+  /// Block path (1, 2, 4): a piece that a block border cut below
+  /// min_cluster_size is still a cluster when its block-free 26-component
+  /// has >= min_cluster_size cells (true: the clustered cells are exactly
+  /// those of block-free region growing). false drops such pieces (the
+  /// behaviour before this field: fewer tiny clusters, 0.6-0.9% of the
+  /// frontier cells in no cluster; see docs/frontier.md).
+  bool keep_border_pieces = true;
 
   void validate() const;
 };
