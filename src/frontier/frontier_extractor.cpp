@@ -926,6 +926,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     const double inv_n = 1.0 / part.m.n;
     const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
     Vec3d axis = Vec3d::UnitX();
+    double var_axis = 0.0;  // variance of the cells' projections on axis [cells^2]
     if (part.m.n > 1.5) {
       Eigen::Matrix3d cov;
       cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
@@ -943,6 +944,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       for (int i = 1; i < 3; ++i)
         if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
       if (axis[big] < 0) axis = -axis;
+      var_axis = axis.dot(cov * axis);
     }
     const double ax = axis.x(), ay = axis.y(), az = axis.z();
     const double c0 = mean.dot(axis);
@@ -961,13 +963,18 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         pmax = std::max(pmax, std::max(p1, p2));
       }
     };
-    if (part.m.n > 1.5 && box_proj >= safe_cells) {
+    // Popoviciu: a range is at least twice the standard deviation, so a part
+    // with 2 sqrt(var) above the limit (margin for rounding) has an extent
+    // above it and is cut without measuring it.
+    const bool must_cut = part.m.n > 1.5 && 2.0 * std::sqrt(std::max(0.0, var_axis)) * r >
+                                                params_.max_cluster_extent_m * (1.0 + 1e-6);
+    if (!must_cut && part.m.n > 1.5 && box_proj >= safe_cells) {
       // A lean pass for the extent first: most parts that get here are
       // within the limit (leaves), and the partition pass costs ~4x more.
       extentPass();
       have_extent = true;
     }
-    if (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m) {
+    if (must_cut || (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m)) {
       // Partition into the arena's end: side a at [E, E + na),
       // side b at [E + len, E + len + nb), b then moved down behind a.
       const std::size_t E = ac.size();
@@ -1069,6 +1076,8 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       ac.resize(E);
       ab.resize(E);
       as.resize(E);
+      have_extent = false;
+      pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     }
     if (!have_extent) extentPass();
     // Output: keys and centres, columns ascending and z ascending (CellKey order).
