@@ -148,7 +148,8 @@ Params paramsOf(int block_chunks = 2) {
 }
 
 /// The figure, made robust to a loaded machine: along the 16-scan
-/// path at free range state.range(0) m (0 = 30 m), each scan's update() is
+/// path at free range state.range(0) m (0 = 30 m), keep_border_pieces =
+/// state.range(1) (1 = the default), each scan's update() is
 /// run 7 times on copies of the extractor (same state, same MapChange) and
 /// its thread-CPU minimum kept; counters: median and mean over the scans of
 /// those minima [ms]. The session-3 code (bubble::frontier_s3, the same-run
@@ -160,7 +161,9 @@ void BM_FrontierUpdate_PerScanMin(benchmark::State& st) {
   std::vector<double> best_ms, base_ms;
   for (auto _ : st) {
     bubble::map::OccupancyGrid grid(gridParams(static_cast<double>(st.range(0))));
-    bubble::frontier::FrontierExtractor fe(grid, params());
+    bubble::frontier::FrontierParams fp = params();
+    fp.keep_border_pieces = st.range(1) != 0;
+    bubble::frontier::FrontierExtractor fe(grid, fp);
     bubble::frontier_s3::FrontierExtractor base(grid, paramsOf<bubble::frontier_s3::FrontierParams>());
     bubble::map::MapChange ch;
     for (const auto& s : sc) {
@@ -181,7 +184,13 @@ void BM_FrontierUpdate_PerScanMin(benchmark::State& st) {
 
 }  // namespace
 
-BENCHMARK(BM_FrontierUpdate_PerScanMin)->Arg(0)->Arg(10)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_FrontierUpdate_PerScanMin)
+    ->Args({0, 1})
+    ->Args({10, 1})
+    ->Args({0, 0})
+    ->Args({10, 0})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
 BENCHMARK(BM_FrontierClusterQuality)
     ->ArgsProduct({{10, 0}, {0, 1, 2, 4}, {1, 0}})
     ->Unit(benchmark::kMillisecond)
