@@ -14,12 +14,15 @@
 //   6-neighbour (face neighbour) that is itself in the box. Unknown space
 //   outside the box is not to be explored, so it makes no frontier.
 // - Frontier cells are grouped into components by 26-connectivity (region
-//   growing) inside blocks of `component_block_chunks`^3 chunks (cells in
-//   different blocks are never joined; 0 = no blocks). Components with fewer than `min_cluster_size` cells produce no
-//   cluster. A component whose extent along its first principal axis (PCA of
-//   the cell centres) exceeds `max_cluster_extent_m` is split in two by the
-//   plane through its centroid normal to that axis, recursively (FUEL's
-//   splitLargeFrontiers, in 3-D). The pieces are the clusters.
+//   growing). Components with fewer than `min_cluster_size` cells produce no
+//   cluster. Components are grown as pieces inside blocks of
+//   `component_block_chunks`^3 chunks (0 = no blocks); with
+//   keep_border_pieces (default) every piece of a large enough component is
+//   clustered, so the clustered cells are those of block-free growing. A
+//   piece whose extent along its first principal axis (PCA of the cell
+//   centres) exceeds `max_cluster_extent_m` is split in two by the plane
+//   through its centroid normal to that axis, recursively (FUEL's
+//   splitLargeFrontiers, in 3-D). The parts are the clusters.
 //
 // Incremental update: the frontier status of a cell depends only on its own
 // state and its 6 neighbours', so only the chunks (16^3 cells) that hold a
@@ -36,7 +39,8 @@
 // a Kogge-Stone fill, dilated by one in z and intersected with the 8
 // neighbouring columns), with no per-cell hash lookups; a regrown component
 // whose cell set equals one the block had before keeps that component's
-// clusters and ids. Other block sizes (and 0 = unbounded) use per-cell region
+// clusters and ids; the split works on the columns too (whole z-runs per
+// cut). Unbounded components (0) use per-cell region
 // growing from the changed cells, where a component is rebuilt when it lost
 // a cell or when a new frontier cell touches it (26-adjacency). Either way
 // all other components and their clusters are kept with their ids, and the
@@ -77,10 +81,8 @@ struct FrontierParams {
   /// with blocks only the blocks holding a changed frontier cell are. The
   /// default 2 (3.2 m) exceeds FUEL's 2 m split extent, so most cuts are
   /// still made by the PCA split. 1, 2 and 4 take the word-parallel column
-  /// path (about 5x faster per update than the per-cell path the other
-  /// values take). Cost of the cut: a piece of a component that a block
-  /// border leaves below min_cluster_size is dropped (in the benchmark map
-  /// 0.9% of the frontier cells, see docs/frontier.md). Range [0, 64].
+  /// path (about 5x faster per update than the per-cell path of 0). A block border cuts clusters (see keep_border_pieces).
+  /// 0, 1, 2 or 4.
   int component_block_chunks = 2;
   /// Block path (1, 2, 4): a piece that a block border cut below
   /// min_cluster_size is still a cluster when its block-free 26-component
