@@ -1356,14 +1356,20 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
     return reach;
   };
   if (count >= need) return finish(true);
-  std::uint64_t last_chunk = ~0ull;
-  const Mask* last_mask = nullptr;
+  // The growth crosses chunk borders all the time (a block border is one):
+  // a small direct-mapped cache of mask lookups.
+  std::uint64_t cache_key[8];
+  const Mask* cache_mask[8];
+  for (int i = 0; i < 8; ++i) cache_key[i] = ~0ull, cache_mask[i] = nullptr;
   const auto frontierAt = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
     const std::uint64_t c = map::detail::chunkOfKey(x, y, z);
-    if (c != last_chunk) last_chunk = c, last_mask = findMask(c);
-    if (!last_mask) return false;
+    const int slot = static_cast<int>(((x >> map::detail::kChunkBits) & 1) | (((y >> map::detail::kChunkBits) & 1) << 1) |
+                                      (((z >> map::detail::kChunkBits) & 1) << 2));
+    if (cache_key[slot] != c) cache_key[slot] = c, cache_mask[slot] = findMask(c);
+    const Mask* m = cache_mask[slot];
+    if (!m) return false;
     const int li = map::detail::localIndexOfKey(x, y, z);
-    return (((*last_mask)[li >> 6] >> (li & 63)) & 1ull) != 0;
+    return (((*m)[li >> 6] >> (li & 63)) & 1ull) != 0;
   };
   while (!todo.empty()) {
     const CellKey k = todo.back();
@@ -1400,6 +1406,12 @@ void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blo
   const int rad = ring ? static_cast<int>((params_.min_cluster_size - 1 + static_cast<std::size_t>(W) - 1) /
                                           static_cast<std::size_t>(W))
                        : 0;
+  const double ring_blocks = std::pow(2.0 * rad + 1.0, 3.0) * static_cast<double>(blocks.size());
+  if (ring && rad > 2 && ring_blocks > static_cast<double>(block_comps_.size())) {
+    // A wide ring (large min_cluster_size): every stored block instead (the
+    // watch boxes below skip the pieces the change cannot reach).
+    for (const auto& kv : block_comps_) todo.push_back(kv.first);
+  } else
   for (const std::uint64_t b : blocks) {
     std::int32_t bx, by, bz;
     map::detail::unpackChunk(b, bx, by, bz);
