@@ -25,8 +25,9 @@ void FrontierParams::validate() const {
   BUBBLE_CHECK_PARAM(min_cluster_size >= 1, "FrontierParams.min_cluster_size", min_cluster_size);
   BUBBLE_CHECK_PARAM(std::isfinite(max_cluster_extent_m) && max_cluster_extent_m > 0.0,
                      "FrontierParams.max_cluster_extent_m", max_cluster_extent_m);
-  BUBBLE_CHECK_PARAM(component_block_chunks >= 0 && component_block_chunks <= 64,
-                     "FrontierParams.component_block_chunks", component_block_chunks);
+  BUBBLE_CHECK_PARAM(component_block_chunks == 0 || component_block_chunks == 1 || component_block_chunks == 2 ||
+                         component_block_chunks == 4,
+                     "FrontierParams.component_block_chunks (0, 1, 2 or 4)", component_block_chunks);
 }
 
 FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const FrontierParams& params)
@@ -49,12 +50,6 @@ FrontierExtractor::FrontierExtractor(const map::OccupancyGrid& grid, const Front
   const int bc = params_.component_block_chunks;
   block_shift_ = bc == 1 ? 0 : bc == 2 ? 1 : bc == 4 ? 2 : -1;
   box_has_cells_ = kmin_.x <= kmax_.x && kmin_.y <= kmax_.y && kmin_.z <= kmax_.z;
-  // Chunks whose 16^3 cells all lie in the box: their in-box mask is all ones.
-  const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
-  for (int a = 0; a < 3; ++a) {
-    ckin_min_[a] = (kmn[a] + map::detail::kChunkMask) >> map::detail::kChunkBits;
-    ckin_max_[a] = ((kmx[a] + 1) >> map::detail::kChunkBits) - 1;
-  }
 }
 
 bool FrontierExtractor::evalFrontier(const map::OccupancyGrid::Accessor& acc, std::int32_t x, std::int32_t y,
@@ -180,70 +175,60 @@ const FrontierExtractor::Mask* FrontierExtractor::findMask(std::uint64_t packed)
   return i == map::detail::ChunkTable::kNone ? nullptr : &masks_[i];
 }
 
-void FrontierExtractor::inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const {
-  if (cx >= ckin_min_[0] && cx <= ckin_max_[0] && cy >= ckin_min_[1] && cy <= ckin_max_[1] && cz >= ckin_min_[2] &&
-      cz <= ckin_max_[2]) {
-    out.fill(~0ull);
-    return;
-  }
-  const std::int32_t base[3] = {cx * map::detail::kChunkDim, cy * map::detail::kChunkDim,
-                                cz * map::detail::kChunkDim};
-  const std::int32_t kmin[3] = {kmin_.x, kmin_.y, kmin_.z}, kmax[3] = {kmax_.x, kmax_.y, kmax_.z};
-  int lo[3], hi[3];
-  for (int a = 0; a < 3; ++a) {
-    lo[a] = static_cast<int>(std::max<std::int64_t>(0, static_cast<std::int64_t>(kmin[a]) - base[a]));
-    hi[a] = static_cast<int>(std::min<std::int64_t>(map::detail::kChunkMask,
-                                                    static_cast<std::int64_t>(kmax[a]) - base[a]));
-    if (lo[a] > hi[a]) {
-      out.fill(0);
-      return;
-    }
-  }
-  const std::uint64_t zl = ((1ull << (hi[2] - lo[2] + 1)) - 1) << lo[2];
-  for (int w = 0; w < kWords; ++w) {
+namespace {
+/// In-box cells of one chunk, separably: word w (x = w >> 2, y lanes of
+/// group w & 3) holds lane[w & 3] when x lies in [xlo, xhi], else 0.
+struct BoxWords {
+  int xlo = 0, xhi = -1;
+  std::uint64_t lane[4] = {0, 0, 0, 0};
+  std::uint64_t word(int w) const {
     const int x = w >> 2;
-    std::uint64_t v = 0;
-    if (x >= lo[0] && x <= hi[0])
-      for (int j = 0; j < 4; ++j) {
-        const int y = ((w & 3) << 2) | j;
-        if (y >= lo[1] && y <= hi[1]) v |= zl << (16 * j);
-      }
-    out[w] = v;
+    return x >= xlo && x <= xhi ? lane[w & 3] : 0;
   }
-}
+};
+}  // namespace
 
 void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz,
                                              Mask& out) const {
   const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
   out.fill(0);
   if (!g) return;
-  const auto whollyInBox = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
-    return x >= ckin_min_[0] && x <= ckin_max_[0] && y >= ckin_min_[1] && y <= ckin_max_[1] && z >= ckin_min_[2] &&
-           z <= ckin_max_[2];
+  const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
+  const auto boxWords = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    BoxWords b;
+    const std::int32_t c[3] = {x, y, z};
+    int lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      const std::int64_t base = static_cast<std::int64_t>(c[a]) * map::detail::kChunkDim;
+      lo[a] = static_cast<int>(std::max<std::int64_t>(0, kmn[a] - base));
+      hi[a] = static_cast<int>(std::min<std::int64_t>(map::detail::kChunkMask, kmx[a] - base));
+      if (lo[a] > hi[a]) return b;  // no cell in the box
+    }
+    b.xlo = lo[0], b.xhi = hi[0];
+    const std::uint64_t zl = ((1ull << (hi[2] - lo[2] + 1)) - 1) << lo[2];
+    for (int j = 0; j < 16; ++j)
+      if (j >= lo[1] && j <= hi[1]) b.lane[j >> 2] |= zl << (16 * (j & 3));
+    return b;
   };
-  Mask box;
-  const bool full = whollyInBox(cx, cy, cz);
-  if (!full) inBoxMask(cx, cy, cz, box);
+  const BoxWords box = boxWords(cx, cy, cz);
   Mask cand;
   std::uint64_t any = 0;
-  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & (full ? ~0ull : box[w]);
+  for (int w = 0; w < kWords; ++w) any |= cand[w] = g->free_bits[w] & box.word(w);
   if (any == 0) return;
   // Unknown-and-in-box of this chunk, and of the face planes of its 6 face
   // neighbours that the dilation reads (only those words are formed).
   Mask u;
-  for (int w = 0; w < kWords; ++w) u[w] = (full ? ~0ull : box[w]) & ~(g->free_bits[w] | g->occ_bits[w]);
+  for (int w = 0; w < kWords; ++w) u[w] = box.word(w) & ~(g->free_bits[w] | g->occ_bits[w]);
   struct Nbr {
     const map::detail::GridChunk* g = nullptr;
-    bool full = true;
-    Mask box;
+    BoxWords box;
   };
   const auto prepare = [&](std::int32_t x, std::int32_t y, std::int32_t z, Nbr& n) {
     n.g = grid_.findChunkPacked(map::detail::packChunk(x, y, z));
-    n.full = whollyInBox(x, y, z);
-    if (!n.full) inBoxMask(x, y, z, n.box);
+    n.box = boxWords(x, y, z);
   };
   const auto unknownWord = [](const Nbr& n, int w) {
-    const std::uint64_t b = n.full ? ~0ull : n.box[w];
+    const std::uint64_t b = n.box.word(w);
     return n.g ? b & ~(n.g->free_bits[w] | n.g->occ_bits[w]) : b;
   };
   Nbr nb;
@@ -309,8 +294,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
       last = c;
     }
   }
-  std::sort(dirty.begin(), dirty.end());
-  dirty.erase(std::unique(dirty.begin(), dirty.end()), dirty.end());
+  dedupe(dirty);  // the detection result does not depend on the order
 
   const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
                                  kmin_.z >> map::detail::kChunkBits};
@@ -318,6 +302,7 @@ void FrontierExtractor::update(const map::MapChange& change) {
                                  kmax_.z >> map::detail::kChunkBits};
   Mask fresh;
   dirty_blocks_.clear();
+  changed_masks_.clear();
   for (const std::uint64_t packed : dirty) {
     std::int32_t cx, cy, cz;
     map::detail::unpackChunk(packed, cx, cy, cz);
@@ -342,8 +327,10 @@ void FrontierExtractor::update(const map::MapChange& change) {
         (*old)[w] = fresh[w];
         changed = true;
       }
-      if (changed)
+      if (changed) {
         dirty_blocks_.push_back(map::detail::packChunk(cx >> block_shift_, cy >> block_shift_, cz >> block_shift_));
+        changed_masks_.push_back(packed);
+      }
       continue;
     }
     const std::int32_t bx = cx * map::detail::kChunkDim, by = cy * map::detail::kChunkDim,
@@ -392,10 +379,12 @@ void FrontierExtractor::update(const map::MapChange& change) {
   if (block_shift_ >= 0) {
     timings_.add("frontier/detect", sw.elapsedSeconds());
     sw.restart();
-    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
-    dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
+    dedupe(dirty_blocks_);
+    std::sort(dirty_blocks_.begin(), dirty_blocks_.end());  // deterministic cluster order
     std::vector<std::uint64_t> dead_ids;
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    std::sort(changed_masks_.begin(), changed_masks_.end());
+    resolveSmallPieces(dirty_blocks_, true, dead_ids);
     dropClusters(dead_ids);
     timings_.add("frontier/cluster", sw.elapsedSeconds());
     return;
@@ -422,6 +411,34 @@ void FrontierExtractor::update(const map::MapChange& change) {
   sw.restart();
   rebuildFrom(seeds);
   timings_.add("frontier/cluster", sw.elapsedSeconds());
+}
+
+void FrontierExtractor::dedupe(std::vector<std::uint64_t>& v) {
+  // Open addressing on packed chunk keys (never ~0): keeps the first
+  // occurrence of each value, in order; no sort of the ~10^4 entries.
+  std::size_t cap = 64;
+  while (cap < 2 * v.size()) cap <<= 1;
+  dedupe_table_.assign(cap, ~0ull);
+  const std::size_t mask = cap - 1;
+  int shift = 64;
+  for (std::size_t c = cap; c > 1; c >>= 1) --shift;
+  std::size_t out = 0;
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    const std::uint64_t key = v[i];
+    std::size_t h = static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> shift) & mask;
+    bool seen = false;
+    while (dedupe_table_[h] != ~0ull) {
+      if (dedupe_table_[h] == key) {
+        seen = true;
+        break;
+      }
+      h = (h + 1) & mask;
+    }
+    if (seen) continue;
+    dedupe_table_[h] = key;
+    v[out++] = key;
+  }
+  v.resize(out);
 }
 
 void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
@@ -489,6 +506,7 @@ void FrontierExtractor::recomputeAll() {
     dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
     std::vector<std::uint64_t> dead_ids;
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    resolveSmallPieces(dirty_blocks_, false, dead_ids);
   } else {
     rebuildFrom(seeds);
   }
@@ -762,15 +780,7 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     }
     // Output pass: keys, centres and the extent along the axis in one sweep,
     // into storage recycled from retired clusters when there is some.
-    FrontierCluster fc;
-    if (!key_pool_.empty()) {
-      fc.keys = std::move(key_pool_.back());
-      key_pool_.pop_back();
-    }
-    if (!cell_pool_.empty()) {
-      fc.cells = std::move(cell_pool_.back());
-      cell_pool_.pop_back();
-    }
+    FrontierCluster fc = takePooledCluster();
     if (part.rev) {
       const std::reverse_iterator<const CellKey*> rb(buf[part.buf] + part.end), re(buf[part.buf] + part.begin);
       fc.keys.assign(rb, re);
@@ -799,6 +809,298 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     const std::int32_t* hi = part.m.hi;
     fc.bbox = Aabb(Vec3d(lo[0] * r, lo[1] * r, lo[2] * r), Vec3d((hi[0] + 1) * r, (hi[1] + 1) * r, (hi[2] + 1) * r));
     fc.centroid = (Vec3d(ref.x, ref.y, ref.z) + mean + Vec3d::Constant(0.5)) * r;
+    fc.principal_axis = axis;
+    fc.extent_m = (pmax - pmin) * r;
+    fc.id = next_id_++;
+    fc.changed = true;
+    ids.push_back(fc.id);
+    clusters_.push_back(std::move(fc));
+  }
+}
+
+FrontierCluster FrontierExtractor::takePooledCluster() {
+  FrontierCluster fc;
+  if (!key_pool_.empty()) {
+    fc.keys = std::move(key_pool_.back());
+    key_pool_.pop_back();
+  }
+  if (!cell_pool_.empty()) {
+    fc.cells = std::move(cell_pool_.back());
+    cell_pool_.pop_back();
+  }
+  return fc;
+}
+
+namespace {
+/// Count, sum and sum of squares of the bit positions of each byte value.
+struct ByteSums {
+  std::uint16_t n[256], s[256], q[256];
+  ByteSums() {
+    for (int v = 0; v < 256; ++v) {
+      n[v] = s[v] = q[v] = 0;
+      for (int b = 0; b < 8; ++b)
+        if (v >> b & 1) ++n[v], s[v] = static_cast<std::uint16_t>(s[v] + b), q[v] = static_cast<std::uint16_t>(q[v] + b * b);
+    }
+  }
+};
+const ByteSums kByteSums;
+/// Count, sum and sum of squares of the bit positions of b (bits >= 8 *
+/// nbytes are zero), in exact integers, by byte table.
+inline void columnSums(std::uint64_t b, int nbytes, std::int64_t& n, std::int64_t& sz, std::int64_t& szz) {
+  std::int64_t cn = 0, cs = 0, cq = 0;
+  for (int k = 0; k < nbytes; ++k) {
+    const unsigned v = static_cast<unsigned>(b >> (8 * k)) & 0xFFu;
+    const std::int64_t c = kByteSums.n[v], t = kByteSums.s[v], o = 8 * k;
+    cn += c;
+    cs += t + o * c;
+    cq += kByteSums.q[v] + 2 * o * t + o * o * c;
+  }
+  n = cn, sz = cs, szz = cq;
+}
+inline std::uint64_t lowBits(std::int64_t t) { return t >= 64 ? ~0ull : t <= 0 ? 0 : (1ull << t) - 1; }
+}  // namespace
+
+void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_t* bits, std::size_t ncols,
+                                    std::int32_t ox, std::int32_t oy, std::int32_t oz,
+                                    std::vector<std::uint64_t>& ids) {
+  // The split of emitClusters on columns: a cut plane p(x, y, z) = A(x, y) +
+  // a_z z, p < 0 on side "a", is monotone in z along a column, so each
+  // column's cells on side a are one contiguous z range, found from the
+  // column's lowest and highest cell and, when they straddle the plane, a
+  // threshold (exactly the cells with p < 0 as evaluated in doubles). Both
+  // sides stay sorted (a subsequence of the sorted columns). Coordinates are
+  // local: padded column x, y and bit z (all < 66), so the moments are exact
+  // integers.
+  if (ncols == 0) return;
+  const double r = grid_.resolution();
+  std::vector<std::uint16_t>& ac = arena_col_;
+  std::vector<std::uint64_t>& ab = arena_bits_;
+  std::vector<ColSums>& as = arena_sums_;
+  ac.assign(col, col + ncols);
+  ab.assign(bits, bits + ncols);
+  const std::uint8_t* colx = col_x_.data();
+  const std::uint8_t* coly = col_y_.data();
+  const int nbytes = (map::detail::kChunkDim << block_shift_) / 8;
+  // Each arena column carries its cells' count, sum and sum of squares of z:
+  // a column wholly on one side of a cut keeps them, only the columns the
+  // plane crosses are summed again.
+  as.resize(ncols);
+  for (std::size_t i = 0; i < ncols; ++i) {
+    std::int64_t n, sz, szz;
+    columnSums(bits[i], nbytes, n, sz, szz);
+    as[i] = ColSums{static_cast<std::int32_t>(n), static_cast<std::int32_t>(sz), static_cast<std::int32_t>(szz)};
+  }
+  const auto sums = [&](std::size_t b0, std::size_t e0) {
+    std::int64_t n = 0, sx = 0, sy = 0, szs = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+    std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+    std::int32_t zlo = ylo, zhi = yhi;
+    for (std::size_t i = b0; i < e0; ++i) {
+      const std::int64_t x = colx[ac[i]], y = coly[ac[i]];
+      const std::uint64_t w = ab[i];
+      const std::int64_t nc = as[i].n, sc = as[i].sz, scc = as[i].szz;
+      n += nc, sx += x * nc, sy += y * nc, szs += sc;
+      xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+      ylo = std::min(ylo, static_cast<std::int32_t>(y)), yhi = std::max(yhi, static_cast<std::int32_t>(y));
+      zlo = std::min(zlo, static_cast<std::int32_t>(__builtin_ctzll(w)));
+      zhi = std::max(zhi, static_cast<std::int32_t>(63 - __builtin_clzll(w)));
+    }
+    Moments m;
+    m.n = static_cast<double>(n);
+    m.s[0] = static_cast<double>(sx), m.s[1] = static_cast<double>(sy), m.s[2] = static_cast<double>(szs);
+    m.ss[0] = static_cast<double>(xx), m.ss[1] = static_cast<double>(xy), m.ss[2] = static_cast<double>(xz);
+    m.ss[3] = static_cast<double>(yy), m.ss[4] = static_cast<double>(yz), m.ss[5] = static_cast<double>(zz);
+    m.lo[0] = colx[ac[b0]], m.hi[0] = colx[ac[e0 - 1]];  // columns sorted by x first
+    m.lo[1] = ylo, m.hi[1] = yhi, m.lo[2] = zlo, m.hi[2] = zhi;
+    return m;
+  };
+  struct Part {
+    std::size_t begin, end;
+    Moments m;
+  };
+  std::vector<Part> work;
+  work.push_back(Part{0, ncols, sums(0, ncols)});
+  const double safe_cells = params_.max_cluster_extent_m / r * (1.0 - 1e-9);
+  while (!work.empty()) {
+    const Part part = work.back();
+    work.pop_back();
+    const double inv_n = 1.0 / part.m.n;
+    const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
+    Vec3d axis = Vec3d::UnitX();
+    double var_axis = 0.0;  // variance of the cells' projections on axis [cells^2]
+    if (part.m.n > 1.5) {
+      Eigen::Matrix3d cov;
+      cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
+      cov(0, 1) = cov(1, 0) = part.m.ss[1] * inv_n - mean.x() * mean.y();
+      cov(0, 2) = cov(2, 0) = part.m.ss[2] * inv_n - mean.x() * mean.z();
+      cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
+      cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
+      cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+      es.computeDirect(cov);
+      axis = es.eigenvectors().col(2);
+      if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
+      axis.normalize();
+      int big = 0;
+      for (int i = 1; i < 3; ++i)
+        if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
+      if (axis[big] < 0) axis = -axis;
+      var_axis = axis.dot(cov * axis);
+    }
+    const double ax = axis.x(), ay = axis.y(), az = axis.z();
+    const double c0 = mean.dot(axis);
+    const double box_proj = std::abs(ax) * (part.m.hi[0] - part.m.lo[0]) + std::abs(ay) * (part.m.hi[1] - part.m.lo[1]) +
+                            std::abs(az) * (part.m.hi[2] - part.m.lo[2]);
+    const std::size_t len = part.end - part.begin;
+    double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+    bool have_extent = false;
+    const auto extentPass = [&]() {
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const std::uint64_t w = ab[i];
+        const double A = colx[ac[i]] * ax + coly[ac[i]] * ay - c0;
+        const double p1 = A + az * static_cast<double>(__builtin_ctzll(w));
+        const double p2 = A + az * static_cast<double>(63 - __builtin_clzll(w));
+        pmin = std::min(pmin, std::min(p1, p2));
+        pmax = std::max(pmax, std::max(p1, p2));
+      }
+    };
+    // Popoviciu: a range is at least twice the standard deviation, so a part
+    // with 2 sqrt(var) above the limit (margin for rounding) has an extent
+    // above it and is cut without measuring it.
+    const bool must_cut = part.m.n > 1.5 && 2.0 * std::sqrt(std::max(0.0, var_axis)) * r >
+                                                params_.max_cluster_extent_m * (1.0 + 1e-6);
+    if (!must_cut && part.m.n > 1.5 && box_proj >= safe_cells) {
+      // A lean pass for the extent first: most parts that get here are
+      // within the limit (leaves), and the partition pass costs ~4x more.
+      extentPass();
+      have_extent = true;
+    }
+    if (must_cut || (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m)) {
+      // Partition into the arena's end: side a at [E, E + na),
+      // side b at [E + len, E + len + nb), b then moved down behind a.
+      const std::size_t E = ac.size();
+      ac.resize(E + 2 * len);
+      ab.resize(E + 2 * len);
+      as.resize(E + 2 * len);
+      std::size_t na = 0, nb = 0;
+      // Side a's moments (side b's are the difference) and both sides' y/z
+      // bounds, summed in the same pass.
+      std::int64_t sn = 0, sx = 0, sy = 0, szs = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+      std::int32_t bnd[8] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
+                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
+                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
+                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const std::uint16_t c = ac[i];
+        const std::uint64_t w = ab[i];
+        const std::int32_t cxi = colx[c], cyi = coly[c];
+        const double A = cxi * ax + cyi * ay - c0;
+        const std::int64_t zl = __builtin_ctzll(w), zh = 63 - __builtin_clzll(w);
+        const double p1 = A + az * static_cast<double>(zl), p2 = A + az * static_cast<double>(zh);
+        std::uint64_t ma;
+        if (p1 < 0.0 && p2 < 0.0) {
+          ma = w;
+        } else if (p1 >= 0.0 && p2 >= 0.0) {
+          ma = 0;
+        } else if (az > 0.0) {  // side a: z below the first z with p >= 0
+          std::int64_t t = static_cast<std::int64_t>(std::ceil(-A / az));
+          t = std::max(zl, std::min(zh + 1, t));
+          while (t > zl && A + az * static_cast<double>(t - 1) >= 0.0) --t;
+          while (t <= zh && A + az * static_cast<double>(t) < 0.0) ++t;
+          ma = w & lowBits(t);
+        } else {  // az < 0 (az == 0 gives p1 == p2): side a from the first z with p < 0
+          std::int64_t t = static_cast<std::int64_t>(std::floor(-A / az)) + 1;
+          t = std::max(zl, std::min(zh + 1, t));
+          while (t > zl && A + az * static_cast<double>(t - 1) < 0.0) --t;
+          while (t <= zh && A + az * static_cast<double>(t) >= 0.0) ++t;
+          ma = w & ~lowBits(t);
+        }
+        const std::uint64_t mb = w & ~ma;
+        ColSums sa = as[i], sb{0, 0, 0};
+        if (ma != w) {
+          if (ma == 0) {
+            sb = sa, sa = ColSums{0, 0, 0};
+          } else {
+            std::int64_t n1, s1, q1;
+            columnSums(ma, nbytes, n1, s1, q1);
+            sb = ColSums{sa.n - static_cast<std::int32_t>(n1), sa.sz - static_cast<std::int32_t>(s1),
+                         sa.szz - static_cast<std::int32_t>(q1)};
+            sa = ColSums{static_cast<std::int32_t>(n1), static_cast<std::int32_t>(s1), static_cast<std::int32_t>(q1)};
+          }
+        }
+        if (ma) {
+          const std::int64_t nc = sa.n, sc = sa.sz, scc = sa.szz;
+          const std::int64_t x = cxi, y = cyi;
+          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
+          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
+          bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(__builtin_ctzll(ma)));
+          bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(63 - __builtin_clzll(ma)));
+        }
+        if (mb) {
+          bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
+          bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(__builtin_ctzll(mb)));
+          bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(63 - __builtin_clzll(mb)));
+        }
+        ac[E + na] = c, ab[E + na] = ma, as[E + na] = sa;
+        na += ma != 0;
+        ac[E + len + nb] = c, ab[E + len + nb] = mb, as[E + len + nb] = sb;
+        nb += mb != 0;
+      }
+      if (na > 0 && nb > 0) {
+        std::copy(ac.begin() + static_cast<std::ptrdiff_t>(E + len), ac.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
+                  ac.begin() + static_cast<std::ptrdiff_t>(E + na));
+        std::copy(ab.begin() + static_cast<std::ptrdiff_t>(E + len), ab.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
+                  ab.begin() + static_cast<std::ptrdiff_t>(E + na));
+        std::copy(as.begin() + static_cast<std::ptrdiff_t>(E + len), as.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
+                  as.begin() + static_cast<std::ptrdiff_t>(E + na));
+        ac.resize(E + na + nb);
+        ab.resize(E + na + nb);
+        as.resize(E + na + nb);
+        Moments ma_m;
+        ma_m.n = static_cast<double>(sn);
+        ma_m.s[0] = static_cast<double>(sx), ma_m.s[1] = static_cast<double>(sy), ma_m.s[2] = static_cast<double>(szs);
+        ma_m.ss[0] = static_cast<double>(xx), ma_m.ss[1] = static_cast<double>(xy), ma_m.ss[2] = static_cast<double>(xz);
+        ma_m.ss[3] = static_cast<double>(yy), ma_m.ss[4] = static_cast<double>(yz), ma_m.ss[5] = static_cast<double>(zz);
+        Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
+        ma_m.lo[0] = colx[ac[E]], ma_m.hi[0] = colx[ac[E + na - 1]];
+        ma_m.lo[1] = bnd[0], ma_m.hi[1] = bnd[1], ma_m.lo[2] = bnd[2], ma_m.hi[2] = bnd[3];
+        mb_m.lo[0] = colx[ac[E + na]], mb_m.hi[0] = colx[ac[E + na + nb - 1]];
+        mb_m.lo[1] = bnd[4], mb_m.hi[1] = bnd[5], mb_m.lo[2] = bnd[6], mb_m.hi[2] = bnd[7];
+        // Push b first so a (lower side) is emitted first: deterministic order.
+        work.push_back(Part{E + na, E + na + nb, mb_m});
+        work.push_back(Part{E, E + na, ma_m});
+        continue;
+      }
+      // All on one side (cannot happen for an extent above the limit, > 0):
+      // the part stays as it is.
+      ac.resize(E);
+      ab.resize(E);
+      as.resize(E);
+      have_extent = false;
+      pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
+    }
+    if (!have_extent) extentPass();
+    // Output: keys and centres, columns ascending and z ascending (CellKey order).
+    FrontierCluster fc = takePooledCluster();
+    const std::size_t n = static_cast<std::size_t>(part.m.n);
+    fc.keys.clear();
+    fc.keys.reserve(n);
+    fc.cells.resize(n);  // Vec3d's default constructor does not initialise
+    Vec3d* cd = fc.cells.data();
+    for (std::size_t i = part.begin; i < part.end; ++i) {
+      const std::int32_t x = ox + colx[ac[i]], y = oy + coly[ac[i]];
+      const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
+      for (std::uint64_t v = ab[i]; v; v &= v - 1) {
+        const std::int32_t z = oz + __builtin_ctzll(v);
+        fc.keys.emplace_back(x, y, z);
+        *cd++ = Vec3d(xr, yr, (z + 0.5) * r);
+      }
+    }
+    const std::int32_t* lo = part.m.lo;
+    const std::int32_t* hi = part.m.hi;
+    fc.bbox = Aabb(Vec3d((ox + lo[0]) * r, (oy + lo[1]) * r, (oz + lo[2]) * r),
+                   Vec3d((ox + hi[0] + 1) * r, (oy + hi[1] + 1) * r, (oz + hi[2] + 1) * r));
+    fc.centroid = (Vec3d(ox, oy, oz) + mean + Vec3d::Constant(0.5)) * r;
     fc.principal_axis = axis;
     fc.extent_m = (pmax - pmin) * r;
     fc.id = next_id_++;
@@ -847,6 +1149,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   const int P = W + 2;  // padded column rows
   const std::size_t PP = static_cast<std::size_t>(P) * static_cast<std::size_t>(P);
   const std::uint64_t zmask = W == 64 ? ~0ull : ((1ull << W) - 1);
+  const std::uint64_t edge_z = 1ull | (1ull << (W - 1));
   cols_.assign(PP, 0);
   if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
   const std::size_t nbw = (PP + 63) / 64;
@@ -879,7 +1182,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           }
         }
       }
-  if (queue_.size() < block_bits + 9) queue_.resize(block_bits + 9);
+  if (stack_.size() < block_bits + 9) stack_.resize(block_bits + 9);
+  if (pend_.size() != PP) pend_.assign(PP, 0);
   if (touched_.size() < PP) touched_.resize(PP);
   std::vector<BlockComp> old;
   auto it = block_comps_.find(packed_block);
@@ -895,18 +1199,23 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     while (cols[c0]) {
       const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
       cols[c0] &= ~seed;
-      // Branch-free pushes: a slot is always written and the top advances
-      // only for a real entry (every entry takes at least one bit out of
-      // cols, so block_bits + 9 slots suffice).
-      std::pair<std::uint32_t, std::uint64_t>* q = queue_.data();
+      // Depth-first over columns. A column's newly reached cells wait in
+      // pend_ until it is popped, so a column reached from several
+      // neighbours is queued once. Branch-free pushes: a slot is always
+      // written and the top advances only for a column not yet waiting
+      // (every push takes at least one bit out of cols, so block_bits + 9
+      // slots suffice).
+      std::uint32_t* q = stack_.data();
+      std::uint64_t* pend = pend_.data();
       std::uint32_t* tch = touched_.data();
       std::size_t top = 0, nt = 0;
-      q[top++] = {static_cast<std::uint32_t>(c0), seed};
+      q[top++] = static_cast<std::uint32_t>(c0);
+      pend[c0] = seed;
       std::size_t count = 0;
       while (top) {
-        --top;
-        const std::uint32_t ci = q[top].first;
-        const std::uint64_t add = q[top].second;
+        const std::uint32_t ci = q[--top];
+        const std::uint64_t add = pend[ci];
+        pend[ci] = 0;
         std::uint64_t g = add;
         const std::uint64_t rest = cols[ci];
         if (rest & ((add << 1) | (add >> 1))) {
@@ -922,13 +1231,26 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
           const std::uint64_t hit = cols[nc] & d;
           cols[nc] &= ~hit;
-          q[top] = {static_cast<std::uint32_t>(nc), hit};
-          top += hit != 0;
+          q[top] = static_cast<std::uint32_t>(nc);
+          top += (hit != 0) & (pend[nc] == 0);
+          pend[nc] |= hit;
         }
       }
-      if (count < params_.min_cluster_size) {  // no cluster: nothing to keep
-        for (std::size_t i = 0; i < nt; ++i) comp_bits_[tch[i]] = 0;
-        continue;
+      const bool small = count < params_.min_cluster_size;
+      if (small) {
+        // A piece below the minimum that does not touch the block's border
+        // layer is a whole 26-component of the frontier: never a cluster,
+        // nothing to keep. One that does may belong to a larger component
+        // across the border; it is kept and resolved by resolveSmallPieces.
+        bool border = false;
+        for (std::size_t i = 0; i < nt && !border && params_.keep_border_pieces; ++i) {
+          const int x = col_x_[tch[i]], y = col_y_[tch[i]];
+          border = x == 1 || x == W || y == 1 || y == W || (comp_bits_[tch[i]] & edge_z) != 0;
+        }
+        if (!border) {
+          for (std::size_t i = 0; i < nt; ++i) comp_bits_[tch[i]] = 0;
+          continue;
+        }
       }
       // The component in column form, columns ascending (via a bitmap).
       for (std::size_t i = 0; i < nt; ++i) touched_bits_[tch[i] >> 6] |= 1ull << (tch[i] & 63);
@@ -959,17 +1281,12 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         ++oi;
         continue;
       }
-      std::vector<CellKey>& keys = split_keys_;
-      keys.resize(count);
-      CellKey* kp = keys.data();
-      for (std::size_t i = 0; i < sc_col.size(); ++i) {
-        const std::int32_t x = ox + col_x_[sc_col[i]], y = oy + col_y_[sc_col[i]];
-        for (std::uint64_t v = sc_bits[i]; v; v &= v - 1) *kp++ = CellKey(x, y, oz + __builtin_ctzll(v));
-      }
       now.emplace_back();
       now.back().col = sc_col;
       now.back().bits = sc_bits;
-      emitClusters(keys, now.back().cluster_ids);
+      now.back().small = small;
+      now.back().fresh = small;
+      if (!small) emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, now.back().cluster_ids);
     }
   }
   for (; oi < old.size(); ++oi) retireClusters(old[oi].cluster_ids, dead_ids);
@@ -979,6 +1296,164 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     it->second.swap(now);
   } else {
     block_comps_.emplace(packed_block, std::move(now));
+  }
+}
+
+bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& piece) {
+  // Bounded region growing over the stored frontier masks (no block limits):
+  // does the piece's 26-component hold at least min_cluster_size cells? It
+  // stops as soon as it has counted that many. The piece is a maximal
+  // connected set inside its block, so growth leaves it only across the
+  // block's border: from a piece cell only the neighbours outside the block
+  // are looked at, and a cell inside the block reached from outside is
+  // counted unless it is a piece cell.
+  std::int32_t bx, by, bz;
+  map::detail::unpackChunk(packed_block, bx, by, bz);
+  const int W = map::detail::kChunkDim << block_shift_;
+  const std::int32_t ox = bx * W - 1, oy = by * W - 1, oz = bz * W;
+  const std::int32_t lo[3] = {bx * W, by * W, bz * W};
+  const auto inBlock = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    return static_cast<std::uint32_t>(x - lo[0]) < static_cast<std::uint32_t>(W) &&
+           static_cast<std::uint32_t>(y - lo[1]) < static_cast<std::uint32_t>(W) &&
+           static_cast<std::uint32_t>(z - lo[2]) < static_cast<std::uint32_t>(W);
+  };
+  const auto inPiece = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    const std::uint16_t c = static_cast<std::uint16_t>((x - ox) * (W + 2) + (y - oy));
+    const auto it = std::lower_bound(piece.col.begin(), piece.col.end(), c);
+    if (it == piece.col.end() || *it != c) return false;
+    return ((piece.bits[static_cast<std::size_t>(it - piece.col.begin())] >> (z - oz)) & 1ull) != 0;
+  };
+  std::vector<CellKey>& seen = reach_seen_;  // reached cells that are not piece cells
+  std::vector<CellKey>& todo = reach_todo_;
+  seen.clear();
+  todo.clear();
+  std::size_t count = 0;
+  std::int32_t wlo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
+                         std::numeric_limits<std::int32_t>::max()};
+  std::int32_t whi[3] = {std::numeric_limits<std::int32_t>::min(), std::numeric_limits<std::int32_t>::min(),
+                         std::numeric_limits<std::int32_t>::min()};
+  const auto widen = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    wlo[0] = std::min(wlo[0], x), wlo[1] = std::min(wlo[1], y), wlo[2] = std::min(wlo[2], z);
+    whi[0] = std::max(whi[0], x), whi[1] = std::max(whi[1], y), whi[2] = std::max(whi[2], z);
+  };
+  for (std::size_t i = 0; i < piece.col.size(); ++i) {
+    const int cx = col_x_[piece.col[i]], cy = col_y_[piece.col[i]];
+    const std::int32_t x = ox + cx, y = oy + cy;
+    const bool side = cx == 1 || cx == W || cy == 1 || cy == W;
+    for (std::uint64_t v = piece.bits[i]; v; v &= v - 1) {
+      const int bz = __builtin_ctzll(v);
+      ++count;
+      widen(x, y, oz + bz);
+      if (side || bz == 0 || bz == W - 1) todo.emplace_back(x, y, oz + bz);  // on the border layer
+    }
+  }
+  const std::size_t need = params_.min_cluster_size;
+  // The answer can only change when a frontier cell in the box of the cells
+  // looked at, grown by one, changes (true: one of those cells went; false:
+  // they were the whole component, which only a cell next to it can join).
+  const auto finish = [&](bool reach) {
+    for (int a = 0; a < 3; ++a) piece.watch_lo[a] = wlo[a] - 1, piece.watch_hi[a] = whi[a] + 1;
+    return reach;
+  };
+  if (count >= need) return finish(true);
+  // The growth crosses chunk borders all the time (a block border is one):
+  // a small direct-mapped cache of mask lookups.
+  std::uint64_t cache_key[8];
+  const Mask* cache_mask[8];
+  for (int i = 0; i < 8; ++i) cache_key[i] = ~0ull, cache_mask[i] = nullptr;
+  const auto frontierAt = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    const std::uint64_t c = map::detail::chunkOfKey(x, y, z);
+    const int slot = static_cast<int>(((x >> map::detail::kChunkBits) & 1) | (((y >> map::detail::kChunkBits) & 1) << 1) |
+                                      (((z >> map::detail::kChunkBits) & 1) << 2));
+    if (cache_key[slot] != c) cache_key[slot] = c, cache_mask[slot] = findMask(c);
+    const Mask* m = cache_mask[slot];
+    if (!m) return false;
+    const int li = map::detail::localIndexOfKey(x, y, z);
+    return (((*m)[li >> 6] >> (li & 63)) & 1ull) != 0;
+  };
+  while (!todo.empty()) {
+    const CellKey k = todo.back();
+    todo.pop_back();
+    const bool from_piece = inBlock(k.x, k.y, k.z) && inPiece(k.x, k.y, k.z);
+    for (int j = 0; j < 26; ++j) {
+      const CellKey n(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
+      const bool nin = inBlock(n.x, n.y, n.z);
+      if (from_piece && nin) continue;  // in the piece or not a frontier cell
+      if (!frontierAt(n.x, n.y, n.z)) continue;
+      if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
+      if (std::find(seen.begin(), seen.end(), n) != seen.end()) continue;
+      seen.push_back(n);
+      widen(n.x, n.y, n.z);
+      if (++count >= need) return finish(true);
+      todo.push_back(n);
+    }
+  }
+  return finish(false);
+}
+
+void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blocks, bool ring,
+                                           std::vector<std::uint64_t>& dead_ids) {
+  // A block piece below min_cluster_size that touches its block's border is
+  // a cluster exactly when its (unbounded) 26-component has at least
+  // min_cluster_size cells, so the set of clustered frontier cells is the
+  // one of block-free region growing. Its status depends on the frontier
+  // cells within min_cluster_size - 1 steps of it, hence on the blocks
+  // within ceil((min_cluster_size - 1) / block edge) blocks: with `ring`,
+  // the pieces of those blocks around every dirty block are re-evaluated.
+  std::vector<std::uint64_t>& todo = resolve_blocks_;
+  todo.clear();
+  const int W = map::detail::kChunkDim << block_shift_;
+  const int rad = ring ? static_cast<int>((params_.min_cluster_size - 1 + static_cast<std::size_t>(W) - 1) /
+                                          static_cast<std::size_t>(W))
+                       : 0;
+  const double ring_blocks = std::pow(2.0 * rad + 1.0, 3.0) * static_cast<double>(blocks.size());
+  if (ring && rad > 2 && ring_blocks > static_cast<double>(block_comps_.size())) {
+    // A wide ring (large min_cluster_size): every stored block instead (the
+    // watch boxes below skip the pieces the change cannot reach).
+    for (const auto& kv : block_comps_) todo.push_back(kv.first);
+  } else
+  for (const std::uint64_t b : blocks) {
+    std::int32_t bx, by, bz;
+    map::detail::unpackChunk(b, bx, by, bz);
+    for (int dx = -rad; dx <= rad; ++dx)
+      for (int dy = -rad; dy <= rad; ++dy)
+        for (int dz = -rad; dz <= rad; ++dz) {
+          const std::uint64_t nb = map::detail::packChunk(bx + dx, by + dy, bz + dz);
+          if (block_comps_.count(nb)) todo.push_back(nb);
+        }
+  }
+  dedupe(todo);
+  std::sort(todo.begin(), todo.end());  // deterministic id order
+  // A piece resolved before is looked at again only when its watch box (see
+  // componentReaches) meets a chunk whose frontier mask changed (sorted
+  // changed_masks_): elsewhere no frontier cell changed.
+  const auto watchTouchesChange = [&](const BlockComp& bc) {
+    std::int32_t lo[3], hi[3];
+    for (int a = 0; a < 3; ++a)
+      lo[a] = bc.watch_lo[a] >> map::detail::kChunkBits, hi[a] = bc.watch_hi[a] >> map::detail::kChunkBits;
+    for (std::int32_t x = lo[0]; x <= hi[0]; ++x)
+      for (std::int32_t y = lo[1]; y <= hi[1]; ++y)
+        for (std::int32_t z = lo[2]; z <= hi[2]; ++z)
+          if (std::binary_search(changed_masks_.begin(), changed_masks_.end(), map::detail::packChunk(x, y, z)))
+            return true;
+    return false;
+  };
+  for (const std::uint64_t b : todo) {
+    auto it = block_comps_.find(b);
+    std::int32_t bx, by, bz;
+    map::detail::unpackChunk(b, bx, by, bz);
+    for (BlockComp& bc : it->second) {
+      if (!bc.small) continue;
+      if (!bc.fresh && !watchTouchesChange(bc)) continue;
+      bc.fresh = false;
+      const bool reach = componentReaches(b, bc);
+      if (reach && bc.cluster_ids.empty()) {
+        emitColumns(bc.col.data(), bc.bits.data(), bc.col.size(), bx * W - 1, by * W - 1, bz * W, bc.cluster_ids);
+      } else if (!reach && !bc.cluster_ids.empty()) {
+        retireClusters(bc.cluster_ids, dead_ids);
+        bc.cluster_ids.clear();
+      }
+    }
   }
 }
 

@@ -14,12 +14,15 @@
 //   6-neighbour (face neighbour) that is itself in the box. Unknown space
 //   outside the box is not to be explored, so it makes no frontier.
 // - Frontier cells are grouped into components by 26-connectivity (region
-//   growing) inside blocks of `component_block_chunks`^3 chunks (cells in
-//   different blocks are never joined; 0 = no blocks). Components with fewer than `min_cluster_size` cells produce no
-//   cluster. A component whose extent along its first principal axis (PCA of
-//   the cell centres) exceeds `max_cluster_extent_m` is split in two by the
-//   plane through its centroid normal to that axis, recursively (FUEL's
-//   splitLargeFrontiers, in 3-D). The pieces are the clusters.
+//   growing). Components with fewer than `min_cluster_size` cells produce no
+//   cluster. Components are grown as pieces inside blocks of
+//   `component_block_chunks`^3 chunks (0 = no blocks); with
+//   keep_border_pieces (default) every piece of a large enough component is
+//   clustered, so the clustered cells are those of block-free growing. A
+//   piece whose extent along its first principal axis (PCA of the cell
+//   centres) exceeds `max_cluster_extent_m` is split in two by the plane
+//   through its centroid normal to that axis, recursively (FUEL's
+//   splitLargeFrontiers, in 3-D). The parts are the clusters.
 //
 // Incremental update: the frontier status of a cell depends only on its own
 // state and its 6 neighbours', so only the chunks (16^3 cells) that hold a
@@ -36,7 +39,8 @@
 // a Kogge-Stone fill, dilated by one in z and intersected with the 8
 // neighbouring columns), with no per-cell hash lookups; a regrown component
 // whose cell set equals one the block had before keeps that component's
-// clusters and ids. Other block sizes (and 0 = unbounded) use per-cell region
+// clusters and ids; the split works on the columns too (whole z-runs per
+// cut). Unbounded components (0) use per-cell region
 // growing from the changed cells, where a component is rebuilt when it lost
 // a cell or when a new frontier cell touches it (26-adjacency). Either way
 // all other components and their clusters are kept with their ids, and the
@@ -77,11 +81,16 @@ struct FrontierParams {
   /// with blocks only the blocks holding a changed frontier cell are. The
   /// default 2 (3.2 m) exceeds FUEL's 2 m split extent, so most cuts are
   /// still made by the PCA split. 1, 2 and 4 take the word-parallel column
-  /// path (about 5x faster per update than the per-cell path the other
-  /// values take). Cost of the cut: a piece of a component that a block
-  /// border leaves below min_cluster_size is dropped (in the benchmark map
-  /// 0.9% of the frontier cells, see docs/frontier.md). Range [0, 64].
+  /// path (about 5x faster per update than the per-cell path of 0). A block border cuts clusters (see keep_border_pieces).
+  /// 0, 1, 2 or 4.
   int component_block_chunks = 2;
+  /// Block path (1, 2, 4): a piece that a block border cut below
+  /// min_cluster_size is still a cluster when its block-free 26-component
+  /// has >= min_cluster_size cells (true: the clustered cells are exactly
+  /// those of block-free region growing). false drops such pieces (the
+  /// behaviour before this field: fewer tiny clusters, 0.6-0.9% of the
+  /// frontier cells in no cluster; see docs/frontier.md).
+  bool keep_border_pieces = true;
 
   void validate() const;
 };
@@ -160,10 +169,20 @@ class FrontierExtractor {
   /// clusters' ranges, each still sorted) into clusters appended to clusters_
   /// with fresh ids; their ids are appended to `ids`.
   void emitClusters(std::vector<map::CellKey>& keys, std::vector<std::uint64_t>& ids);
+  /// Column path: the same split on a component in column form (ncols padded
+  /// column indices, ascending, and their z bits; (ox, oy, oz) = key of
+  /// padded column (0, 0), bit 0). Cuts whole z-runs per column, so the work
+  /// is per column, not per cell (frontier columns hold ~7 cells on average).
+  void emitColumns(const std::uint16_t* col, const std::uint64_t* bits, std::size_t ncols, std::int32_t ox,
+                   std::int32_t oy, std::int32_t oz, std::vector<std::uint64_t>& ids);
+  /// A cluster object with storage recycled from retired clusters.
+  FrontierCluster takePooledCluster();
   /// Marks the clusters with these ids dead (their vectors go to the pool
   /// for reuse by emitClusters) and appends the ids to `dead_ids`.
   void retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids);
   std::uint32_t newComponentSlot();
+  /// Removes repeated values, keeping the first occurrence of each in order.
+  void dedupe(std::vector<std::uint64_t>& v);
   /// Removes the clusters with these ids (sorted here) and records them.
   void dropClusters(std::vector<std::uint64_t>& dead_ids);
   /// Column path (block of 1, 2 or 4 chunks): all components of one block
@@ -173,7 +192,6 @@ class FrontierExtractor {
   using Mask = map::detail::ChunkMask;
   /// Frontier mask of chunk (cx, cy, cz) from the grid's state bits.
   void computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
-  void inBoxMask(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
   Mask* storedMask(std::uint64_t packed, bool create);
   const Mask* findMask(std::uint64_t packed) const;
 
@@ -185,7 +203,22 @@ class FrontierExtractor {
     std::vector<std::uint16_t> col;
     std::vector<std::uint64_t> bits;
     std::vector<std::uint64_t> cluster_ids;
+    /// Below min_cluster_size and touching the block's border: a cluster
+    /// (cluster_ids not empty) only while its unbounded 26-component has at
+    /// least min_cluster_size cells.
+    bool small = false;
+    /// Small pieces: cell box (grown by one) of the cells the last
+    /// componentReaches looked at; the answer stands while no frontier cell
+    /// in it changes.
+    std::int32_t watch_lo[3] = {0, 0, 0}, watch_hi[3] = {0, 0, 0};
+    bool fresh = false;  ///< small piece not resolved yet
   };
+  /// Whether the piece's unbounded 26-component holds >= min_cluster_size
+  /// cells; sets the piece's watch box.
+  bool componentReaches(std::uint64_t packed_block, BlockComp& piece);
+  /// Re-evaluates the small pieces of these blocks (with `ring`, also of the
+  /// blocks near them whose pieces' status the change may have flipped).
+  void resolveSmallPieces(const std::vector<std::uint64_t>& blocks, bool ring, std::vector<std::uint64_t>& dead_ids);
 
   const map::OccupancyGrid& grid_;
   FrontierParams params_;
@@ -203,19 +236,28 @@ class FrontierExtractor {
   std::unordered_map<std::uint64_t, std::vector<BlockComp>> block_comps_;  ///< column path
   std::vector<std::uint64_t> dirty_blocks_;
   // Column-path scratch (one block at a time).
-  std::vector<std::uint64_t> cols_, comp_bits_;
+  std::vector<std::uint64_t> cols_, comp_bits_, pend_;
+  std::vector<std::uint32_t> stack_;
   std::vector<std::uint32_t> touched_;
   std::vector<std::uint64_t> touched_bits_;  ///< bitmap over padded columns
   std::vector<std::uint16_t> scratch_col_;
   std::vector<std::uint8_t> col_x_, col_y_;  ///< padded column index -> x + 1, y + 1
   std::vector<std::uint64_t> scratch_bits_;
+  std::vector<std::uint16_t> arena_col_;  ///< emitColumns: parts as column ranges
+  std::vector<std::uint64_t> arena_bits_;
+  struct ColSums {
+    std::int32_t n, sz, szz;  ///< count, sum and sum of squares of the column's z bits
+  };
+  std::vector<ColSums> arena_sums_;
   std::vector<std::vector<map::CellKey>> key_pool_;  ///< retired clusters' vectors, reused
   std::vector<std::vector<Vec3d>> cell_pool_;
-  std::int32_t ckin_min_[3] = {0, 0, 0}, ckin_max_[3] = {-1, -1, -1};  ///< chunks wholly in the box
-  std::vector<std::pair<std::uint32_t, std::uint64_t>> queue_;
   std::vector<map::CellKey> split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
+  std::vector<std::uint64_t> dedupe_table_;
+  std::vector<std::uint64_t> resolve_blocks_;
+  std::vector<std::uint64_t> changed_masks_;  ///< update(): chunks whose frontier mask changed
+  std::vector<map::CellKey> reach_seen_, reach_todo_;
   std::vector<FrontierCluster> clusters_;
   std::vector<std::uint64_t> removed_ids_;
   std::uint64_t next_id_ = 1;
