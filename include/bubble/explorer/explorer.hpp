@@ -126,8 +126,18 @@ struct ExplorerParams {
   /// vehicle_radius_m + safety_margin_m + a cell, seed).
   viewpoint::SphereViewpointParams sphere;
   viewpoint::SamplingViewpointParams sampling;
-  /// Frontier clustering; `box` is overwritten by `box` above.
-  frontier::FrontierParams frontier;
+  /// Frontier clustering; `box` is overwritten by `box` above. The
+  /// explorer's default drops the pieces a block border cuts below
+  /// min_cluster_size (keep_border_pieces = false): keeping them gave 1.5x
+  /// the clusters at its 10 m free range (1351 vs 887 on a Forest scan
+  /// sequence, 580 vs 116 under 50 cells; docs/benchmarks.md, frontier),
+  /// each a viewpoint search, for 0.6-0.9% of the frontier cells (the
+  /// closed-loop effect of either setting is not measured).
+  frontier::FrontierParams frontier = [] {
+    frontier::FrontierParams f;
+    f.keep_border_pieces = false;
+    return f;
+  }();
   /// Corridor and optimiser; horizon, radius and limits are overwritten from
   /// the fields above.
   trajectory::SphereCorridorParams corridor;
