@@ -46,6 +46,9 @@
 #if defined(__linux__)
 #include <sys/mman.h>
 #endif
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "bubble/core/error.hpp"
 #include "bubble/core/types.hpp"
@@ -226,6 +229,7 @@ class IkdTree {
     nodes_.clear();
     free_.clear();
     slots_.clear();
+    cube_tags_.clear();
     free_chunks_.clear();
     root_ = kNil;
     batch_.clear();
@@ -281,6 +285,9 @@ class IkdTree {
     selectPerCube(points, st);
     if (batch_.empty()) return st;
     fresh_count_ = 0;
+    fresh_tags_.resize(batch_.size());
+    leaf_keys_.resize(batch_.size());
+    leaf_cand_.resize(batch_.size());
     root_ = resolveInsertRec(root_, 0, batch_.size(), st);
     batch_.clear();
     st.inserted = st.replaced + fresh_count_;
@@ -407,6 +414,7 @@ class IkdTree {
   /// removed list), capacities counted.
   std::size_t memoryBytes() const {
     return nodes_.capacity() * sizeof(Node) + slots_.capacity() * sizeof(Point) +
+           cube_tags_.capacity() * sizeof(std::uint16_t) +
            (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) +
            removed_.capacity() * sizeof(Point);
   }
@@ -432,6 +440,8 @@ class IkdTree {
     free_.shrink_to_fit();
     slots_.clear();
     slots_.shrink_to_fit();
+    cube_tags_.clear();
+    cube_tags_.shrink_to_fit();
     free_chunks_.clear();
     free_chunks_.shrink_to_fit();
     removed_.clear();
@@ -667,6 +677,10 @@ class IkdTree {
   Point* leafPts(const Node& n) { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
   const Point* leafPts(const Node& n) const { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
   std::uint32_t slotOf(const Node& n, std::uint32_t j) const { return n.left * kLeafCapacity + j; }
+  std::uint16_t* leafTags(const Node& n) { return &cube_tags_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
+  const std::uint16_t* leafTags(const Node& n) const {
+    return &cube_tags_[static_cast<std::size_t>(n.left) * kLeafCapacity];
+  }
 
   // ---- node and chunk pools ---------------------------------------------------
   // Both live in contiguous vectors indexed by 32-bit ids; freed ids are
@@ -694,6 +708,7 @@ class IkdTree {
     if (chunks >= (static_cast<std::size_t>(kNil) - 1) / kLeafCapacity)
       ::bubble::detail::throwInvalidArgumentMessage("IkdTree: more than 2^32-2 point slots");
     slots_.resize(slots_.size() + kLeafCapacity);
+    if (params_.downsample_m > 0.0) cube_tags_.resize(slots_.size());
     return static_cast<std::uint32_t>(chunks);
   }
   // Frees node i alone (a leaf's chunk too).
@@ -789,14 +804,42 @@ class IkdTree {
         hi[a] = std::max(hi[a], v);
       }
     }
-    return buildRec(pts, b, e, lo, hi);
+    if (params_.downsample_m <= 0.0) return buildRec(pts, b, e, lo, hi);
+    // Down-sampling: every level of the build asks for the points' cube
+    // slabs (histograms, partitions), and the leaves want their cube tags:
+    // compute each point's cube once and build over (point, cube) records.
+    // The splits, partitions and leaves are the same as over the points
+    // alone (a cube comparison equals the coordinate comparison with the
+    // face, by cubeBoundary's definition); a rebuild of a growing map costs
+    // about a third less, and its leaves come out tagged.
+    kpts_.resize(e - b);
+    for (std::size_t i = b; i < e; ++i) kpts_[i - b] = KeyedPoint{pts[i], cubeOf(pts[i])};
+    return buildRec(kpts_, 0, e - b, lo, hi);
   }
 
-  template <int A>
-  static void medianOn(std::vector<Point>& pts, std::size_t b, std::size_t mid, std::size_t e) {
+  // A point with its down-sampling cube (builds of down-sampling trees).
+  struct KeyedPoint {
+    Point p;
+    detail::CubeKey k;
+  };
+  static const Point& pointOf(const Point& p) { return p; }
+  static const Point& pointOf(const KeyedPoint& p) { return p.p; }
+  std::int64_t slabE(const Point& p, int axis) const { return cubeIndex(p, axis); }
+  static std::int64_t slabE(const KeyedPoint& p, int axis) {
+    return axis == 0 ? p.k.x : (axis == 1 ? p.k.y : p.k.z);
+  }
+  // "p is left of the cube face `split` = cubeBoundary(k)" on `axis`.
+  static bool belowFace(const Point& p, int axis, std::int64_t, Scalar split) {
+    return Traits::coord(p, axis) < split;
+  }
+  static bool belowFace(const KeyedPoint& p, int axis, std::int64_t k, Scalar) { return slabE(p, axis) < k; }
+
+  template <int A, typename E>
+  static void medianOn(std::vector<E>& pts, std::size_t b, std::size_t mid, std::size_t e) {
     std::nth_element(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(mid),
-                     pts.begin() + static_cast<std::ptrdiff_t>(e),
-                     [](const Point& x, const Point& y) { return Traits::coord(x, A) < Traits::coord(y, A); });
+                     pts.begin() + static_cast<std::ptrdiff_t>(e), [](const E& x, const E& y) {
+                       return Traits::coord(pointOf(x), A) < Traits::coord(pointOf(y), A);
+                     });
   }
 
   std::uint32_t makeLeaf(const Point* p, std::size_t n) {
@@ -807,6 +850,22 @@ class IkdTree {
     nd.left = chunk;
     nd.count = static_cast<std::uint8_t>(n);
     std::copy(p, p + n, leafPts(nd));
+    pullUp(idx);
+    return idx;
+  }
+  std::uint32_t makeLeaf(const KeyedPoint* p, std::size_t n) {
+    const std::uint32_t idx = allocNode();
+    const std::uint32_t chunk = allocChunk();
+    Node& nd = nodes_[idx];
+    nd.flags = kLeaf;
+    nd.left = chunk;
+    nd.count = static_cast<std::uint8_t>(n);
+    Point* q = leafPts(nd);
+    std::uint16_t* t = leafTags(nd);
+    for (std::size_t j = 0; j < n; ++j) {
+      q[j] = p[j].p;
+      t[j] = cubeTag(p[j].k);
+    }
     pullUp(idx);
     return idx;
   }
@@ -831,19 +890,21 @@ class IkdTree {
   // pts[mid] is the median on `axis`) to the face of the median's cube that
   // splits more evenly. Returns false when every point lies in the same
   // cube slab on this axis; else sets new_mid and split.
-  bool cubeSplit(std::vector<Point>& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
-                 std::size_t& new_mid, Scalar& split) const {
+  template <typename E>
+  bool cubeSplit(std::vector<E>& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
+                 std::size_t& new_mid, Scalar& split, std::int64_t& ksplit) const {
     const auto at = [&pts](std::size_t i) { return pts.begin() + static_cast<std::ptrdiff_t>(i); };
-    const std::int64_t km = cubeIndex(pts[mid], axis);
+    const std::int64_t km = slabE(pts[mid], axis);
     // [b, mid) <= median <= (mid, e): only [b, mid) can hold points below the
     // lower face, only (mid, e) points at or above the upper face.
     const Scalar x_lo = cubeBoundary(km);
     const Scalar x_hi = cubeBoundary(km + 1);
     const std::size_t m_lo = static_cast<std::size_t>(
-        std::partition(at(b), at(mid), [axis, x_lo](const Point& p) { return Traits::coord(p, axis) < x_lo; }) -
+        std::partition(at(b), at(mid), [axis, km, x_lo](const E& p) { return belowFace(p, axis, km, x_lo); }) -
         pts.begin());
     const std::size_t m_hi = static_cast<std::size_t>(
-        std::partition(at(mid + 1), at(e), [axis, x_hi](const Point& p) { return Traits::coord(p, axis) < x_hi; }) -
+        std::partition(at(mid + 1), at(e),
+                       [axis, km, x_hi](const E& p) { return belowFace(p, axis, km + 1, x_hi); }) -
         pts.begin());
     const bool lo_ok = m_lo > b, hi_ok = m_hi < e;
     if (!lo_ok && !hi_ok) return false;
@@ -852,9 +913,11 @@ class IkdTree {
     if (lo_ok && (!hi_ok || d_lo <= d_hi)) {
       new_mid = m_lo;
       split = x_lo;
+      ksplit = km;
     } else {
       new_mid = m_hi;
       split = x_hi;
+      ksplit = km + 1;
     }
     return true;
   }
@@ -865,8 +928,9 @@ class IkdTree {
   // points). Sets the number of points left of it and the split; false when
   // all points lie in one slab. Slab ranges too wide for a histogram fall
   // back to a median selection and the nearer face of the median's cube.
-  bool bestCubeFace(std::vector<Point>& pts, std::size_t b, std::size_t e, int axis, const double* lo,
-                    const double* hi, std::size_t& left, Scalar& split) {
+  template <typename E>
+  bool bestCubeFace(std::vector<E>& pts, std::size_t b, std::size_t e, int axis, const double* lo,
+                    const double* hi, std::size_t& left, Scalar& split, std::int64_t& ksplit) {
     const double m = params_.downsample_m;
     const std::size_t n = e - b;
     const double k0d = std::floor(lo[axis] / m), k1d = std::floor(hi[axis] / m);
@@ -880,7 +944,7 @@ class IkdTree {
       } else {
         medianOn<2>(pts, b, mid, e);
       }
-      if (!cubeSplit(pts, b, mid, e, axis, mid, split)) return false;
+      if (!cubeSplit(pts, b, mid, e, axis, mid, split, ksplit)) return false;
       left = mid - b;
       return true;
     }
@@ -888,7 +952,7 @@ class IkdTree {
     const std::int64_t k0 = static_cast<std::int64_t>(k0d);
     hist_.assign(bins, 0u);
     for (std::size_t i = b; i < e; ++i) {
-      const std::int64_t k = cubeIndex(pts[i], axis) - k0;
+      const std::int64_t k = slabE(pts[i], axis) - k0;
       // [lo, hi] bounds the points, so k is in range; clamp all the same.
       ++hist_[static_cast<std::size_t>(std::min<std::int64_t>(std::max<std::int64_t>(k, 0),
                                                               static_cast<std::int64_t>(bins) - 1))];
@@ -906,13 +970,14 @@ class IkdTree {
     }
     if (best_small == 0) return false;
     left = best_left;
-    split = cubeBoundary(k0 + static_cast<std::int64_t>(best_j));
+    ksplit = k0 + static_cast<std::int64_t>(best_j);
+    split = cubeBoundary(ksplit);
     return true;
   }
   static constexpr std::size_t kMaxHistogram = 1u << 16;
 
-  std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
-                         const double* hi) {
+  template <typename E>
+  std::uint32_t buildRec(std::vector<E>& pts, std::size_t b, std::size_t e, const double* lo, const double* hi) {
     if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
     // Axes by decreasing extent; down-sampling may have to skip an axis.
     int axes[3] = {0, 1, 2};
@@ -930,7 +995,7 @@ class IkdTree {
         medianOn<2>(pts, b, mid, e);
       }
       // [b, mid) <= split <= [mid, e) on the axis; both halves non-empty.
-      split = Traits::coord(pts[mid], ax);
+      split = Traits::coord(pointOf(pts[mid]), ax);
     };
     if (params_.downsample_m <= 0.0) {
       medianSplit(axis);
@@ -947,15 +1012,18 @@ class IkdTree {
       int best_axis = -1;
       std::size_t best_big = e - b + 1;
       Scalar best_split = 0;
+      std::int64_t best_k = 0;
       for (int t = 0; t < 3; ++t) {
         std::size_t left = 0;
         Scalar sp = 0;
-        if (!bestCubeFace(pts, b, e, axes[t], lo, hi, left, sp)) continue;
+        std::int64_t ks = 0;
+        if (!bestCubeFace(pts, b, e, axes[t], lo, hi, left, sp, ks)) continue;
         const std::size_t big = std::max(left, (e - b) - left);
         if (big < best_big) {
           best_big = big;
           best_axis = axes[t];
           best_split = sp;
+          best_k = ks;
         }
         if (static_cast<double>(big) <= lim) break;
       }
@@ -971,7 +1039,7 @@ class IkdTree {
         const int ax = axis;
         mid = static_cast<std::size_t>(
             std::partition(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(e),
-                           [ax, split](const Point& p) { return Traits::coord(p, ax) < split; }) -
+                           [ax, best_k, split](const E& p) { return belowFace(p, ax, best_k, split); }) -
             pts.begin());
       }
     }
@@ -1075,7 +1143,9 @@ class IkdTree {
       Node& n = nodes_[i];
       if (n.count + (e - b) > kLeafCapacity) return rebuild(i, b, e);
       Point* p = leafPts(n);
+      const bool tags = params_.downsample_m > 0.0;
       for (std::size_t k = b; k < e; ++k) {
+        if (tags) leafTags(n)[n.count] = cubeTag(cubeOf(batch_[k]));
         p[n.count++] = batch_[k];
         expandBox(n, batch_[k]);
       }
@@ -1137,20 +1207,7 @@ class IkdTree {
       fresh_count_ += e - b;
       return insertRec(i, b, e);
     }
-    if (isLeaf(nodes_[i])) {
-      const std::size_t nf = resolveLeaf(i, b, e, st);
-      if (nf == b) return i;
-      fresh_count_ += nf - b;
-      Node& n = nodes_[i];
-      if (n.count + (nf - b) > kLeafCapacity) return rebuild(i, b, nf);
-      Point* q = leafPts(n);
-      for (std::size_t k = b; k < nf; ++k) {
-        q[n.count++] = batch_[k];
-        expandBox(n, batch_[k]);
-      }
-      n.size = n.count;
-      return i;
-    }
+    if (isLeaf(nodes_[i])) return finishLeaf(i, b, e, st);
     const std::size_t mid = partitionAt(i, b, e);
     const Node& n = nodes_[i];
     const std::uint32_t l = n.left, r = n.right;
@@ -1188,6 +1245,25 @@ class IkdTree {
     return i;
   }
 
+  // Live leaf i and its share batch_[b, e): resolves, then appends the fresh
+  // points or splits the leaf with them; returns the subtree's new root.
+  std::uint32_t finishLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    const std::size_t nf = resolveLeaf(i, b, e, st);
+    if (nf == b) return i;
+    fresh_count_ += nf - b;
+    Node& n = nodes_[i];
+    if (n.count + (nf - b) > kLeafCapacity) return rebuild(i, b, nf);
+    Point* q = leafPts(n);
+    std::uint16_t* t = leafTags(n);
+    for (std::size_t k = b; k < nf; ++k) {
+      t[n.count] = fresh_tags_[k];  // resolveLeaf computed them
+      q[n.count++] = batch_[k];
+      expandBox(n, batch_[k]);
+    }
+    n.size = n.count;
+    return i;
+  }
+
   // Partitions batch_[b, e) by the split of internal node i ("left iff
   // coordinate < split"); returns the first right index. Prefetches the
   // children (and their leaf chunks) while it runs.
@@ -1208,60 +1284,63 @@ class IkdTree {
   }
 
   // Live leaf i against batch_[b, e) (one point per cube): replaces or drops
-  // as described above and compacts the fresh points to batch_[b, return).
+  // as described above and compacts the fresh points to batch_[b, return)
+  // (their cube tags to fresh_tags_[b, return)).
+  //
+  // The cube test reads 16-bit cube tags (a hash of each slot's cube, kept
+  // beside the chunk) instead of the points: a leaf of ~40 points is 480 B
+  // of coordinates and 120 floor computations, but 80 B of tags; only a
+  // slot whose tag matches is read and its cube compared exactly. Every
+  // leaf of a down-sampling tree keeps its tags: builds write them from the
+  // cubes they compute anyway (makeLeaf of KeyedPoint), appends add the new
+  // points' tags, in-place replacements keep the cube and so the tag, and a
+  // removal moves the last tag with the last point.
   std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
     Node& n = nodes_[i];
     Point* q = leafPts(n);
+    const std::uint16_t* tags = leafTags(n);
+    const std::uint32_t cnt = n.count;
+    const Scalar ms = static_cast<Scalar>(params_.downsample_m) * Scalar(1.0001);  // a superset of "same cube"
+    // Pass 1 finds each batch point's candidate slot from the tags alone and
+    // starts loading that slot's point; pass 2 decides. The loads of a
+    // leaf's candidates then overlap instead of one cache miss per point.
+    for (std::size_t k = b; k < e; ++k) {
+      const Point& p = batch_[k];
+      const detail::CubeKey kp = cubeOf(p);
+      const std::uint16_t tp = cubeTag(kp);
+      leaf_keys_[k] = kp;
+      fresh_tags_[k] = tp;
+      std::uint32_t j = cnt;
+      // Farther than a cube side from every leaf point: a new cube, known
+      // without reading the tags.
+      const bool outside = Traits::coord(p, 0) < n.lo[0] - ms || Traits::coord(p, 0) > n.hi[0] + ms ||
+                           Traits::coord(p, 1) < n.lo[1] - ms || Traits::coord(p, 1) > n.hi[1] + ms ||
+                           Traits::coord(p, 2) < n.lo[2] - ms || Traits::coord(p, 2) > n.hi[2] + ms;
+      if (!outside) {
+        j = findTag(tags, 0, cnt, tp);
+#if defined(__GNUC__)
+        if (j < cnt) __builtin_prefetch(&q[j]);
+#endif
+      }
+      leaf_cand_[k] = static_cast<std::uint8_t>(j);
+    }
     bool replaced = false;
     std::size_t nf = b;
-    // A large share (dense leaf near the sensor) looks its cubes up in a
-    // small open-addressing table of the leaf's cubes, built once per visit
-    // (O(share + count) instead of share x count comparisons); a small share
-    // (sparse, far) rejects by coordinate distance first and divides only
-    // for the few candidates.
-    const bool keyed = e - b >= kKeyedShare;
-    detail::CubeKey keys[kLeafCapacity];
-    std::uint8_t table[kTableSize];  // leaf slot + 1; 0 = empty
-    if (keyed) {
-      std::fill(table, table + kTableSize, std::uint8_t{0});
-      for (std::uint32_t j = 0; j < n.count; ++j) {
-        keys[j] = cubeOf(q[j]);
-        std::size_t h = cubeHash(keys[j]);
-        while (table[h] != 0) h = (h + 1) & (kTableSize - 1);
-        table[h] = static_cast<std::uint8_t>(j + 1);
-      }
-    }
-    const Scalar ms = static_cast<Scalar>(params_.downsample_m) * Scalar(1.0001);  // a superset of "same cube"
     for (std::size_t k = b; k < e; ++k) {
       const Point p = batch_[k];
-      const detail::CubeKey kp = cubeOf(p);
-      const std::uint32_t cnt = n.count;
-      std::uint32_t j = 0;
-      if (keyed) {
-        j = cnt;
-        for (std::size_t h = cubeHash(kp); table[h] != 0; h = (h + 1) & (kTableSize - 1)) {
-          if (keys[table[h] - 1] == kp) {
-            j = table[h] - 1u;
-            break;
-          }
-        }
-      } else if (Traits::coord(p, 0) < n.lo[0] - ms || Traits::coord(p, 0) > n.hi[0] + ms ||
-                 Traits::coord(p, 1) < n.lo[1] - ms || Traits::coord(p, 1) > n.hi[1] + ms ||
-                 Traits::coord(p, 2) < n.lo[2] - ms || Traits::coord(p, 2) > n.hi[2] + ms) {
-        j = cnt;  // farther than a cube side from every leaf point: a new cube
-      } else {
-        const Scalar px = Traits::coord(p, 0), py = Traits::coord(p, 1), pz = Traits::coord(p, 2);
-        for (; j < cnt; ++j) {
-          if (std::abs(Traits::coord(q[j], 0) - px) < ms && std::abs(Traits::coord(q[j], 1) - py) < ms &&
-              std::abs(Traits::coord(q[j], 2) - pz) < ms && cubeOf(q[j]) == kp)
-            break;
-        }
+      const detail::CubeKey kp = leaf_keys_[k];
+      const std::uint16_t tp = fresh_tags_[k];
+      std::uint32_t j = leaf_cand_[k];
+      // A tag match is a cube match but for a hash collision (rate 2^-16).
+      while (j < cnt && !(cubeOf(q[j]) == kp)) {
+        j = findTag(tags, j + 1, cnt, tp);
       }
       if (j == cnt) {
+        fresh_tags_[nf] = tp;
         batch_[nf++] = p;
       } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
         recordRemoved(q[j]);
-        q[j] = p;  // same cube: the stored index stays right
+        q[j] = p;  // same cube: the stored index and tag stay right
         ++st.replaced;
         replaced = true;
       } else {
@@ -1271,14 +1350,36 @@ class IkdTree {
     if (replaced) pullUp(i);
     return nf;
   }
-  static constexpr std::size_t kKeyedShare = 4;
-  static constexpr std::size_t kTableSize = 256;  // power of 2, > 2 * kLeafCapacity (load <= 3/8)
-  static_assert(kTableSize > 2 * kLeafCapacity && kLeafCapacity < 255, "cube table of resolveLeaf");
-  static std::size_t cubeHash(const detail::CubeKey& k) {
-    const std::uint64_t h = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.x)) * 0x9E3779B97F4A7C15ULL) ^
-                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.y)) * 0xC2B2AE3D27D4EB4FULL) ^
-                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.z)) * 0x165667B19E3779F9ULL);
-    return static_cast<std::size_t>(h >> 56);  // top 8 bits: kTableSize = 256
+  // First slot j in [from, cnt) of a leaf's tags with tags[j] == t, else cnt.
+  // SSE2 (the x86-64 baseline) compares 8 tags per instruction: a new cube's
+  // point is compared with every tag of its leaf (~40), which scalar code
+  // did one at a time. Reads stay inside the chunk's kLeafCapacity tags.
+  static std::uint32_t findTag(const std::uint16_t* tags, std::uint32_t from, std::uint32_t cnt, std::uint16_t t) {
+    std::uint32_t j = from;
+#if defined(__SSE2__)
+    const __m128i tv = _mm_set1_epi16(static_cast<short>(t));
+    for (; j < cnt && j + 8 <= kLeafCapacity; j += 8) {
+      const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(tags + j));
+      const unsigned mask = static_cast<unsigned>(_mm_movemask_epi8(_mm_cmpeq_epi16(v, tv)));
+      if (mask != 0) {
+        const std::uint32_t hit = j + static_cast<std::uint32_t>(__builtin_ctz(mask)) / 2;
+        return hit < cnt ? hit : cnt;
+      }
+    }
+#endif
+    for (; j < cnt && tags[j] != t; ++j) {
+    }
+    return j < cnt ? j : cnt;  // the vector loop may step past cnt
+  }
+  static_assert(kLeafCapacity % 8 == 0, "findTag reads tags in groups of 8");
+
+  // 16 bits of a multiplicative hash of the cube: two different cubes of a
+  // leaf share a tag with probability 2^-16 (then the exact test decides).
+  static std::uint16_t cubeTag(const detail::CubeKey& k) {
+    const std::uint64_t h = static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.x)) * 0x9E3779B97F4A7C15ULL +
+                            static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.y)) * 0xC2B2AE3D27D4EB4FULL +
+                            static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.z)) * 0x165667B19E3779F9ULL;
+    return static_cast<std::uint16_t>(h >> 48);
   }
 
   // Resolves batch_[b, e) against subtree i without inserting: compacts the
@@ -1385,7 +1486,10 @@ class IkdTree {
                               spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.z) - lo[2])) << 2;
       keys_[j] = (idx_bits == 0 ? m : (m << idx_bits)) | j;
     }
-    radixSort(keys_, keys_tmp_, 3 * axis_bits + idx_bits);
+    // The keys are made in input order and the sort is stable, so sorting
+    // by the code bits alone keeps ties in input order: the position bits
+    // need no passes (3 passes instead of 5 on a LiDAR scan).
+    radixSort(keys_, keys_tmp_, idx_bits, idx_bits + 3 * axis_bits);
     batch_.reserve(n);
     const std::uint64_t idx_mask = (std::uint64_t{1} << idx_bits) - 1;
     for (std::size_t g = 0; g < n;) {
@@ -1411,13 +1515,13 @@ class IkdTree {
     return true;
   }
 
-  // Stable LSD radix sort of v by its low `bits` bits (11-bit digits).
-  static void radixSort(std::vector<std::uint64_t>& v, std::vector<std::uint64_t>& tmp, int bits) {
+  // Stable LSD radix sort of v by its bits [from, to) (digits of at most 11 bits).
+  static void radixSort(std::vector<std::uint64_t>& v, std::vector<std::uint64_t>& tmp, int from, int to) {
     constexpr int kBits = 11;
     constexpr std::size_t kBuckets = std::size_t{1} << kBits;
     tmp.resize(v.size());
     std::uint32_t count[kBuckets];
-    for (int shift = 0; shift < bits; shift += kBits) {
+    for (int shift = from; shift < to; shift += kBits) {
       std::fill(count, count + kBuckets, 0u);
       for (const std::uint64_t x : v) ++count[(x >> shift) & (kBuckets - 1)];
       if (count[(v.front() >> shift) & (kBuckets - 1)] == v.size()) continue;  // one digit value
@@ -1496,6 +1600,7 @@ class IkdTree {
   void eraseSlot(Node& n, std::uint32_t j) {
     Point* q = leafPts(n);
     q[j] = q[n.count - 1];
+    if (params_.downsample_m > 0.0) leafTags(n)[j] = leafTags(n)[n.count - 1];
     --n.count;
   }
   // A leaf emptied by a removal is freed (its parent may then be freed too).
@@ -1738,6 +1843,11 @@ class IkdTree {
             lo[a] = std::min(lo[a], c(p[j], a));
             hi[a] = std::max(hi[a], c(p[j], a));
           }
+        if (params_.downsample_m > 0.0) {  // every leaf's cube tags (resolveLeaf)
+          if (cube_tags_.size() != slots_.size()) return false;
+          for (std::uint32_t j = 0; j < n.count; ++j)
+            if (leafTags(n)[j] != cubeTag(cubeOf(p[j]))) return false;
+        }
       }
     } else {
       size = 0;
@@ -1782,6 +1892,7 @@ class IkdTree {
   detail::LargeVector<Node> nodes_;
   std::vector<std::uint32_t> free_;     // free node ids
   detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
+  detail::LargeVector<std::uint16_t> cube_tags_;  // down-sampling: cubeTag of each slot
   std::vector<std::uint32_t> free_chunks_;
   std::uint32_t root_ = kNil;
   std::vector<Point> removed_;
@@ -1793,10 +1904,14 @@ class IkdTree {
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
   std::size_t fresh_count_ = 0;  // insert(): batch points of cubes without a live point
+  std::vector<std::uint16_t> fresh_tags_;  // insert(): cube tags of the fresh points (resolveLeaf)
+  std::vector<detail::CubeKey> leaf_keys_;  // resolveLeaf: cube of each batch point
+  std::vector<std::uint8_t> leaf_cand_;     // resolveLeaf: its candidate slot (count = none)
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
   std::vector<std::uint32_t> hist_;  // build: cube slab histogram
+  std::vector<KeyedPoint> kpts_;     // build (down-sampling): the points with their cubes
   std::vector<detail::CubeKey> cubes_;     // selectPerCubePacked: cube of each kept point
   std::vector<std::uint32_t> cube_src_;    // ... and its index in the input
   std::vector<std::uint64_t> keys_, keys_tmp_;
