@@ -608,6 +608,13 @@ class IkdTree {
       n.hi[a] = std::max(n.hi[a], child.hi[a]);
     }
   }
+  static bool onBoxBoundary(const Node& n, const Point& p) {
+    for (int a = 0; a < 3; ++a) {
+      const Scalar v = Traits::coord(p, a);
+      if (v <= n.lo[a] || v >= n.hi[a]) return true;
+    }
+    return false;
+  }
   static bool boxDisjoint(const Node& n, const Aabb& b) {
     for (int a = 0; a < 3; ++a) {
       if (static_cast<double>(n.hi[a]) < b.min[a] || static_cast<double>(n.lo[a]) > b.max[a]) return true;
@@ -792,6 +799,11 @@ class IkdTree {
   // same (pullUp).
   std::uint32_t buildRange(std::vector<Point>& pts, std::size_t b, std::size_t e) {
     if (b >= e) return kNil;
+    if (params_.downsample_m > 0.0) {
+      reserveKeyed(e - b);
+      for (std::size_t i = b; i < e; ++i) kpts_.push_back(KeyedPoint{pts[i], cubeOf(pts[i])});
+      return buildKeyed();
+    }
     double lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
       lo[a] = std::numeric_limits<double>::infinity();
@@ -804,17 +816,41 @@ class IkdTree {
         hi[a] = std::max(hi[a], v);
       }
     }
-    if (params_.downsample_m <= 0.0) return buildRec(pts, b, e, lo, hi);
-    // Down-sampling: every level of the build asks for the points' cube
-    // slabs (histograms, partitions), and the leaves want their cube tags:
-    // compute each point's cube once and build over (point, cube) records.
-    // The splits, partitions and leaves are the same as over the points
-    // alone (a cube comparison equals the coordinate comparison with the
-    // face, by cubeBoundary's definition); a rebuild of a growing map costs
-    // about a third less, and its leaves come out tagged.
-    kpts_.resize(e - b);
-    for (std::size_t i = b; i < e; ++i) kpts_[i - b] = KeyedPoint{pts[i], cubeOf(pts[i])};
-    return buildRec(kpts_, 0, e - b, lo, hi);
+    return buildRec(pts, b, e, lo, hi);
+  }
+  // Down-sampling: every level of a build asks for the points' cube slabs
+  // (histograms, partitions), and the leaves want their cube tags: each
+  // point's cube is computed once (flatten, buildRange) and the build runs
+  // over the (point, cube) records in kpts_. The splits, partitions and
+  // leaves are the same as over the points alone (a cube comparison equals
+  // the coordinate comparison with the face, by cubeBoundary's definition),
+  // and the leaves come out tagged.
+  // Empties kpts_ with room for n records. Growing it while it is filled
+  // would copy the records and fault in pages twice: the rebuild of a large
+  // subtree that needs more room than any before it cost up to 1.7x the
+  // previous code's time that way. The new block gets 50% headroom (and
+  // large-page advice) so that such growth stays rare.
+  void reserveKeyed(std::size_t n) {
+    kpts_.clear();
+    if (kpts_.capacity() >= n) return;
+    detail::LargeVector<KeyedPoint>().swap(kpts_);
+    kpts_.reserve(n + n / 2);
+  }
+  std::uint32_t buildKeyed() {
+    if (kpts_.empty()) return kNil;
+    double lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::numeric_limits<double>::infinity();
+      hi[a] = -lo[a];
+    }
+    for (const KeyedPoint& kp : kpts_) {
+      for (int a = 0; a < 3; ++a) {
+        const double v = c(kp.p, a);
+        lo[a] = std::min(lo[a], v);
+        hi[a] = std::max(hi[a], v);
+      }
+    }
+    return buildRec(kpts_, 0, kpts_.size(), lo, hi);
   }
 
   // A point with its down-sampling cube (builds of down-sampling trees).
@@ -834,10 +870,10 @@ class IkdTree {
   }
   static bool belowFace(const KeyedPoint& p, int axis, std::int64_t k, Scalar) { return slabE(p, axis) < k; }
 
-  template <int A, typename E>
-  static void medianOn(std::vector<E>& pts, std::size_t b, std::size_t mid, std::size_t e) {
+  template <int A, typename V>
+  static void medianOn(V& pts, std::size_t b, std::size_t mid, std::size_t e) {
     std::nth_element(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(mid),
-                     pts.begin() + static_cast<std::ptrdiff_t>(e), [](const E& x, const E& y) {
+                     pts.begin() + static_cast<std::ptrdiff_t>(e), [](const auto& x, const auto& y) {
                        return Traits::coord(pointOf(x), A) < Traits::coord(pointOf(y), A);
                      });
   }
@@ -890,8 +926,8 @@ class IkdTree {
   // pts[mid] is the median on `axis`) to the face of the median's cube that
   // splits more evenly. Returns false when every point lies in the same
   // cube slab on this axis; else sets new_mid and split.
-  template <typename E>
-  bool cubeSplit(std::vector<E>& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
+  template <typename V>
+  bool cubeSplit(V& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
                  std::size_t& new_mid, Scalar& split, std::int64_t& ksplit) const {
     const auto at = [&pts](std::size_t i) { return pts.begin() + static_cast<std::ptrdiff_t>(i); };
     const std::int64_t km = slabE(pts[mid], axis);
@@ -900,11 +936,11 @@ class IkdTree {
     const Scalar x_lo = cubeBoundary(km);
     const Scalar x_hi = cubeBoundary(km + 1);
     const std::size_t m_lo = static_cast<std::size_t>(
-        std::partition(at(b), at(mid), [axis, km, x_lo](const E& p) { return belowFace(p, axis, km, x_lo); }) -
+        std::partition(at(b), at(mid), [axis, km, x_lo](const auto& p) { return belowFace(p, axis, km, x_lo); }) -
         pts.begin());
     const std::size_t m_hi = static_cast<std::size_t>(
         std::partition(at(mid + 1), at(e),
-                       [axis, km, x_hi](const E& p) { return belowFace(p, axis, km + 1, x_hi); }) -
+                       [axis, km, x_hi](const auto& p) { return belowFace(p, axis, km + 1, x_hi); }) -
         pts.begin());
     const bool lo_ok = m_lo > b, hi_ok = m_hi < e;
     if (!lo_ok && !hi_ok) return false;
@@ -928,8 +964,8 @@ class IkdTree {
   // points). Sets the number of points left of it and the split; false when
   // all points lie in one slab. Slab ranges too wide for a histogram fall
   // back to a median selection and the nearer face of the median's cube.
-  template <typename E>
-  bool bestCubeFace(std::vector<E>& pts, std::size_t b, std::size_t e, int axis, const double* lo,
+  template <typename V>
+  bool bestCubeFace(V& pts, std::size_t b, std::size_t e, int axis, const double* lo,
                     const double* hi, std::size_t& left, Scalar& split, std::int64_t& ksplit) {
     const double m = params_.downsample_m;
     const std::size_t n = e - b;
@@ -976,8 +1012,8 @@ class IkdTree {
   }
   static constexpr std::size_t kMaxHistogram = 1u << 16;
 
-  template <typename E>
-  std::uint32_t buildRec(std::vector<E>& pts, std::size_t b, std::size_t e, const double* lo, const double* hi) {
+  template <typename V>
+  std::uint32_t buildRec(V& pts, std::size_t b, std::size_t e, const double* lo, const double* hi) {
     if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
     // Axes by decreasing extent; down-sampling may have to skip an axis.
     int axes[3] = {0, 1, 2};
@@ -1039,7 +1075,7 @@ class IkdTree {
         const int ax = axis;
         mid = static_cast<std::size_t>(
             std::partition(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(e),
-                           [ax, best_k, split](const E& p) { return belowFace(p, ax, best_k, split); }) -
+                           [ax, best_k, split](const auto& p) { return belowFace(p, ax, best_k, split); }) -
             pts.begin());
       }
     }
@@ -1064,13 +1100,20 @@ class IkdTree {
 
   // Collects the live points of subtree i into scratch_pts_ and all its node
   // indices into scratch_idx_ (the paper's Flatten).
+  // Down-sampling trees collect (point, cube) records into kpts_ instead.
   void flatten(std::uint32_t i, bool dead) {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     scratch_idx_.push_back(i);
     dead = dead || deadFlag(n);
     if (isLeaf(n)) {
-      if (!dead) scratch_pts_.insert(scratch_pts_.end(), leafPts(n), leafPts(n) + n.count);
+      if (dead) return;
+      if (params_.downsample_m > 0.0) {
+        const Point* p = leafPts(n);
+        for (std::uint32_t j = 0; j < n.count; ++j) kpts_.push_back(KeyedPoint{p[j], cubeOf(p[j])});
+      } else {
+        scratch_pts_.insert(scratch_pts_.end(), leafPts(n), leafPts(n) + n.count);
+      }
       return;
     }
     const std::uint32_t l = n.left, r = n.right;
@@ -1081,11 +1124,17 @@ class IkdTree {
   // Rebuilds subtree i, adding batch_[b, e) (an empty range for none);
   // returns the new root or kNil.
   std::uint32_t rebuild(std::uint32_t i, std::size_t b = 0, std::size_t e = 0) {
+    const bool keyed = params_.downsample_m > 0.0;
     scratch_pts_.clear();
     scratch_idx_.clear();
+    if (keyed) reserveKeyed(static_cast<std::size_t>(nodes_[i].size - nodes_[i].invalid) + (e - b));
     flatten(i, false);
-    scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
-                        batch_.begin() + static_cast<std::ptrdiff_t>(e));
+    if (keyed) {
+      for (std::size_t k = b; k < e; ++k) kpts_.push_back(KeyedPoint{batch_[k], cubeOf(batch_[k])});
+    } else {
+      scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
+                          batch_.begin() + static_cast<std::ptrdiff_t>(e));
+    }
     std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
     scratch_chunks_.clear();
     for (const std::uint32_t k : scratch_idx_) {
@@ -1094,6 +1143,7 @@ class IkdTree {
     }
     std::sort(scratch_chunks_.begin(), scratch_chunks_.end(), std::greater<std::uint32_t>());
     free_chunks_.insert(free_chunks_.end(), scratch_chunks_.begin(), scratch_chunks_.end());
+    if (keyed) return buildKeyed();
     // buildRange permutes its input: hand it the scratch vector, then give
     // the storage back for the next rebuild.
     std::vector<Point> pts;
@@ -1324,7 +1374,7 @@ class IkdTree {
       }
       leaf_cand_[k] = static_cast<std::uint8_t>(j);
     }
-    bool replaced = false;
+    bool shrink = false;
     std::size_t nf = b;
     for (std::size_t k = b; k < e; ++k) {
       const Point p = batch_[k];
@@ -1340,14 +1390,17 @@ class IkdTree {
         batch_[nf++] = p;
       } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
         recordRemoved(q[j]);
+        // The live box stays exact without a pass over the leaf unless the
+        // evicted point was on its boundary (then recomputed once below).
+        shrink = shrink || onBoxBoundary(n, q[j]);
         q[j] = p;  // same cube: the stored index and tag stay right
+        expandBox(n, p);
         ++st.replaced;
-        replaced = true;
       } else {
         ++st.downsample_dropped;
       }
     }
-    if (replaced) pullUp(i);
+    if (shrink) pullUp(i);
     return nf;
   }
   // First slot j in [from, cnt) of a leaf's tags with tags[j] == t, else cnt.
@@ -1911,7 +1964,7 @@ class IkdTree {
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
   std::vector<std::uint32_t> hist_;  // build: cube slab histogram
-  std::vector<KeyedPoint> kpts_;     // build (down-sampling): the points with their cubes
+  detail::LargeVector<KeyedPoint> kpts_;  // build (down-sampling): the points with their cubes
   std::vector<detail::CubeKey> cubes_;     // selectPerCubePacked: cube of each kept point
   std::vector<std::uint32_t> cube_src_;    // ... and its index in the input
   std::vector<std::uint64_t> keys_, keys_tmp_;
