@@ -286,7 +286,6 @@ class IkdTree {
     if (batch_.empty()) return st;
     fresh_count_ = 0;
     fresh_tags_.resize(batch_.size());
-    leaf_keys_.resize(batch_.size());
     leaf_cand_.resize(batch_.size());
     root_ = resolveInsertRec(root_, 0, batch_.size(), st);
     batch_.clear();
@@ -1270,8 +1269,7 @@ class IkdTree {
         // The share might unbalance i: count the fresh points first.
         const std::size_t fl = resolveOnly(l, b, mid, st);
         const std::size_t fr = resolveOnly(r, mid, e, st);
-        std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
-                  batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+        moveBatch(mid, fr, fl);
         const std::size_t f = fl + (fr - mid);
         fresh_count_ += f - b;
         const std::size_t fsize = nodes_[i].size + (f - b);
@@ -1324,13 +1322,31 @@ class IkdTree {
     const std::uint32_t l = n.left, r = n.right;
     prefetchNode(l);  // the loads overlap with the partition
     prefetchNode(r);
-    const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
-                                       batch_.begin() + static_cast<std::ptrdiff_t>(e),
-                                       [a, split](const Point& p) { return Traits::coord(p, a) < split; });
-    const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
+    // Hoare partition of batch_ and batch_keys_ in step (the same exchanges
+    // as std::partition's bidirectional algorithm, so the same order).
+    std::size_t f = b, t = e;
+    for (;;) {
+      while (f != t && Traits::coord(batch_[f], a) < split) ++f;
+      if (f == t) break;
+      --t;
+      while (f != t && !(Traits::coord(batch_[t], a) < split)) --t;
+      if (f == t) break;
+      std::swap(batch_[f], batch_[t]);
+      std::swap(batch_keys_[f], batch_keys_[t]);
+      ++f;
+    }
+    const std::size_t mid = f;
     if (mid > b) prefetchChunk(l);
     if (e > mid) prefetchChunk(r);
     return mid;
+  }
+  // batch_[from, to) (and its cubes) moved down to start at `dest` <= from.
+  void moveBatch(std::size_t from, std::size_t to, std::size_t dest) {
+    std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(from), batch_.begin() + static_cast<std::ptrdiff_t>(to),
+              batch_.begin() + static_cast<std::ptrdiff_t>(dest));
+    std::copy(batch_keys_.begin() + static_cast<std::ptrdiff_t>(from),
+              batch_keys_.begin() + static_cast<std::ptrdiff_t>(to),
+              batch_keys_.begin() + static_cast<std::ptrdiff_t>(dest));
   }
 
   // Live leaf i against batch_[b, e) (one point per cube): replaces or drops
@@ -1356,9 +1372,8 @@ class IkdTree {
     // leaf's candidates then overlap instead of one cache miss per point.
     for (std::size_t k = b; k < e; ++k) {
       const Point& p = batch_[k];
-      const detail::CubeKey kp = cubeOf(p);
+      const detail::CubeKey kp = batch_keys_[k];  // from the grouping pass
       const std::uint16_t tp = cubeTag(kp);
-      leaf_keys_[k] = kp;
       fresh_tags_[k] = tp;
       std::uint32_t j = cnt;
       // Farther than a cube side from every leaf point: a new cube, known
@@ -1378,7 +1393,7 @@ class IkdTree {
     std::size_t nf = b;
     for (std::size_t k = b; k < e; ++k) {
       const Point p = batch_[k];
-      const detail::CubeKey kp = leaf_keys_[k];
+      const detail::CubeKey kp = batch_keys_[k];
       const std::uint16_t tp = fresh_tags_[k];
       std::uint32_t j = leaf_cand_[k];
       // A tag match is a cube match but for a hash collision (rate 2^-16).
@@ -1387,6 +1402,7 @@ class IkdTree {
       }
       if (j == cnt) {
         fresh_tags_[nf] = tp;
+        batch_keys_[nf] = kp;
         batch_[nf++] = p;
       } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
         recordRemoved(q[j]);
@@ -1446,8 +1462,7 @@ class IkdTree {
     const std::uint32_t l = nodes_[i].left, r = nodes_[i].right;
     const std::size_t fl = resolveOnly(l, b, mid, st);
     const std::size_t fr = resolveOnly(r, mid, e, st);
-    std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
-              batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+    moveBatch(mid, fr, fl);
     pullUp(i);
     return fl + (fr - mid);
   }
@@ -1464,8 +1479,10 @@ class IkdTree {
   void prefetchChunk(std::uint32_t i) const {
 #if defined(__GNUC__)
     if (i == kNil || !isLeaf(nodes_[i])) return;
-    const char* p = reinterpret_cast<const char*>(leafPts(nodes_[i]));
-    const std::size_t bytes = static_cast<std::size_t>(nodes_[i].count) * sizeof(Point);
+    // Down-sampling reads the tags first and then only the candidate
+    // points (which resolveLeaf prefetches itself).
+    const char* p = reinterpret_cast<const char*>(leafTags(nodes_[i]));
+    const std::size_t bytes = static_cast<std::size_t>(nodes_[i].count) * sizeof(std::uint16_t);
     for (std::size_t off = 0; off < bytes; off += 64) __builtin_prefetch(p + off);
 #else
     (void)i;
@@ -1476,6 +1493,7 @@ class IkdTree {
   // the one nearest the cube centre (ties: the first). Counts the rejected
   // points (in st and in the totals) and the points dropped within the batch.
   void selectPerCube(const std::vector<Point>& points, InsertStats& st) {
+    batch_keys_.clear();
     if (selectPerCubePacked(points, st)) return;
     selectPerCubeKeyed(points, st);
   }
@@ -1563,6 +1581,7 @@ class IkdTree {
         st.downsample_dropped += (e - g) - 1;
       }
       batch_.push_back(points[cube_src_[best]]);
+      batch_keys_.push_back(cubes_[best]);
       g = e;
     }
     return true;
@@ -1629,6 +1648,7 @@ class IkdTree {
       }
       st.downsample_dropped += (e - g) - 1;
       batch_.push_back(points[order_[best].index]);
+      batch_keys_.push_back(order_[best].cube);
       g = e;
     }
   }
@@ -1958,7 +1978,7 @@ class IkdTree {
   std::vector<Keyed> radix_tmp_;
   std::size_t fresh_count_ = 0;  // insert(): batch points of cubes without a live point
   std::vector<std::uint16_t> fresh_tags_;  // insert(): cube tags of the fresh points (resolveLeaf)
-  std::vector<detail::CubeKey> leaf_keys_;  // resolveLeaf: cube of each batch point
+  std::vector<detail::CubeKey> batch_keys_;  // down-sampling insert: cube of each batch_ point
   std::vector<std::uint8_t> leaf_cand_;     // resolveLeaf: its candidate slot (count = none)
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
