@@ -1353,10 +1353,10 @@ class IkdTree {
   // as described above and compacts the fresh points to batch_[b, return)
   // (their cube tags to fresh_tags_[b, return)).
   //
-  // The cube test reads 16-bit cube tags (a hash of each slot's cube, kept
+  // The cube test reads 16-bit cube tags (cubeTag of each slot's cube, kept
   // beside the chunk) instead of the points: a leaf of ~40 points is 480 B
   // of coordinates and 120 floor computations, but 80 B of tags; only a
-  // slot whose tag matches is read and its cube compared exactly. Every
+  // slot whose tag matches is read (sameCubeAsTagged confirms it). Every
   // leaf of a down-sampling tree keeps its tags: builds write them from the
   // cubes they compute anyway (makeLeaf of KeyedPoint), appends add the new
   // points' tags, in-place replacements keep the cube and so the tag, and a
@@ -1396,10 +1396,7 @@ class IkdTree {
       const detail::CubeKey kp = batch_keys_[k];
       const std::uint16_t tp = fresh_tags_[k];
       std::uint32_t j = leaf_cand_[k];
-      // A tag match is a cube match but for a hash collision (rate 2^-16).
-      while (j < cnt && !(cubeOf(q[j]) == kp)) {
-        j = findTag(tags, j + 1, cnt, tp);
-      }
+      while (j < cnt && !sameCubeAsTagged(q[j], p, kp)) j = findTag(tags, j + 1, cnt, tp);
       if (j == cnt) {
         fresh_tags_[nf] = tp;
         batch_keys_[nf] = kp;
@@ -1442,13 +1439,23 @@ class IkdTree {
   }
   static_assert(kLeafCapacity % 8 == 0, "findTag reads tags in groups of 8");
 
-  // 16 bits of a multiplicative hash of the cube: two different cubes of a
-  // leaf share a tag with probability 2^-16 (then the exact test decides).
+  // The cube's indices modulo 32, 32 and 64 (5 + 5 + 6 bits). Two cubes
+  // with equal tags are equal or at least 32 cubes apart on some axis, so
+  // equal tags of points less than 30 cube sides apart on every axis (their
+  // indices then differ by at most 31 on each, rounding included) mean the
+  // same cube, decided without computing the leaf point's cube; farther
+  // pairs (sparse leaves) are compared exactly.
   static std::uint16_t cubeTag(const detail::CubeKey& k) {
-    const std::uint64_t h = static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.x)) * 0x9E3779B97F4A7C15ULL +
-                            static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.y)) * 0xC2B2AE3D27D4EB4FULL +
-                            static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.z)) * 0x165667B19E3779F9ULL;
-    return static_cast<std::uint16_t>(h >> 48);
+    return static_cast<std::uint16_t>((static_cast<std::uint32_t>(k.x) & 31u) |
+                                      ((static_cast<std::uint32_t>(k.y) & 31u) << 5) |
+                                      ((static_cast<std::uint32_t>(k.z) & 63u) << 10));
+  }
+  // q (a leaf point with the tag of kp) is in cube kp, the cube of p.
+  bool sameCubeAsTagged(const Point& q, const Point& p, const detail::CubeKey& kp) const {
+    const double lim = 30.0 * params_.downsample_m;
+    if (std::abs(c(q, 0) - c(p, 0)) < lim && std::abs(c(q, 1) - c(p, 1)) < lim && std::abs(c(q, 2) - c(p, 2)) < lim)
+      return true;
+    return cubeOf(q) == kp;
   }
 
   // Resolves batch_[b, e) against subtree i without inserting: compacts the
