@@ -935,3 +935,51 @@ TEST(IkdTree, DownsamplingGroupingOfWideBatches) {
     }
   }
 }
+
+// Cube tags are the cube indices modulo 32 / 32 / 64: points of one leaf
+// in cubes exactly 32 (or 64 on z) cubes apart share a tag, and only the
+// exact comparison may tell them apart. A sparse lattice of such cubes in
+// one leaf, then rounds of points in the same and in new same-tag cubes.
+TEST(IkdTree, DownsamplingCubeTagsThatCollide) {
+  const double m = 0.25;
+  IkdTreeParams params;
+  params.downsample_m = m;
+  IkdTree<Vec3f> tree(params);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(0.02, 0.98);
+  std::map<std::array<long long, 3>, Vec3d> best;
+  auto inCube = [&](long long i, long long j, long long k) {
+    return Vec3d((static_cast<double>(i) + u(rng)) * m, (static_cast<double>(j) + u(rng)) * m,
+                 (static_cast<double>(k) + u(rng)) * m);
+  };
+  auto feed = [&](const std::vector<Vec3f>& in) {
+    for (const auto& pf : in) {
+      const Vec3d p = pf.cast<double>();
+      const auto k = cubeOf(p, m);
+      auto it = best.find(k);
+      if (it == best.end() || centreDist2(p, k, m) < centreDist2(it->second, k, m)) best[k] = p;
+    }
+  };
+  std::vector<Vec3f> first;
+  for (long long i = 0; i < 3; ++i)
+    for (long long j = 0; j < 3; ++j)
+      for (long long k = 0; k < 2; ++k) first.push_back(inCube(32 * i - 32, 32 * j, 64 * k - 64).cast<float>());
+  tree.build(first);
+  feed(first);
+  ASSERT_EQ(tree.nodeCount(), 1u) << "the lattice should sit in one leaf";
+  for (int round = 0; round < 8; ++round) {
+    std::vector<Vec3f> in;
+    for (long long i = -1; i < 4; ++i)
+      for (long long j = -1; j < 4; ++j)
+        for (long long k = 0; k < 2; ++k)
+          if (((i + j + k + round) & 1) == 0) in.push_back(inCube(32 * i - 32, 32 * j, 64 * k - 64).cast<float>());
+    tree.insert(in);
+    feed(in);
+    ASSERT_TRUE(tree.checkInvariants());
+    std::vector<Vec3d> want;
+    for (const auto& kv : best) want.push_back(kv.second);
+    std::vector<Vec3d> got;
+    for (const auto& p : tree.box(Aabb(Vec3d::Constant(-100), Vec3d::Constant(100)))) got.push_back(p.cast<double>());
+    ASSERT_EQ(keys(got), keys(want)) << "round " << round;
+  }
+}
