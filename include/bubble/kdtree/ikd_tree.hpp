@@ -199,8 +199,9 @@ struct CubeKey {
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
 /// - State: nodes of nodeBytes() bytes (48 B for Vec3f; about one node per
-///   17 points) and leaf chunks of 96 point slots; memoryBytes() reports the
-///   total (about 41 B per live Vec3f point on the LiDAR benchmark, capacity
+///   17 points) and leaf chunks of 96 point slots (with down-sampling also
+///   96 two-byte cube tags); memoryBytes() reports the
+///   total (about 47 B per live Vec3f point on the LiDAR benchmark, capacity
 ///   slack included). Points deleted with whole subtrees are reclaimed by
 ///   rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
