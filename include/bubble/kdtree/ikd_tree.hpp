@@ -13,7 +13,9 @@
 // node; inserts are batches split down the tree; with down-sampling every
 // split lies on a cube boundary, so a cube's points share one leaf and the
 // leaf does the one-point-per-cube test (no search per point, no global
-// cube map), in the same descent that inserts the points of new cubes.
+// cube map), in the same descent that inserts the points of new cubes; it
+// compares 2-byte cube tags kept beside each leaf's points and reads only
+// the point whose tag matches.
 //
 //   bubble::kdtree::IkdTree<bubble::Vec3f> tree;          // default params
 //   tree.build(first_scan_points);
