@@ -13,7 +13,9 @@
 // node; inserts are batches split down the tree; with down-sampling every
 // split lies on a cube boundary, so a cube's points share one leaf and the
 // leaf does the one-point-per-cube test (no search per point, no global
-// cube map), in the same descent that inserts the points of new cubes.
+// cube map), in the same descent that inserts the points of new cubes; it
+// compares 2-byte cube tags kept beside each leaf's points and reads only
+// the point whose tag matches.
 //
 //   bubble::kdtree::IkdTree<bubble::Vec3f> tree;          // default params
 //   tree.build(first_scan_points);
@@ -45,6 +47,9 @@
 
 #if defined(__linux__)
 #include <sys/mman.h>
+#endif
+#if defined(__SSE2__)
+#include <emmintrin.h>
 #endif
 
 #include "bubble/core/error.hpp"
@@ -196,8 +201,9 @@ struct CubeKey {
 /// - NaN/Inf input points are dropped and counted; NaN/Inf query points,
 ///   negative/NaN radii and NaN boxes throw bubble::InvalidArgument.
 /// - State: nodes of nodeBytes() bytes (48 B for Vec3f; about one node per
-///   17 points) and leaf chunks of 96 point slots; memoryBytes() reports the
-///   total (about 41 B per live Vec3f point on the LiDAR benchmark, capacity
+///   17 points) and leaf chunks of 96 point slots (with down-sampling also
+///   96 two-byte cube tags); memoryBytes() reports the
+///   total (about 47 B per live Vec3f point on the LiDAR benchmark, capacity
 ///   slack included). Points deleted with whole subtrees are reclaimed by
 ///   rebuilds, single deletions at once.
 /// - Point must be default-constructible and copyable.
@@ -226,6 +232,7 @@ class IkdTree {
     nodes_.clear();
     free_.clear();
     slots_.clear();
+    cube_tags_.clear();
     free_chunks_.clear();
     root_ = kNil;
     batch_.clear();
@@ -281,6 +288,8 @@ class IkdTree {
     selectPerCube(points, st);
     if (batch_.empty()) return st;
     fresh_count_ = 0;
+    fresh_tags_.resize(batch_.size());
+    leaf_cand_.resize(batch_.size());
     root_ = resolveInsertRec(root_, 0, batch_.size(), st);
     batch_.clear();
     st.inserted = st.replaced + fresh_count_;
@@ -407,6 +416,7 @@ class IkdTree {
   /// removed list), capacities counted.
   std::size_t memoryBytes() const {
     return nodes_.capacity() * sizeof(Node) + slots_.capacity() * sizeof(Point) +
+           cube_tags_.capacity() * sizeof(std::uint16_t) +
            (free_.capacity() + free_chunks_.capacity()) * sizeof(std::uint32_t) +
            removed_.capacity() * sizeof(Point);
   }
@@ -432,6 +442,8 @@ class IkdTree {
     free_.shrink_to_fit();
     slots_.clear();
     slots_.shrink_to_fit();
+    cube_tags_.clear();
+    cube_tags_.shrink_to_fit();
     free_chunks_.clear();
     free_chunks_.shrink_to_fit();
     removed_.clear();
@@ -598,6 +610,13 @@ class IkdTree {
       n.hi[a] = std::max(n.hi[a], child.hi[a]);
     }
   }
+  static bool onBoxBoundary(const Node& n, const Point& p) {
+    for (int a = 0; a < 3; ++a) {
+      const Scalar v = Traits::coord(p, a);
+      if (v <= n.lo[a] || v >= n.hi[a]) return true;
+    }
+    return false;
+  }
   static bool boxDisjoint(const Node& n, const Aabb& b) {
     for (int a = 0; a < 3; ++a) {
       if (static_cast<double>(n.hi[a]) < b.min[a] || static_cast<double>(n.lo[a]) > b.max[a]) return true;
@@ -667,6 +686,10 @@ class IkdTree {
   Point* leafPts(const Node& n) { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
   const Point* leafPts(const Node& n) const { return &slots_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
   std::uint32_t slotOf(const Node& n, std::uint32_t j) const { return n.left * kLeafCapacity + j; }
+  std::uint16_t* leafTags(const Node& n) { return &cube_tags_[static_cast<std::size_t>(n.left) * kLeafCapacity]; }
+  const std::uint16_t* leafTags(const Node& n) const {
+    return &cube_tags_[static_cast<std::size_t>(n.left) * kLeafCapacity];
+  }
 
   // ---- node and chunk pools ---------------------------------------------------
   // Both live in contiguous vectors indexed by 32-bit ids; freed ids are
@@ -694,6 +717,7 @@ class IkdTree {
     if (chunks >= (static_cast<std::size_t>(kNil) - 1) / kLeafCapacity)
       ::bubble::detail::throwInvalidArgumentMessage("IkdTree: more than 2^32-2 point slots");
     slots_.resize(slots_.size() + kLeafCapacity);
+    if (params_.downsample_m > 0.0) cube_tags_.resize(slots_.size());
     return static_cast<std::uint32_t>(chunks);
   }
   // Frees node i alone (a leaf's chunk too).
@@ -777,6 +801,11 @@ class IkdTree {
   // same (pullUp).
   std::uint32_t buildRange(std::vector<Point>& pts, std::size_t b, std::size_t e) {
     if (b >= e) return kNil;
+    if (params_.downsample_m > 0.0) {
+      reserveKeyed(e - b);
+      for (std::size_t i = b; i < e; ++i) kpts_.push_back(KeyedPoint{pts[i], cubeOf(pts[i])});
+      return buildKeyed();
+    }
     double lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
       lo[a] = std::numeric_limits<double>::infinity();
@@ -791,12 +820,64 @@ class IkdTree {
     }
     return buildRec(pts, b, e, lo, hi);
   }
+  // Down-sampling: every level of a build asks for the points' cube slabs
+  // (histograms, partitions), and the leaves want their cube tags: each
+  // point's cube is computed once (flatten, buildRange) and the build runs
+  // over the (point, cube) records in kpts_. The splits, partitions and
+  // leaves are the same as over the points alone (a cube comparison equals
+  // the coordinate comparison with the face, by cubeBoundary's definition),
+  // and the leaves come out tagged.
+  // Empties kpts_ with room for n records. Growing it while it is filled
+  // would copy the records and fault in pages twice: the rebuild of a large
+  // subtree that needs more room than any before it cost up to 1.7x the
+  // previous code's time that way. The new block gets 50% headroom (and
+  // large-page advice) so that such growth stays rare.
+  void reserveKeyed(std::size_t n) {
+    kpts_.clear();
+    if (kpts_.capacity() >= n) return;
+    detail::LargeVector<KeyedPoint>().swap(kpts_);
+    kpts_.reserve(n + n / 2);
+  }
+  std::uint32_t buildKeyed() {
+    if (kpts_.empty()) return kNil;
+    double lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::numeric_limits<double>::infinity();
+      hi[a] = -lo[a];
+    }
+    for (const KeyedPoint& kp : kpts_) {
+      for (int a = 0; a < 3; ++a) {
+        const double v = c(kp.p, a);
+        lo[a] = std::min(lo[a], v);
+        hi[a] = std::max(hi[a], v);
+      }
+    }
+    return buildRec(kpts_, 0, kpts_.size(), lo, hi);
+  }
 
-  template <int A>
-  static void medianOn(std::vector<Point>& pts, std::size_t b, std::size_t mid, std::size_t e) {
+  // A point with its down-sampling cube (builds of down-sampling trees).
+  struct KeyedPoint {
+    Point p;
+    detail::CubeKey k;
+  };
+  static const Point& pointOf(const Point& p) { return p; }
+  static const Point& pointOf(const KeyedPoint& p) { return p.p; }
+  std::int64_t slabE(const Point& p, int axis) const { return cubeIndex(p, axis); }
+  static std::int64_t slabE(const KeyedPoint& p, int axis) {
+    return axis == 0 ? p.k.x : (axis == 1 ? p.k.y : p.k.z);
+  }
+  // "p is left of the cube face `split` = cubeBoundary(k)" on `axis`.
+  static bool belowFace(const Point& p, int axis, std::int64_t, Scalar split) {
+    return Traits::coord(p, axis) < split;
+  }
+  static bool belowFace(const KeyedPoint& p, int axis, std::int64_t k, Scalar) { return slabE(p, axis) < k; }
+
+  template <int A, typename V>
+  static void medianOn(V& pts, std::size_t b, std::size_t mid, std::size_t e) {
     std::nth_element(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(mid),
-                     pts.begin() + static_cast<std::ptrdiff_t>(e),
-                     [](const Point& x, const Point& y) { return Traits::coord(x, A) < Traits::coord(y, A); });
+                     pts.begin() + static_cast<std::ptrdiff_t>(e), [](const auto& x, const auto& y) {
+                       return Traits::coord(pointOf(x), A) < Traits::coord(pointOf(y), A);
+                     });
   }
 
   std::uint32_t makeLeaf(const Point* p, std::size_t n) {
@@ -807,6 +888,22 @@ class IkdTree {
     nd.left = chunk;
     nd.count = static_cast<std::uint8_t>(n);
     std::copy(p, p + n, leafPts(nd));
+    pullUp(idx);
+    return idx;
+  }
+  std::uint32_t makeLeaf(const KeyedPoint* p, std::size_t n) {
+    const std::uint32_t idx = allocNode();
+    const std::uint32_t chunk = allocChunk();
+    Node& nd = nodes_[idx];
+    nd.flags = kLeaf;
+    nd.left = chunk;
+    nd.count = static_cast<std::uint8_t>(n);
+    Point* q = leafPts(nd);
+    std::uint16_t* t = leafTags(nd);
+    for (std::size_t j = 0; j < n; ++j) {
+      q[j] = p[j].p;
+      t[j] = cubeTag(p[j].k);
+    }
     pullUp(idx);
     return idx;
   }
@@ -831,19 +928,21 @@ class IkdTree {
   // pts[mid] is the median on `axis`) to the face of the median's cube that
   // splits more evenly. Returns false when every point lies in the same
   // cube slab on this axis; else sets new_mid and split.
-  bool cubeSplit(std::vector<Point>& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
-                 std::size_t& new_mid, Scalar& split) const {
+  template <typename V>
+  bool cubeSplit(V& pts, std::size_t b, std::size_t mid, std::size_t e, int axis,
+                 std::size_t& new_mid, Scalar& split, std::int64_t& ksplit) const {
     const auto at = [&pts](std::size_t i) { return pts.begin() + static_cast<std::ptrdiff_t>(i); };
-    const std::int64_t km = cubeIndex(pts[mid], axis);
+    const std::int64_t km = slabE(pts[mid], axis);
     // [b, mid) <= median <= (mid, e): only [b, mid) can hold points below the
     // lower face, only (mid, e) points at or above the upper face.
     const Scalar x_lo = cubeBoundary(km);
     const Scalar x_hi = cubeBoundary(km + 1);
     const std::size_t m_lo = static_cast<std::size_t>(
-        std::partition(at(b), at(mid), [axis, x_lo](const Point& p) { return Traits::coord(p, axis) < x_lo; }) -
+        std::partition(at(b), at(mid), [axis, km, x_lo](const auto& p) { return belowFace(p, axis, km, x_lo); }) -
         pts.begin());
     const std::size_t m_hi = static_cast<std::size_t>(
-        std::partition(at(mid + 1), at(e), [axis, x_hi](const Point& p) { return Traits::coord(p, axis) < x_hi; }) -
+        std::partition(at(mid + 1), at(e),
+                       [axis, km, x_hi](const auto& p) { return belowFace(p, axis, km + 1, x_hi); }) -
         pts.begin());
     const bool lo_ok = m_lo > b, hi_ok = m_hi < e;
     if (!lo_ok && !hi_ok) return false;
@@ -852,9 +951,11 @@ class IkdTree {
     if (lo_ok && (!hi_ok || d_lo <= d_hi)) {
       new_mid = m_lo;
       split = x_lo;
+      ksplit = km;
     } else {
       new_mid = m_hi;
       split = x_hi;
+      ksplit = km + 1;
     }
     return true;
   }
@@ -865,8 +966,9 @@ class IkdTree {
   // points). Sets the number of points left of it and the split; false when
   // all points lie in one slab. Slab ranges too wide for a histogram fall
   // back to a median selection and the nearer face of the median's cube.
-  bool bestCubeFace(std::vector<Point>& pts, std::size_t b, std::size_t e, int axis, const double* lo,
-                    const double* hi, std::size_t& left, Scalar& split) {
+  template <typename V>
+  bool bestCubeFace(V& pts, std::size_t b, std::size_t e, int axis, const double* lo,
+                    const double* hi, std::size_t& left, Scalar& split, std::int64_t& ksplit) {
     const double m = params_.downsample_m;
     const std::size_t n = e - b;
     const double k0d = std::floor(lo[axis] / m), k1d = std::floor(hi[axis] / m);
@@ -880,7 +982,7 @@ class IkdTree {
       } else {
         medianOn<2>(pts, b, mid, e);
       }
-      if (!cubeSplit(pts, b, mid, e, axis, mid, split)) return false;
+      if (!cubeSplit(pts, b, mid, e, axis, mid, split, ksplit)) return false;
       left = mid - b;
       return true;
     }
@@ -888,7 +990,7 @@ class IkdTree {
     const std::int64_t k0 = static_cast<std::int64_t>(k0d);
     hist_.assign(bins, 0u);
     for (std::size_t i = b; i < e; ++i) {
-      const std::int64_t k = cubeIndex(pts[i], axis) - k0;
+      const std::int64_t k = slabE(pts[i], axis) - k0;
       // [lo, hi] bounds the points, so k is in range; clamp all the same.
       ++hist_[static_cast<std::size_t>(std::min<std::int64_t>(std::max<std::int64_t>(k, 0),
                                                               static_cast<std::int64_t>(bins) - 1))];
@@ -906,13 +1008,14 @@ class IkdTree {
     }
     if (best_small == 0) return false;
     left = best_left;
-    split = cubeBoundary(k0 + static_cast<std::int64_t>(best_j));
+    ksplit = k0 + static_cast<std::int64_t>(best_j);
+    split = cubeBoundary(ksplit);
     return true;
   }
   static constexpr std::size_t kMaxHistogram = 1u << 16;
 
-  std::uint32_t buildRec(std::vector<Point>& pts, std::size_t b, std::size_t e, const double* lo,
-                         const double* hi) {
+  template <typename V>
+  std::uint32_t buildRec(V& pts, std::size_t b, std::size_t e, const double* lo, const double* hi) {
     if (e - b <= kLeafBuild) return makeLeaf(pts.data() + b, e - b);
     // Axes by decreasing extent; down-sampling may have to skip an axis.
     int axes[3] = {0, 1, 2};
@@ -930,7 +1033,7 @@ class IkdTree {
         medianOn<2>(pts, b, mid, e);
       }
       // [b, mid) <= split <= [mid, e) on the axis; both halves non-empty.
-      split = Traits::coord(pts[mid], ax);
+      split = Traits::coord(pointOf(pts[mid]), ax);
     };
     if (params_.downsample_m <= 0.0) {
       medianSplit(axis);
@@ -947,15 +1050,18 @@ class IkdTree {
       int best_axis = -1;
       std::size_t best_big = e - b + 1;
       Scalar best_split = 0;
+      std::int64_t best_k = 0;
       for (int t = 0; t < 3; ++t) {
         std::size_t left = 0;
         Scalar sp = 0;
-        if (!bestCubeFace(pts, b, e, axes[t], lo, hi, left, sp)) continue;
+        std::int64_t ks = 0;
+        if (!bestCubeFace(pts, b, e, axes[t], lo, hi, left, sp, ks)) continue;
         const std::size_t big = std::max(left, (e - b) - left);
         if (big < best_big) {
           best_big = big;
           best_axis = axes[t];
           best_split = sp;
+          best_k = ks;
         }
         if (static_cast<double>(big) <= lim) break;
       }
@@ -971,7 +1077,7 @@ class IkdTree {
         const int ax = axis;
         mid = static_cast<std::size_t>(
             std::partition(pts.begin() + static_cast<std::ptrdiff_t>(b), pts.begin() + static_cast<std::ptrdiff_t>(e),
-                           [ax, split](const Point& p) { return Traits::coord(p, ax) < split; }) -
+                           [ax, best_k, split](const auto& p) { return belowFace(p, ax, best_k, split); }) -
             pts.begin());
       }
     }
@@ -996,13 +1102,20 @@ class IkdTree {
 
   // Collects the live points of subtree i into scratch_pts_ and all its node
   // indices into scratch_idx_ (the paper's Flatten).
+  // Down-sampling trees collect (point, cube) records into kpts_ instead.
   void flatten(std::uint32_t i, bool dead) {
     if (i == kNil) return;
     const Node& n = nodes_[i];
     scratch_idx_.push_back(i);
     dead = dead || deadFlag(n);
     if (isLeaf(n)) {
-      if (!dead) scratch_pts_.insert(scratch_pts_.end(), leafPts(n), leafPts(n) + n.count);
+      if (dead) return;
+      if (params_.downsample_m > 0.0) {
+        const Point* p = leafPts(n);
+        for (std::uint32_t j = 0; j < n.count; ++j) kpts_.push_back(KeyedPoint{p[j], cubeOf(p[j])});
+      } else {
+        scratch_pts_.insert(scratch_pts_.end(), leafPts(n), leafPts(n) + n.count);
+      }
       return;
     }
     const std::uint32_t l = n.left, r = n.right;
@@ -1013,11 +1126,17 @@ class IkdTree {
   // Rebuilds subtree i, adding batch_[b, e) (an empty range for none);
   // returns the new root or kNil.
   std::uint32_t rebuild(std::uint32_t i, std::size_t b = 0, std::size_t e = 0) {
+    const bool keyed = params_.downsample_m > 0.0;
     scratch_pts_.clear();
     scratch_idx_.clear();
+    if (keyed) reserveKeyed(static_cast<std::size_t>(nodes_[i].size - nodes_[i].invalid) + (e - b));
     flatten(i, false);
-    scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
-                        batch_.begin() + static_cast<std::ptrdiff_t>(e));
+    if (keyed) {
+      for (std::size_t k = b; k < e; ++k) kpts_.push_back(KeyedPoint{batch_[k], cubeOf(batch_[k])});
+    } else {
+      scratch_pts_.insert(scratch_pts_.end(), batch_.begin() + static_cast<std::ptrdiff_t>(b),
+                          batch_.begin() + static_cast<std::ptrdiff_t>(e));
+    }
     std::sort(scratch_idx_.begin(), scratch_idx_.end(), std::greater<std::uint32_t>());
     scratch_chunks_.clear();
     for (const std::uint32_t k : scratch_idx_) {
@@ -1026,6 +1145,7 @@ class IkdTree {
     }
     std::sort(scratch_chunks_.begin(), scratch_chunks_.end(), std::greater<std::uint32_t>());
     free_chunks_.insert(free_chunks_.end(), scratch_chunks_.begin(), scratch_chunks_.end());
+    if (keyed) return buildKeyed();
     // buildRange permutes its input: hand it the scratch vector, then give
     // the storage back for the next rebuild.
     std::vector<Point> pts;
@@ -1075,7 +1195,9 @@ class IkdTree {
       Node& n = nodes_[i];
       if (n.count + (e - b) > kLeafCapacity) return rebuild(i, b, e);
       Point* p = leafPts(n);
+      const bool tags = params_.downsample_m > 0.0;
       for (std::size_t k = b; k < e; ++k) {
+        if (tags) leafTags(n)[n.count] = cubeTag(cubeOf(batch_[k]));
         p[n.count++] = batch_[k];
         expandBox(n, batch_[k]);
       }
@@ -1137,20 +1259,7 @@ class IkdTree {
       fresh_count_ += e - b;
       return insertRec(i, b, e);
     }
-    if (isLeaf(nodes_[i])) {
-      const std::size_t nf = resolveLeaf(i, b, e, st);
-      if (nf == b) return i;
-      fresh_count_ += nf - b;
-      Node& n = nodes_[i];
-      if (n.count + (nf - b) > kLeafCapacity) return rebuild(i, b, nf);
-      Point* q = leafPts(n);
-      for (std::size_t k = b; k < nf; ++k) {
-        q[n.count++] = batch_[k];
-        expandBox(n, batch_[k]);
-      }
-      n.size = n.count;
-      return i;
-    }
+    if (isLeaf(nodes_[i])) return finishLeaf(i, b, e, st);
     const std::size_t mid = partitionAt(i, b, e);
     const Node& n = nodes_[i];
     const std::uint32_t l = n.left, r = n.right;
@@ -1163,8 +1272,7 @@ class IkdTree {
         // The share might unbalance i: count the fresh points first.
         const std::size_t fl = resolveOnly(l, b, mid, st);
         const std::size_t fr = resolveOnly(r, mid, e, st);
-        std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
-                  batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+        moveBatch(mid, fr, fl);
         const std::size_t f = fl + (fr - mid);
         fresh_count_ += f - b;
         const std::size_t fsize = nodes_[i].size + (f - b);
@@ -1188,6 +1296,25 @@ class IkdTree {
     return i;
   }
 
+  // Live leaf i and its share batch_[b, e): resolves, then appends the fresh
+  // points or splits the leaf with them; returns the subtree's new root.
+  std::uint32_t finishLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
+    const std::size_t nf = resolveLeaf(i, b, e, st);
+    if (nf == b) return i;
+    fresh_count_ += nf - b;
+    Node& n = nodes_[i];
+    if (n.count + (nf - b) > kLeafCapacity) return rebuild(i, b, nf);
+    Point* q = leafPts(n);
+    std::uint16_t* t = leafTags(n);
+    for (std::size_t k = b; k < nf; ++k) {
+      t[n.count] = fresh_tags_[k];  // resolveLeaf computed them
+      q[n.count++] = batch_[k];
+      expandBox(n, batch_[k]);
+    }
+    n.size = n.count;
+    return i;
+  }
+
   // Partitions batch_[b, e) by the split of internal node i ("left iff
   // coordinate < split"); returns the first right index. Prefetches the
   // children (and their leaf chunks) while it runs.
@@ -1198,87 +1325,140 @@ class IkdTree {
     const std::uint32_t l = n.left, r = n.right;
     prefetchNode(l);  // the loads overlap with the partition
     prefetchNode(r);
-    const auto mid_it = std::partition(batch_.begin() + static_cast<std::ptrdiff_t>(b),
-                                       batch_.begin() + static_cast<std::ptrdiff_t>(e),
-                                       [a, split](const Point& p) { return Traits::coord(p, a) < split; });
-    const std::size_t mid = static_cast<std::size_t>(mid_it - batch_.begin());
+    // Hoare partition of batch_ and batch_keys_ in step (the same exchanges
+    // as std::partition's bidirectional algorithm, so the same order).
+    std::size_t f = b, t = e;
+    for (;;) {
+      while (f != t && Traits::coord(batch_[f], a) < split) ++f;
+      if (f == t) break;
+      --t;
+      while (f != t && !(Traits::coord(batch_[t], a) < split)) --t;
+      if (f == t) break;
+      std::swap(batch_[f], batch_[t]);
+      std::swap(batch_keys_[f], batch_keys_[t]);
+      ++f;
+    }
+    const std::size_t mid = f;
     if (mid > b) prefetchChunk(l);
     if (e > mid) prefetchChunk(r);
     return mid;
   }
+  // batch_[from, to) (and its cubes) moved down to start at `dest` <= from.
+  void moveBatch(std::size_t from, std::size_t to, std::size_t dest) {
+    std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(from), batch_.begin() + static_cast<std::ptrdiff_t>(to),
+              batch_.begin() + static_cast<std::ptrdiff_t>(dest));
+    std::copy(batch_keys_.begin() + static_cast<std::ptrdiff_t>(from),
+              batch_keys_.begin() + static_cast<std::ptrdiff_t>(to),
+              batch_keys_.begin() + static_cast<std::ptrdiff_t>(dest));
+  }
 
   // Live leaf i against batch_[b, e) (one point per cube): replaces or drops
-  // as described above and compacts the fresh points to batch_[b, return).
+  // as described above and compacts the fresh points to batch_[b, return)
+  // (their cube tags to fresh_tags_[b, return)).
+  //
+  // The cube test reads 16-bit cube tags (cubeTag of each slot's cube, kept
+  // beside the chunk) instead of the points: a leaf of ~40 points is 480 B
+  // of coordinates and 120 floor computations, but 80 B of tags; only a
+  // slot whose tag matches is read (sameCubeAsTagged confirms it). Every
+  // leaf of a down-sampling tree keeps its tags: builds write them from the
+  // cubes they compute anyway (makeLeaf of KeyedPoint), appends add the new
+  // points' tags, in-place replacements keep the cube and so the tag, and a
+  // removal moves the last tag with the last point.
   std::size_t resolveLeaf(std::uint32_t i, std::size_t b, std::size_t e, InsertStats& st) {
     Node& n = nodes_[i];
     Point* q = leafPts(n);
-    bool replaced = false;
-    std::size_t nf = b;
-    // A large share (dense leaf near the sensor) looks its cubes up in a
-    // small open-addressing table of the leaf's cubes, built once per visit
-    // (O(share + count) instead of share x count comparisons); a small share
-    // (sparse, far) rejects by coordinate distance first and divides only
-    // for the few candidates.
-    const bool keyed = e - b >= kKeyedShare;
-    detail::CubeKey keys[kLeafCapacity];
-    std::uint8_t table[kTableSize];  // leaf slot + 1; 0 = empty
-    if (keyed) {
-      std::fill(table, table + kTableSize, std::uint8_t{0});
-      for (std::uint32_t j = 0; j < n.count; ++j) {
-        keys[j] = cubeOf(q[j]);
-        std::size_t h = cubeHash(keys[j]);
-        while (table[h] != 0) h = (h + 1) & (kTableSize - 1);
-        table[h] = static_cast<std::uint8_t>(j + 1);
-      }
-    }
+    const std::uint16_t* tags = leafTags(n);
+    const std::uint32_t cnt = n.count;
     const Scalar ms = static_cast<Scalar>(params_.downsample_m) * Scalar(1.0001);  // a superset of "same cube"
+    // Pass 1 finds each batch point's candidate slot from the tags alone and
+    // starts loading that slot's point; pass 2 decides. The loads of a
+    // leaf's candidates then overlap instead of one cache miss per point.
+    for (std::size_t k = b; k < e; ++k) {
+      const Point& p = batch_[k];
+      const detail::CubeKey kp = batch_keys_[k];  // from the grouping pass
+      const std::uint16_t tp = cubeTag(kp);
+      fresh_tags_[k] = tp;
+      std::uint32_t j = cnt;
+      // Farther than a cube side from every leaf point: a new cube, known
+      // without reading the tags.
+      const bool outside = Traits::coord(p, 0) < n.lo[0] - ms || Traits::coord(p, 0) > n.hi[0] + ms ||
+                           Traits::coord(p, 1) < n.lo[1] - ms || Traits::coord(p, 1) > n.hi[1] + ms ||
+                           Traits::coord(p, 2) < n.lo[2] - ms || Traits::coord(p, 2) > n.hi[2] + ms;
+      if (!outside) {
+        j = findTag(tags, 0, cnt, tp);
+#if defined(__GNUC__)
+        if (j < cnt) __builtin_prefetch(&q[j]);
+#endif
+      }
+      leaf_cand_[k] = static_cast<std::uint8_t>(j);
+    }
+    bool shrink = false;
+    std::size_t nf = b;
     for (std::size_t k = b; k < e; ++k) {
       const Point p = batch_[k];
-      const detail::CubeKey kp = cubeOf(p);
-      const std::uint32_t cnt = n.count;
-      std::uint32_t j = 0;
-      if (keyed) {
-        j = cnt;
-        for (std::size_t h = cubeHash(kp); table[h] != 0; h = (h + 1) & (kTableSize - 1)) {
-          if (keys[table[h] - 1] == kp) {
-            j = table[h] - 1u;
-            break;
-          }
-        }
-      } else if (Traits::coord(p, 0) < n.lo[0] - ms || Traits::coord(p, 0) > n.hi[0] + ms ||
-                 Traits::coord(p, 1) < n.lo[1] - ms || Traits::coord(p, 1) > n.hi[1] + ms ||
-                 Traits::coord(p, 2) < n.lo[2] - ms || Traits::coord(p, 2) > n.hi[2] + ms) {
-        j = cnt;  // farther than a cube side from every leaf point: a new cube
-      } else {
-        const Scalar px = Traits::coord(p, 0), py = Traits::coord(p, 1), pz = Traits::coord(p, 2);
-        for (; j < cnt; ++j) {
-          if (std::abs(Traits::coord(q[j], 0) - px) < ms && std::abs(Traits::coord(q[j], 1) - py) < ms &&
-              std::abs(Traits::coord(q[j], 2) - pz) < ms && cubeOf(q[j]) == kp)
-            break;
-        }
-      }
+      const detail::CubeKey kp = batch_keys_[k];
+      const std::uint16_t tp = fresh_tags_[k];
+      std::uint32_t j = leaf_cand_[k];
+      while (j < cnt && !sameCubeAsTagged(q[j], p, kp)) j = findTag(tags, j + 1, cnt, tp);
       if (j == cnt) {
+        fresh_tags_[nf] = tp;
+        batch_keys_[nf] = kp;
         batch_[nf++] = p;
       } else if (cubeCentreDist2(p, kp) < cubeCentreDist2(q[j], kp)) {
         recordRemoved(q[j]);
-        q[j] = p;  // same cube: the stored index stays right
+        // The live box stays exact without a pass over the leaf unless the
+        // evicted point was on its boundary (then recomputed once below).
+        shrink = shrink || onBoxBoundary(n, q[j]);
+        q[j] = p;  // same cube: the stored index and tag stay right
+        expandBox(n, p);
         ++st.replaced;
-        replaced = true;
       } else {
         ++st.downsample_dropped;
       }
     }
-    if (replaced) pullUp(i);
+    if (shrink) pullUp(i);
     return nf;
   }
-  static constexpr std::size_t kKeyedShare = 4;
-  static constexpr std::size_t kTableSize = 256;  // power of 2, > 2 * kLeafCapacity (load <= 3/8)
-  static_assert(kTableSize > 2 * kLeafCapacity && kLeafCapacity < 255, "cube table of resolveLeaf");
-  static std::size_t cubeHash(const detail::CubeKey& k) {
-    const std::uint64_t h = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.x)) * 0x9E3779B97F4A7C15ULL) ^
-                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.y)) * 0xC2B2AE3D27D4EB4FULL) ^
-                            (static_cast<std::uint64_t>(static_cast<std::uint32_t>(k.z)) * 0x165667B19E3779F9ULL);
-    return static_cast<std::size_t>(h >> 56);  // top 8 bits: kTableSize = 256
+  // First slot j in [from, cnt) of a leaf's tags with tags[j] == t, else cnt.
+  // SSE2 (the x86-64 baseline) compares 8 tags per instruction: a new cube's
+  // point is compared with every tag of its leaf (~40), which scalar code
+  // did one at a time. Reads stay inside the chunk's kLeafCapacity tags.
+  static std::uint32_t findTag(const std::uint16_t* tags, std::uint32_t from, std::uint32_t cnt, std::uint16_t t) {
+    std::uint32_t j = from;
+#if defined(__SSE2__)
+    const __m128i tv = _mm_set1_epi16(static_cast<short>(t));
+    for (; j < cnt && j + 8 <= kLeafCapacity; j += 8) {
+      const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(tags + j));
+      const unsigned mask = static_cast<unsigned>(_mm_movemask_epi8(_mm_cmpeq_epi16(v, tv)));
+      if (mask != 0) {
+        const std::uint32_t hit = j + static_cast<std::uint32_t>(__builtin_ctz(mask)) / 2;
+        return hit < cnt ? hit : cnt;
+      }
+    }
+#endif
+    for (; j < cnt && tags[j] != t; ++j) {
+    }
+    return j < cnt ? j : cnt;  // the vector loop may step past cnt
+  }
+  static_assert(kLeafCapacity % 8 == 0, "findTag reads tags in groups of 8");
+
+  // The cube's indices modulo 32, 32 and 64 (5 + 5 + 6 bits). Two cubes
+  // with equal tags are equal or at least 32 cubes apart on some axis, so
+  // equal tags of points less than 30 cube sides apart on every axis (their
+  // indices then differ by at most 31 on each, rounding included) mean the
+  // same cube, decided without computing the leaf point's cube; farther
+  // pairs (sparse leaves) are compared exactly.
+  static std::uint16_t cubeTag(const detail::CubeKey& k) {
+    return static_cast<std::uint16_t>((static_cast<std::uint32_t>(k.x) & 31u) |
+                                      ((static_cast<std::uint32_t>(k.y) & 31u) << 5) |
+                                      ((static_cast<std::uint32_t>(k.z) & 63u) << 10));
+  }
+  // q (a leaf point with the tag of kp) is in cube kp, the cube of p.
+  bool sameCubeAsTagged(const Point& q, const Point& p, const detail::CubeKey& kp) const {
+    const double lim = 30.0 * params_.downsample_m;
+    if (std::abs(c(q, 0) - c(p, 0)) < lim && std::abs(c(q, 1) - c(p, 1)) < lim && std::abs(c(q, 2) - c(p, 2)) < lim)
+      return true;
+    return cubeOf(q) == kp;
   }
 
   // Resolves batch_[b, e) against subtree i without inserting: compacts the
@@ -1292,8 +1472,7 @@ class IkdTree {
     const std::uint32_t l = nodes_[i].left, r = nodes_[i].right;
     const std::size_t fl = resolveOnly(l, b, mid, st);
     const std::size_t fr = resolveOnly(r, mid, e, st);
-    std::copy(batch_.begin() + static_cast<std::ptrdiff_t>(mid), batch_.begin() + static_cast<std::ptrdiff_t>(fr),
-              batch_.begin() + static_cast<std::ptrdiff_t>(fl));
+    moveBatch(mid, fr, fl);
     pullUp(i);
     return fl + (fr - mid);
   }
@@ -1310,8 +1489,10 @@ class IkdTree {
   void prefetchChunk(std::uint32_t i) const {
 #if defined(__GNUC__)
     if (i == kNil || !isLeaf(nodes_[i])) return;
-    const char* p = reinterpret_cast<const char*>(leafPts(nodes_[i]));
-    const std::size_t bytes = static_cast<std::size_t>(nodes_[i].count) * sizeof(Point);
+    // Down-sampling reads the tags first and then only the candidate
+    // points (which resolveLeaf prefetches itself).
+    const char* p = reinterpret_cast<const char*>(leafTags(nodes_[i]));
+    const std::size_t bytes = static_cast<std::size_t>(nodes_[i].count) * sizeof(std::uint16_t);
     for (std::size_t off = 0; off < bytes; off += 64) __builtin_prefetch(p + off);
 #else
     (void)i;
@@ -1322,6 +1503,7 @@ class IkdTree {
   // the one nearest the cube centre (ties: the first). Counts the rejected
   // points (in st and in the totals) and the points dropped within the batch.
   void selectPerCube(const std::vector<Point>& points, InsertStats& st) {
+    batch_keys_.clear();
     if (selectPerCubePacked(points, st)) return;
     selectPerCubeKeyed(points, st);
   }
@@ -1385,7 +1567,10 @@ class IkdTree {
                               spread3(static_cast<std::uint64_t>(static_cast<std::int64_t>(k.z) - lo[2])) << 2;
       keys_[j] = (idx_bits == 0 ? m : (m << idx_bits)) | j;
     }
-    radixSort(keys_, keys_tmp_, 3 * axis_bits + idx_bits);
+    // The keys are made in input order and the sort is stable, so sorting
+    // by the code bits alone keeps ties in input order: the position bits
+    // need no passes (3 passes instead of 5 on a LiDAR scan).
+    radixSort(keys_, keys_tmp_, idx_bits, idx_bits + 3 * axis_bits);
     batch_.reserve(n);
     const std::uint64_t idx_mask = (std::uint64_t{1} << idx_bits) - 1;
     for (std::size_t g = 0; g < n;) {
@@ -1406,18 +1591,19 @@ class IkdTree {
         st.downsample_dropped += (e - g) - 1;
       }
       batch_.push_back(points[cube_src_[best]]);
+      batch_keys_.push_back(cubes_[best]);
       g = e;
     }
     return true;
   }
 
-  // Stable LSD radix sort of v by its low `bits` bits (11-bit digits).
-  static void radixSort(std::vector<std::uint64_t>& v, std::vector<std::uint64_t>& tmp, int bits) {
+  // Stable LSD radix sort of v by its bits [from, to) (digits of at most 11 bits).
+  static void radixSort(std::vector<std::uint64_t>& v, std::vector<std::uint64_t>& tmp, int from, int to) {
     constexpr int kBits = 11;
     constexpr std::size_t kBuckets = std::size_t{1} << kBits;
     tmp.resize(v.size());
     std::uint32_t count[kBuckets];
-    for (int shift = 0; shift < bits; shift += kBits) {
+    for (int shift = from; shift < to; shift += kBits) {
       std::fill(count, count + kBuckets, 0u);
       for (const std::uint64_t x : v) ++count[(x >> shift) & (kBuckets - 1)];
       if (count[(v.front() >> shift) & (kBuckets - 1)] == v.size()) continue;  // one digit value
@@ -1472,6 +1658,7 @@ class IkdTree {
       }
       st.downsample_dropped += (e - g) - 1;
       batch_.push_back(points[order_[best].index]);
+      batch_keys_.push_back(order_[best].cube);
       g = e;
     }
   }
@@ -1496,6 +1683,7 @@ class IkdTree {
   void eraseSlot(Node& n, std::uint32_t j) {
     Point* q = leafPts(n);
     q[j] = q[n.count - 1];
+    if (params_.downsample_m > 0.0) leafTags(n)[j] = leafTags(n)[n.count - 1];
     --n.count;
   }
   // A leaf emptied by a removal is freed (its parent may then be freed too).
@@ -1738,6 +1926,11 @@ class IkdTree {
             lo[a] = std::min(lo[a], c(p[j], a));
             hi[a] = std::max(hi[a], c(p[j], a));
           }
+        if (params_.downsample_m > 0.0) {  // every leaf's cube tags (resolveLeaf)
+          if (cube_tags_.size() != slots_.size()) return false;
+          for (std::uint32_t j = 0; j < n.count; ++j)
+            if (leafTags(n)[j] != cubeTag(cubeOf(p[j]))) return false;
+        }
       }
     } else {
       size = 0;
@@ -1782,6 +1975,7 @@ class IkdTree {
   detail::LargeVector<Node> nodes_;
   std::vector<std::uint32_t> free_;     // free node ids
   detail::LargeVector<Point> slots_;    // leaf chunks of kLeafCapacity points
+  detail::LargeVector<std::uint16_t> cube_tags_;  // down-sampling: cubeTag of each slot
   std::vector<std::uint32_t> free_chunks_;
   std::uint32_t root_ = kNil;
   std::vector<Point> removed_;
@@ -1793,10 +1987,14 @@ class IkdTree {
   std::vector<Keyed> order_;
   std::vector<Keyed> radix_tmp_;
   std::size_t fresh_count_ = 0;  // insert(): batch points of cubes without a live point
+  std::vector<std::uint16_t> fresh_tags_;  // insert(): cube tags of the fresh points (resolveLeaf)
+  std::vector<detail::CubeKey> batch_keys_;  // down-sampling insert: cube of each batch_ point
+  std::vector<std::uint8_t> leaf_cand_;     // resolveLeaf: its candidate slot (count = none)
   std::vector<Point> scratch_pts_;
   std::vector<std::uint32_t> scratch_idx_;
   std::vector<std::uint32_t> scratch_chunks_;
   std::vector<std::uint32_t> hist_;  // build: cube slab histogram
+  detail::LargeVector<KeyedPoint> kpts_;  // build (down-sampling): the points with their cubes
   std::vector<detail::CubeKey> cubes_;     // selectPerCubePacked: cube of each kept point
   std::vector<std::uint32_t> cube_src_;    // ... and its index in the input
   std::vector<std::uint64_t> keys_, keys_tmp_;
