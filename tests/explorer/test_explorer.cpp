@@ -400,6 +400,9 @@ TEST(Explorer, FlyThroughPassesViewpointsWithoutStoppingAndFacesThem) {
   // turns to each passed viewpoint's yaw by the time it is closest to it
   // (where the rate limit allows: checked as "closer than when it started").
   Warm on(test_scenes::smallRoom());
+  on.params.fly_through = true;
+  on.ex = std::make_unique<Explorer>(on.params);
+  for (int i = 0; i < 12; ++i) on.scanAt(on.state.position, on.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
   int passes_seen = 0;
   for (int step = 0; step < 20 && passes_seen == 0; ++step) {
     const auto r = on.ex->plan(on.state);

@@ -116,7 +116,12 @@ struct ExplorerParams {
   /// ends at rest (at the last viewpoint or the horizon point), so a failed
   /// replan never leaves the vehicle without a safe stop. false: the
   /// trajectory ends at tour[0] (the vehicle stops at every viewpoint).
-  bool fly_through = true;
+  /// Off by default: on Forest and Building (300 s, 3 runs each way) it
+  /// changed neither the mean speed (1.18 vs 1.19 m/s) nor the coverage
+  /// (20.9% vs 21.2% mean): the plans are re-made every second and most
+  /// tours' next leg fails the known-space test, so the trajectories stay
+  /// short either way (docs/benchmarks.md, explorer).
+  bool fly_through = false;
   Strategy strategy = Strategy::Bubble;
   /// Seeds every random choice (viewpoint sampling, ATSP).
   std::uint64_t seed = 1;
