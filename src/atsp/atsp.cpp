@@ -475,20 +475,27 @@ struct AtspSolver::Impl {
     ++tour_version;
     const int L = lx + ly;
     tmp.resize(L);
-    for (int i = 0; i < L; ++i) tmp[i] = at(p + i);
+    // Positions wrap with a compare, not a division (this is the search's
+    // only tour update, run after every applied move).
+    int q = p;
+    for (int i = 0; i < L; ++i) {
+      tmp[i] = tour[q];
+      if (++q == n) q = 0;
+    }
+    q = p;
     for (int i = 0; i < L; ++i) {
       const int v = i < ly ? tmp[lx + i] : tmp[i - ly];
-      const int q = (p + i) % n;
       tour[q] = v;
       pos[v] = q;
+      if (++q == n) q = 0;
     }
   }
 
   /// Swap segments [t2..b] and [b2..c] (t2 = succ t1, b2 = succ b, c2 = succ c),
   /// choosing the cheapest of the three equivalent rotations. Logs the inverse.
   void applySwap(int t2, int b, int b2, int c, int c2) {
-    const int r_b = (pos[b] - pos[t2] + n) % n;
-    const int r_c = (pos[c] - pos[t2] + n) % n;
+    const int r_b = wrap(pos[b] - pos[t2]);
+    const int r_c = wrap(pos[c] - pos[t2]);
     const int l1 = r_b + 1, l2 = r_c - r_b, l3 = n - l1 - l2;
     Swap s;
     if (l1 + l2 <= l2 + l3 && l1 + l2 <= l3 + l1) s = {pos[t2], l1, l2};
@@ -649,11 +656,14 @@ struct AtspSolver::Impl {
   }
   void reverseSegment(int i, int len) {
     ++tour_version;
+    int pi = i, pj = i + len - 1;
+    if (pj >= n) pj -= n;
     for (int x = 0, y = len - 1; x < y; ++x, --y) {
-      const int pi = (i + x) % n, pj = (i + y) % n;
       std::swap(tour[pi], tour[pj]);
       pos[tour[pi]] = pi;
       pos[tour[pj]] = pj;
+      if (++pi == n) pi = 0;
+      if (--pj < 0) pj = n - 1;
     }
   }
   /// Moves the dirty list into `work`, adding each node's predecessor (each
