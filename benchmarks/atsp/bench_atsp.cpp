@@ -80,52 +80,10 @@ void BM_TsplibTimeToOptimum(benchmark::State& state) {
 }
 BENCHMARK(BM_TsplibTimeToOptimum)->DenseRange(0, 8)->Iterations(1)->Unit(benchmark::kMillisecond);
 
-// Random open tours from path-like 3-D instances; best-known = best of a long
-// run (8000 trials, other seed). range(0) = n, range(1) = max_trials (0 = default),
-// range(2) = max_depth (0 = default).
-void BM_OpenRandom(benchmark::State& state) {
-  const int n = static_cast<int>(state.range(0));
-  const int trials = static_cast<int>(state.range(1));
-  const int count = n <= 30 ? 100 : 30;
-  std::vector<double> times, walls, gaps;
-  int at_best = 0;
-  for (auto _ : state) {
-    for (int i = 0; i < count; ++i) {
-      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
-      ba::AtspParams p;
-      p.max_trials = trials;
-      if (state.range(2) > 0) p.max_depth = static_cast<int>(state.range(2));
-      const double c0 = cpuSeconds();
-      const ba::TourResult r = ba::solveOpenTour(c, 0, p);
-      times.push_back(cpuSeconds() - c0);
-      walls.push_back(r.time_s);
-      ba::AtspParams lp;
-      lp.max_trials = 8000;
-      lp.seed = 99;
-      const double best = std::min(r.cost, ba::solveOpenTour(c, 0, lp).cost);
-      gaps.push_back(r.cost / best - 1.0);
-      at_best += r.cost <= best + 1e-9;
-    }
-  }
-  state.counters["instances"] = count;
-  state.counters["median_ms"] = median(times) * 1e3;
-  state.counters["wall_median_ms"] = median(walls) * 1e3;
-  state.counters["pct_at_best"] = 100.0 * at_best / count;
-  state.counters["mean_gap_pct"] = 100.0 * std::accumulate(gaps.begin(), gaps.end(), 0.0) / count;
-  state.counters["max_gap_pct"] = 100.0 * *std::max_element(gaps.begin(), gaps.end());
-}
-BENCHMARK(BM_OpenRandom)
-    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 120, 1})->Args({30, 150, 1})
-    ->Args({30, 180, 1})->Args({30, 200, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
-    ->Iterations(1)->Unit(benchmark::kMillisecond);
-
-// The n = 30 target counted robustly: 100 instances x 6 seeds (600 solves per
-// row), best-known = best of two 20,000-trial runs (other seeds), computed once
-// per n and shared by the rows. Each solve of this solver is followed by the
-// same solve with the named baseline bubble::atsp_s2 (the session-2 solver,
-// benchmarks/atsp/baseline_s2), so both medians come from the same moments of a
-// shared machine. range(0) = n, range(1) = this solver's max_trials,
-// range(2) = the baseline's max_trials; max_depth 1 for both.
+// Best-known open-tour costs of the path-like instances 500, 501, ...: the best
+// of two 20,000-trial runs with seeds that no measured solve uses (99, 98),
+// computed once per n and instance count and shared by the rows (the n = 30
+// rows below never beat it: `beat_best_known` = 0).
 struct BestKnown { int n = 0; std::vector<double> cost; };
 const std::vector<double>& bestKnown(int n, int count) {
   static std::vector<BestKnown> cache;  // benchmark-local; the library keeps no state
@@ -148,9 +106,71 @@ const std::vector<double>& bestKnown(int n, int count) {
   return cache.back().cost;
 }
 
+// Instances per n for the open-tour rows. Two disjoint sets of 200 n = 30
+// instances gave 95.7% and 97.9% at best-known for the same solver and budget
+// (5 seeds each, session 4): the instance sample dominates the error of a
+// 96% figure, so n = 30 uses 400 instances.
+int openCount(int n) { return n == 30 ? 400 : n <= 20 ? 200 : 30; }
+
+// Random open tours from path-like 3-D instances, one solve (seed 1) per
+// instance. Best-known: bestKnown() for n <= 30 (400 instances at n = 30); for
+// n = 60 (30 instances) the best of this solve and an 8000-trial run (seed 99).
+// range(0) = n, range(1) = max_trials (0 = default), range(2) = max_depth
+// (0 = default). The row 30/210/1 is AtspParams::replanning() at n = 30.
+void BM_OpenRandom(benchmark::State& state) {
+  const int n = static_cast<int>(state.range(0));
+  const int trials = static_cast<int>(state.range(1));
+  const int count = openCount(n);
+  const std::vector<double>* known = n <= 30 && n > 13 ? &bestKnown(n, count) : nullptr;
+  std::vector<double> times, walls, gaps;
+  int at_best = 0, beat = 0;
+  for (auto _ : state) {
+    for (int i = 0; i < count; ++i) {
+      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
+      ba::AtspParams p;
+      p.max_trials = trials;
+      if (state.range(2) > 0) p.max_depth = static_cast<int>(state.range(2));
+      const double c0 = cpuSeconds();
+      const ba::TourResult r = ba::solveOpenTour(c, 0, p);
+      times.push_back(cpuSeconds() - c0);
+      walls.push_back(r.time_s);
+      double best = r.cost;
+      if (known) {
+        best = std::min(best, (*known)[static_cast<std::size_t>(i)]);
+        beat += r.cost < (*known)[static_cast<std::size_t>(i)] - 1e-9;
+      } else if (!r.exact) {
+        ba::AtspParams lp;
+        lp.max_trials = 8000;
+        lp.seed = 99;
+        best = std::min(best, ba::solveOpenTour(c, 0, lp).cost);
+      }
+      gaps.push_back(r.cost / best - 1.0);
+      at_best += r.cost <= best + 1e-9;
+    }
+  }
+  state.counters["instances"] = count;
+  state.counters["median_ms"] = median(times) * 1e3;
+  state.counters["wall_median_ms"] = median(walls) * 1e3;
+  state.counters["pct_at_best"] = 100.0 * at_best / count;
+  state.counters["mean_gap_pct"] = 100.0 * std::accumulate(gaps.begin(), gaps.end(), 0.0) / count;
+  state.counters["max_gap_pct"] = 100.0 * *std::max_element(gaps.begin(), gaps.end());
+  state.counters["beat_best_known"] = beat;
+}
+BENCHMARK(BM_OpenRandom)
+    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 150, 1})->Args({30, 180, 1})
+    ->Args({30, 210, 1})->Args({30, 250, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
+    ->Iterations(1)->Unit(benchmark::kMillisecond);
+
+// The n = 30 target counted over instances x seeds: 400 instances x 3 seeds =
+// 1200 solves per row at n = 30 (200 x 3 at n = 20), best-known from
+// bestKnown(). Each solve of this solver is followed by the same solve with
+// the named baseline bubble::atsp_s2 (the session-2 solver,
+// benchmarks/atsp/baseline_s2), so both medians come from the same moments of
+// a shared machine. range(0) = n, range(1) = this solver's max_trials,
+// range(2) = the baseline's max_trials; max_depth 1 for both.
 void BM_OpenSeedsVsBaseline(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
-  const int count = 100, seeds = 6;
+  const int count = openCount(n), seeds = 3;
   const std::vector<double>& best = bestKnown(n, count);
   std::vector<double> t_new, t_old;
   std::vector<int> hits_new(seeds, 0), hits_old(seeds, 0);
@@ -185,15 +205,15 @@ void BM_OpenSeedsVsBaseline(benchmark::State& state) {
   state.counters["solves"] = count * seeds;
   state.counters["new_median_ms"] = median(t_new) * 1e3;
   state.counters["new_pct_at_best"] = pct(hits_new);
-  state.counters["new_worst_seed_pct"] = *std::min_element(hits_new.begin(), hits_new.end());
+  state.counters["new_worst_seed_pct"] = 100.0 * *std::min_element(hits_new.begin(), hits_new.end()) / count;
   state.counters["base_median_ms"] = median(t_old) * 1e3;
   state.counters["base_pct_at_best"] = pct(hits_old);
-  state.counters["base_worst_seed_pct"] = *std::min_element(hits_old.begin(), hits_old.end());
+  state.counters["base_worst_seed_pct"] = 100.0 * *std::min_element(hits_old.begin(), hits_old.end()) / count;
   state.counters["time_ratio"] = median(t_new) / median(t_old);
   state.counters["beat_best_known"] = beat;  // > 0 would mean the reference is weak
 }
 BENCHMARK(BM_OpenSeedsVsBaseline)
-    ->Args({30, 150, 150})->Args({30, 200, 200})->Args({30, 175, 225})->Args({30, 210, 250})
+    ->Args({30, 150, 150})->Args({30, 180, 180})->Args({30, 210, 210})->Args({30, 210, 250})
     ->Args({20, 140, 140})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 

@@ -62,6 +62,8 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(candidates >= 1 && candidates <= 64, "AtspParams.candidates", candidates);
   BUBBLE_CHECK_PARAM(inner_candidates >= 1 && inner_candidates <= 64, "AtspParams.inner_candidates",
                      inner_candidates);
+  BUBBLE_CHECK_PARAM(in_candidates >= 0 && in_candidates <= 64, "AtspParams.in_candidates",
+                     in_candidates);
   BUBBLE_CHECK_PARAM(kick_window >= 4, "AtspParams.kick_window", kick_window);
   BUBBLE_CHECK_PARAM(max_depth >= 1 && max_depth <= 10, "AtspParams.max_depth", max_depth);
   BUBBLE_CHECK_PARAM(!std::isnan(target_cost), "AtspParams.target_cost", target_cost);
@@ -70,7 +72,7 @@ void AtspParams::validate() const {
 AtspParams AtspParams::replanning() {
   AtspParams p;
   p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
-  p.trials_per_node = 7;
+  p.trials_per_node = 4;
   p.min_auto_trials = 100;
   p.max_depth = 1;
   return p;
@@ -248,6 +250,12 @@ struct AtspSolver::Impl {
   double eps = 0.0;
   int k = 0;
   std::vector<int> cand;  // n * k out-candidates, smallest AP reduced cost first
+  // n * k3 in-candidates (i -> j with the smallest reduced costs into j) and
+  // their costs, for the 3-opt move whose second new edge enters t2.
+  int k3 = 0;
+  std::vector<int> candIn;
+  std::vector<double> candInCost, minIn;
+  bool forward_insertion = true;
   std::vector<double> candCost;  // D(i, cand[i * k + r]), contiguous for the hot loops
   // Smallest cost among the first k (minOut) and the first k2 (minInner)
   // candidates of each node: a gain bound that skips a whole candidate loop
@@ -274,6 +282,7 @@ struct AtspSolver::Impl {
   std::vector<char> dirtyFlag;
   std::vector<double> S;       // prefix sums of forward minus backward tour edges
   std::vector<double> rem[2];  // removal gains of reversed segments of 2 and 3 nodes
+  std::vector<double> remOne;  // removal gain of the node at each position
   std::vector<int> touched;
 
   struct Swap { int p, lx, ly; };
@@ -360,9 +369,10 @@ struct AtspSolver::Impl {
     }
   }
 
-  void buildCandidates(int want, int inner_want) {
+  void buildCandidates(int want, int inner_want, int in_want) {
     k = std::min(want, n - 1);
     k2 = std::min(k, inner_want);
+    k3 = std::min(in_want, n - 1);
     cand.resize(static_cast<std::size_t>(n) * k);
     assignmentDuals();
     // Top k of each row by (reduced cost, cost, index), kept sorted by
@@ -373,7 +383,7 @@ struct AtspSolver::Impl {
       if (x.c != y.c) return x.c < y.c;
       return x.j < y.j;
     };
-    std::vector<Key> top(static_cast<std::size_t>(k) + 1);
+    std::vector<Key> top(static_cast<std::size_t>(std::max(k, k3)) + 1);
     for (int i = 0; i < n; ++i) {
       int m = 0;
       for (int j = 0; j < n; ++j) {
@@ -388,6 +398,29 @@ struct AtspSolver::Impl {
         top[q] = key;
       }
       for (int r = 0; r < k; ++r) cand[static_cast<std::size_t>(i) * k + r] = top[r].j;
+    }
+    // In-candidates: the same ranking down each column.
+    candIn.resize(static_cast<std::size_t>(n) * k3);
+    candInCost.resize(candIn.size());
+    minIn.assign(n, std::numeric_limits<double>::infinity());
+    for (int j = 0; j < n && k3 > 0; ++j) {
+      int m = 0;
+      for (int i = 0; i < n; ++i) {
+        if (i == j) continue;
+        const Key key{D(i, j) - u[i + 1] - v[j + 1], D(i, j), i};
+        if (m == k3 && !before(key, top[k3 - 1])) continue;
+        int q = m < k3 ? m++ : k3 - 1;
+        while (q > 0 && before(key, top[q - 1])) {
+          top[q] = top[q - 1];
+          --q;
+        }
+        top[q] = key;
+      }
+      for (int r = 0; r < k3; ++r) {
+        candIn[static_cast<std::size_t>(j) * k3 + r] = top[r].j;
+        candInCost[static_cast<std::size_t>(j) * k3 + r] = top[r].c;
+        minIn[j] = std::min(minIn[j], top[r].c);
+      }
     }
     candCost.resize(cand.size());
     minOut.assign(n, std::numeric_limits<double>::infinity());
@@ -562,6 +595,36 @@ struct AtspSolver::Impl {
             for (int v : touched) push(v);
             return true;
           }
+          // 3-opt with the far segment reversed: t1 -> b, Y' = b..y2,
+          // y2 -> t2, X = t2..y, y -> b2 (y = pred y2, y2 from t2's
+          // in-candidates, strictly inside t2..b). Segment Y = y2..b moves in
+          // front of X, reversed: Or-opt with reversal for segments of any
+          // length. Measured at n = 30: with it, 110 trials reach the hit rate
+          // 210 trials had without it (docs/benchmarks.md, "## atsp").
+          if (k3 > 0) {
+            const int r_b = wrap(pos[b] - base);
+            const double g1c = g1 + D(b, b2);
+            if (r_b >= 2 && g1c - minIn[t2] > eps) {
+              const int* ci = &candIn[static_cast<std::size_t>(t2) * k3];
+              const double* cci = &candInCost[static_cast<std::size_t>(t2) * k3];
+              for (int r2 = 0; r2 < k3; ++r2) {
+                const double g2 = g1c - cci[r2];
+                if (g2 <= eps) continue;
+                const int y2 = ci[r2];
+                const int r_y2 = wrap(pos[y2] - base);
+                if (r_y2 < 1 || r_y2 > r_b - 1) continue;
+                const int y = pred(y2);
+                if (isAdded(y, y2)) continue;
+                if (g2 + D(y, y2) - D(y, b2) + segDiff(pos[y2], pos[b]) > eps) {
+                  applySwap(t2, y, y2, b, b2);
+                  applyReverse(pos[y2], r_b - r_y2 + 1);
+                  for (int v : {t1, t2, y, y2, b, b2}) touched.push_back(v);
+                  for (int v : touched) push(v);
+                  return true;
+                }
+              }
+            }
+          }
           if (open > bestOpen) { bestOpen = open; bb = b; bb2 = b2; bestIsRev = true; }
         }
       }
@@ -704,6 +767,14 @@ struct AtspSolver::Impl {
     }
     maxRem = -std::numeric_limits<double>::infinity();
     for (int q = 0; q < n; ++q) maxRem = std::max({maxRem, rem[0][q], rem[1][q]});
+    if (forward_insertion) {
+      remOne.resize(n);
+      for (int q = 0; q < n; ++q) {
+        const int a = tour[q == 0 ? n - 1 : q - 1], x = tour[q], z = tour[q + 1 == n ? 0 : q + 1];
+        remOne[q] = D(a, x) + D(x, z) - D(a, z);
+        maxRem = std::max(maxRem, remOne[q]);
+      }
+    }
     rem_version = tour_version;
   }
 
@@ -743,6 +814,25 @@ struct AtspSolver::Impl {
           p2 = succ(p);
           keep = D(p, p2);
           break;
+        }
+        if (forward_insertion && e != p2) {
+          // Or-opt of one node: e leaves a -> e -> z and goes between p and
+          // p2 (new edges a -> z, p -> e, e -> p2). The chain finds it only
+          // when a -> z is among a's candidates; here the removal gain is
+          // precomputed, so any candidate e of p is tried in O(1).
+          const double g1 = remOne[pos[e]] + g0;
+          if (g1 - D(e, p2) > eps) {
+            const int a = pred(e), z = succ(e);
+            if (a != p) {
+              const int ly = wrap(pos[p] - pos[z]) + 1;
+              swapAdjacent(pos[e], 1, ly);  // window e | z..p -> z..p | e
+              for (int x : {a, e, z, p, p2}) push(x);
+              any = true;
+              removalGains();
+              p2 = succ(p);
+              keep = D(p, p2);
+            }
+          }
         }
       }
     }
@@ -806,7 +896,8 @@ struct AtspSolver::Impl {
       std::iota(res.order.begin(), res.order.end(), 0);
       return;  // every edge forbidden; caller reports Infeasible
     }
-    buildCandidates(prm.candidates, prm.inner_candidates);
+    buildCandidates(prm.candidates, prm.inner_candidates, prm.in_candidates);
+    forward_insertion = prm.forward_insertion;
     queue.assign(n, 0);
     queued.assign(n, 0);
     q_head = q_size = 0;

@@ -237,6 +237,11 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
   p = {};
   p.inner_candidates = 65;
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.inner_candidates"));
+  p = ba::AtspParams{};
+  p.in_candidates = -1;
+  EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.in_candidates"));
+  p.in_candidates = 65;
+  EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.in_candidates"));
   p = {};
   p.time_limit_s = 0.0;
   EXPECT_TRUE(throwsWith([&] { ba::AtspSolver s(p); }, "AtspParams.time_limit_s"));
@@ -259,7 +264,7 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
 // 200 trials) on near-symmetric open n = 30 instances: valid open tours, never
 // below a long run's cost (the long run is not proven optimal, so compare
 // loosely), and within 1% of it on every instance.
-// The replanning preset: valid, 7 trials per node at n = 30, open tours
+// The replanning preset: valid, 4 trials per node at n = 30, open tours
 // within 1% of a long run on path-like instances.
 TEST(AtspOpen, ReplanningPreset) {
   const ba::AtspParams p = ba::AtspParams::replanning();
@@ -269,7 +274,7 @@ TEST(AtspOpen, ReplanningPreset) {
     const Eigen::MatrixXd c = ba::bench::pathLikeCosts(30, 3000 + i);
     const ba::TourResult r = ba::solveOpenTour(c, 0, p);
     ASSERT_TRUE(r);
-    EXPECT_EQ(r.trials, 210);
+    EXPECT_EQ(r.trials, 120);
     EXPECT_EQ(r.order.front(), 0);
     ba::AtspParams lp;
     lp.max_trials = 3000;
@@ -326,6 +331,34 @@ TEST(AtspHeuristic, DeepChainsWithSmallListsAgreeWithHeldKarp) {
   }
   // Four candidates are too few to be exact everywhere; most must still be.
   EXPECT_LE(worse, 20);
+}
+
+// Each of the session-4 moves (the reversed segment move from t2's
+// in-candidates, Or-opt of single nodes) on its own and the session-3 search
+// without them: all exact on small instances with a small budget.
+TEST(AtspHeuristic, MoveSetsAgreeWithHeldKarp) {
+  for (int variant = 0; variant < 3; ++variant) {
+    ba::AtspParams p;
+    p.exact_max_n = 0;
+    p.max_depth = 1;
+    p.max_trials = 400;
+    p.in_candidates = variant == 1 ? 0 : 3;
+    p.forward_insertion = variant == 0;
+    if (variant == 2) p.in_candidates = 5;
+    ba::AtspSolver solver(p);
+    int worse = 0;
+    for (int rep = 0; rep < 300; ++rep) {
+      const int n = 5 + rep % 8;
+      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 9000 + rep);
+      const ba::TourResult h = solver.solveOpenTour(c, rep % n);
+      const ba::TourResult e = ba::solveOpenTourExact(c, rep % n);
+      ASSERT_TRUE(isPermutation(h.order, n));
+      ASSERT_EQ(h.order[0], rep % n);
+      EXPECT_GE(h.cost, e.cost - 1e-9);
+      worse += h.cost > e.cost + 1e-9;
+    }
+    EXPECT_EQ(worse, 0) << "variant " << variant;
+  }
 }
 
 TEST(AtspInteger, IntegerMatrixOverloadMatchesDouble) {

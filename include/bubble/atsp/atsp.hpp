@@ -69,6 +69,11 @@ struct AtspParams {
   /// [1, 64] candidates of the second node tried for the second new edge of a
   /// segment swap (capped at `candidates`): the inner loop of the search.
   int inner_candidates = 5;
+  /// [0, 64] in-candidates of t2 tried by the 3-opt move that moves a segment
+  /// of any length in front of t2, reversed (0 = move off, the session-3 search).
+  int in_candidates = 3;
+  /// Or-opt of single nodes in the insertion pass (false = the session-3 search).
+  bool forward_insertion = true;
   int kick_window = 40;           ///< [4, ...) tour positions a kick may span (locality)
   /// [1, 10] steps of the LK-style chain (segment swaps and 2-opt
   /// reversals); a chain of s segment swaps is a sequential (2s+1)-opt
@@ -86,10 +91,11 @@ struct AtspParams {
   void validate() const;
 
   /// Budget for a planner that solves an open tour every cycle (n ~ 10..60):
-  /// max_depth 1 and 7 trials per node (>= 100), restarts automatic
+  /// max_depth 1 and 4 trials per node (>= 100), restarts automatic
   /// (docs/atsp.md, "Choosing a budget"); n <= exact_max_n stays exact.
-  /// At n = 30 (210 trials) 97% of path-like instances end at the best-known
-  /// tour (docs/benchmarks.md, "## atsp"). Set seed and time_limit_s as needed.
+  /// At n = 30 (120 trials) about 96% of path-like instances end at the
+  /// best-known tour (docs/benchmarks.md, "## atsp"). Set seed and
+  /// time_limit_s as needed.
   static AtspParams replanning();
 };
 
