@@ -116,7 +116,7 @@ int openCount(int n) { return n == 30 ? 400 : n <= 20 ? 200 : 30; }
 // instance. Best-known: bestKnown() for n <= 30 (400 instances at n = 30); for
 // n = 60 (30 instances) the best of this solve and an 8000-trial run (seed 99).
 // range(0) = n, range(1) = max_trials (0 = default), range(2) = max_depth
-// (0 = default). The row 30/210/1 is AtspParams::replanning() at n = 30.
+// (0 = default). The row 30/120/1 is AtspParams::replanning() at n = 30.
 void BM_OpenRandom(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
   const int trials = static_cast<int>(state.range(1));
@@ -157,8 +157,8 @@ void BM_OpenRandom(benchmark::State& state) {
   state.counters["beat_best_known"] = beat;
 }
 BENCHMARK(BM_OpenRandom)
-    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 150, 1})->Args({30, 180, 1})
-    ->Args({30, 210, 1})->Args({30, 250, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
+    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 100, 1})->Args({30, 120, 1})
+    ->Args({30, 150, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // The n = 30 target counted over instances x seeds: 400 instances x 3 seeds =
@@ -213,8 +213,60 @@ void BM_OpenSeedsVsBaseline(benchmark::State& state) {
   state.counters["beat_best_known"] = beat;  // > 0 would mean the reference is weak
 }
 BENCHMARK(BM_OpenSeedsVsBaseline)
-    ->Args({30, 150, 150})->Args({30, 180, 180})->Args({30, 210, 210})->Args({30, 210, 250})
-    ->Args({20, 140, 140})
+    ->Args({30, 120, 210})->Args({30, 120, 250})->Args({20, 100, 140})
+    ->Iterations(1)->Unit(benchmark::kMillisecond);
+
+// The session-4 search against the session-3 search in the same run: the
+// same solver with AtspParams.in_candidates = 0 and forward_insertion = false
+// is exactly the session-3 search (same tours as the session-3 code on these
+// 1200 solves; the session-4 commit only made its position wrapping cheaper).
+// range(0) = n, range(1) = trials of the new search (0 = replanning() as is),
+// range(2) = trials of the session-3 search (replanning() before session 4:
+// 7 per node, 210 at n = 30, 140 at n = 20). Both max_depth 1.
+void BM_OpenVsSession3Search(benchmark::State& state) {
+  const int n = static_cast<int>(state.range(0));
+  const int count = openCount(n), seeds = 3;
+  const std::vector<double>& best = bestKnown(n, count);
+  std::vector<double> t_new, t_old;
+  int hits_new = 0, hits_old = 0, beat = 0;
+  long long trials_new = 0;
+  for (auto _ : state) {
+    for (int i = 0; i < count; ++i) {
+      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
+      for (int s = 0; s < seeds; ++s) {
+        ba::AtspParams p = ba::AtspParams::replanning();
+        if (state.range(1) > 0) p.max_trials = static_cast<int>(state.range(1));
+        p.seed = static_cast<std::uint64_t>(s + 1);
+        ba::AtspParams q = ba::AtspParams::replanning();
+        q.max_trials = static_cast<int>(state.range(2));
+        q.in_candidates = 0;
+        q.forward_insertion = false;
+        q.seed = p.seed;
+        const double c0 = cpuSeconds();
+        const ba::TourResult r = ba::solveOpenTour(c, 0, p);
+        const double c1 = cpuSeconds();
+        const ba::TourResult o = ba::solveOpenTour(c, 0, q);
+        t_new.push_back(c1 - c0);
+        t_old.push_back(cpuSeconds() - c1);
+        trials_new += r.trials;
+        hits_new += r.cost <= best[i] + 1e-9;
+        hits_old += o.cost <= best[i] + 1e-9;
+        beat += r.cost < best[i] - 1e-9 || o.cost < best[i] - 1e-9;
+      }
+    }
+  }
+  const double solves = count * seeds;
+  state.counters["solves"] = solves;
+  state.counters["new_trials"] = static_cast<double>(trials_new) / solves;
+  state.counters["new_median_ms"] = median(t_new) * 1e3;
+  state.counters["new_pct_at_best"] = 100.0 * hits_new / solves;
+  state.counters["s3_median_ms"] = median(t_old) * 1e3;
+  state.counters["s3_pct_at_best"] = 100.0 * hits_old / solves;
+  state.counters["time_ratio"] = median(t_new) / median(t_old);
+  state.counters["beat_best_known"] = beat;
+}
+BENCHMARK(BM_OpenVsSession3Search)
+    ->Args({30, 0, 210})->Args({30, 100, 210})->Args({30, 150, 250})->Args({20, 0, 140})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // Named baseline for speed: Held–Karp on the same n = 12 open instances; the

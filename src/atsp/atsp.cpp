@@ -23,6 +23,10 @@
 // tour (the evaluation of Johnson & McGeoch's ATSP study), recomputed lazily
 // after a tour change. At n = 30 this 2-opt-in-the-chain search reaches the
 // best-known tour in ~2x fewer trials than separate reversal passes did.
+// A third move per step (session 4) reverses and moves a segment of any length
+// in front of t2 (t1 -> b, y' -> t2, y -> succ b, y' from t2's in-candidates):
+// the failing local optima at n = 30 differ from the best-known tours by such
+// moved, reversed segments.
 #include "bubble/atsp/atsp.hpp"
 
 #include <algorithm>

@@ -11,7 +11,8 @@
 //     variable-depth moves chained LK-style: the reversal-free segment swap
 //     ("or-3opt", which contains Or-opt segment insertion) and the 2-opt
 //     segment reversal (exact O(1) gain from prefix sums, for near-symmetric
-//     costs), plus Or-opt with reversal; AP-reduced-cost candidate lists, a
+//     costs), the 3-opt move that moves a segment in front of t2 reversed,
+//     plus Or-opt (single nodes; 2-3 nodes reversed); AP-reduced-cost candidate lists, a
 //     don't-look-bit queue, and multi-trial search with
 //     local reversal-free double-bridge kicks (Martin, Otto & Felten 1991;
 //     Johnson & McGeoch 2002 "Experimental analysis of heuristics for the ATSP").
