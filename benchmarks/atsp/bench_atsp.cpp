@@ -116,7 +116,7 @@ int openCount(int n) { return n == 30 ? 400 : n <= 20 ? 200 : 30; }
 // instance. Best-known: bestKnown() for n <= 30 (400 instances at n = 30); for
 // n = 60 (30 instances) the best of this solve and an 8000-trial run (seed 99).
 // range(0) = n, range(1) = max_trials (0 = default), range(2) = max_depth
-// (0 = default). The row 30/120/1 is AtspParams::replanning() at n = 30.
+// (0 = default). The row 30/150/1 is AtspParams::replanning() at n = 30.
 void BM_OpenRandom(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
   const int trials = static_cast<int>(state.range(1));
@@ -213,7 +213,7 @@ void BM_OpenSeedsVsBaseline(benchmark::State& state) {
   state.counters["beat_best_known"] = beat;  // > 0 would mean the reference is weak
 }
 BENCHMARK(BM_OpenSeedsVsBaseline)
-    ->Args({30, 120, 210})->Args({30, 120, 250})->Args({20, 100, 140})
+    ->Args({30, 150, 210})->Args({30, 150, 250})->Args({20, 100, 140})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // The session-4 search against the session-3 search in the same run: the
@@ -266,7 +266,8 @@ void BM_OpenVsSession3Search(benchmark::State& state) {
   state.counters["beat_best_known"] = beat;
 }
 BENCHMARK(BM_OpenVsSession3Search)
-    ->Args({30, 0, 210})->Args({30, 100, 210})->Args({30, 150, 250})->Args({20, 0, 140})
+    ->Args({30, 0, 210})->Args({30, 0, 250})->Args({30, 120, 210})->Args({30, 100, 210})
+    ->Args({20, 0, 140})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // Named baseline for speed: Held–Karp on the same n = 12 open instances; the

@@ -76,7 +76,7 @@ void AtspParams::validate() const {
 AtspParams AtspParams::replanning() {
   AtspParams p;
   p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
-  p.trials_per_node = 4;
+  p.trials_per_node = 5;
   p.min_auto_trials = 100;
   p.max_depth = 1;
   return p;

@@ -264,7 +264,7 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
 // 200 trials) on near-symmetric open n = 30 instances: valid open tours, never
 // below a long run's cost (the long run is not proven optimal, so compare
 // loosely), and within 1% of it on every instance.
-// The replanning preset: valid, 4 trials per node at n = 30, open tours
+// The replanning preset: valid, 5 trials per node at n = 30, open tours
 // within 1% of a long run on path-like instances.
 TEST(AtspOpen, ReplanningPreset) {
   const ba::AtspParams p = ba::AtspParams::replanning();
@@ -274,7 +274,7 @@ TEST(AtspOpen, ReplanningPreset) {
     const Eigen::MatrixXd c = ba::bench::pathLikeCosts(30, 3000 + i);
     const ba::TourResult r = ba::solveOpenTour(c, 0, p);
     ASSERT_TRUE(r);
-    EXPECT_EQ(r.trials, 120);
+    EXPECT_EQ(r.trials, 150);
     EXPECT_EQ(r.order.front(), 0);
     ba::AtspParams lp;
     lp.max_trials = 3000;

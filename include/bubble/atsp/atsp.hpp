@@ -92,9 +92,9 @@ struct AtspParams {
   void validate() const;
 
   /// Budget for a planner that solves an open tour every cycle (n ~ 10..60):
-  /// max_depth 1 and 4 trials per node (>= 100), restarts automatic
+  /// max_depth 1 and 5 trials per node (>= 100), restarts automatic
   /// (docs/atsp.md, "Choosing a budget"); n <= exact_max_n stays exact.
-  /// At n = 30 (120 trials) about 96% of path-like instances end at the
+  /// At n = 30 (150 trials) about 96.5% of path-like instances end at the
   /// best-known tour (docs/benchmarks.md, "## atsp"). Set seed and
   /// time_limit_s as needed.
   static AtspParams replanning();
