@@ -116,7 +116,8 @@ int openCount(int n) { return n == 30 ? 400 : n <= 20 ? 200 : 30; }
 // instance. Best-known: bestKnown() for n <= 30 (400 instances at n = 30); for
 // n = 60 (30 instances) the best of this solve and an 8000-trial run (seed 99).
 // range(0) = n, range(1) = max_trials (0 = default), range(2) = max_depth
-// (0 = default). The row 30/150/1 is AtspParams::replanning() at n = 30.
+// (0 = default; 1 = replanning() with max_trials set). The row 30/150/1 is
+// AtspParams::replanning() at n = 30.
 void BM_OpenRandom(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
   const int trials = static_cast<int>(state.range(1));
@@ -127,7 +128,8 @@ void BM_OpenRandom(benchmark::State& state) {
   for (auto _ : state) {
     for (int i = 0; i < count; ++i) {
       const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
-      ba::AtspParams p;
+      // max_depth 1 rows: replanning() with max_trials set (its moves included).
+      ba::AtspParams p = state.range(2) == 1 ? ba::AtspParams::replanning() : ba::AtspParams{};
       p.max_trials = trials;
       if (state.range(2) > 0) p.max_depth = static_cast<int>(state.range(2));
       const double c0 = cpuSeconds();
@@ -179,7 +181,7 @@ void BM_OpenSeedsVsBaseline(benchmark::State& state) {
     for (int i = 0; i < count; ++i) {
       const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
       for (int s = 0; s < seeds; ++s) {
-        ba::AtspParams p;
+        ba::AtspParams p = ba::AtspParams::replanning();
         p.max_trials = static_cast<int>(state.range(1));
         p.max_depth = 1;
         p.seed = static_cast<std::uint64_t>(s + 1);

@@ -77,6 +77,10 @@ AtspParams AtspParams::replanning() {
   AtspParams p;
   p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
   p.trials_per_node = 5;
+  // The reversed-segment 3-opt move and single-node Or-opt: at n = 30 they
+  // give the session-3 hit rate in 120 instead of 210 trials.
+  p.in_candidates = 3;
+  p.forward_insertion = true;
   p.min_auto_trials = 100;
   p.max_depth = 1;
   return p;

@@ -333,17 +333,17 @@ TEST(AtspHeuristic, DeepChainsWithSmallListsAgreeWithHeldKarp) {
   EXPECT_LE(worse, 20);
 }
 
-// Each of the session-4 moves (the reversed segment move from t2's
-// in-candidates, Or-opt of single nodes) on its own and the session-3 search
-// without them: all exact on small instances with a small budget.
+// The session-4 moves (the reversed segment move from t2's in-candidates,
+// Or-opt of single nodes: together at depth 1 and 3, the segment move alone)
+// and the session-3 search without them: all exact on small instances.
 TEST(AtspHeuristic, MoveSetsAgreeWithHeldKarp) {
-  for (int variant = 0; variant < 3; ++variant) {
+  for (int variant = 0; variant < 4; ++variant) {
     ba::AtspParams p;
     p.exact_max_n = 0;
-    p.max_depth = 1;
+    p.max_depth = variant == 3 ? 3 : 1;
     p.max_trials = 400;
     p.in_candidates = variant == 1 ? 0 : 3;
-    p.forward_insertion = variant == 0;
+    p.forward_insertion = variant == 0 || variant == 3;
     if (variant == 2) p.in_candidates = 5;
     ba::AtspSolver solver(p);
     int worse = 0;

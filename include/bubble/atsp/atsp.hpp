@@ -71,10 +71,12 @@ struct AtspParams {
   /// segment swap (capped at `candidates`): the inner loop of the search.
   int inner_candidates = 5;
   /// [0, 64] in-candidates of t2 tried by the 3-opt move that moves a segment
-  /// of any length in front of t2, reversed (0 = move off, the session-3 search).
-  int in_candidates = 3;
-  /// Or-opt of single nodes in the insertion pass (false = the session-3 search).
-  bool forward_insertion = true;
+  /// of any length in front of t2, reversed; 0 = move off. Off by default
+  /// (the TSPLIB budget was tuned without it), on (3) in replanning().
+  int in_candidates = 0;
+  /// Or-opt of single nodes in the insertion pass; off by default, on in
+  /// replanning(). With in_candidates 0 this is the session-3 search.
+  bool forward_insertion = false;
   int kick_window = 40;           ///< [4, ...) tour positions a kick may span (locality)
   /// [1, 10] steps of the LK-style chain (segment swaps and 2-opt
   /// reversals); a chain of s segment swaps is a sequential (2s+1)-opt
@@ -92,7 +94,8 @@ struct AtspParams {
   void validate() const;
 
   /// Budget for a planner that solves an open tour every cycle (n ~ 10..60):
-  /// max_depth 1 and 5 trials per node (>= 100), restarts automatic
+  /// max_depth 1 and 5 trials per node (>= 100), in_candidates 3 and
+  /// forward_insertion on, restarts automatic
   /// (docs/atsp.md, "Choosing a budget"); n <= exact_max_n stays exact.
   /// At n = 30 (150 trials) about 96.5% of path-like instances end at the
   /// best-known tour (docs/benchmarks.md, "## atsp"). Set seed and
