@@ -607,8 +607,9 @@ struct AtspSolver::Impl {
           // y2 -> t2, X = t2..y, y -> b2 (y = pred y2, y2 from t2's
           // in-candidates, strictly inside t2..b). Segment Y = y2..b moves in
           // front of X, reversed: Or-opt with reversal for segments of any
-          // length. Measured at n = 30: with it, 110 trials reach the hit rate
-          // 210 trials had without it (docs/benchmarks.md, "## atsp").
+          // length. Measured at n = 30: with it and the single-node Or-opt,
+          // 120 trials reach the hit rate 210 trials had without them
+          // (docs/benchmarks.md, "## atsp").
           if (k3 > 0) {
             const int r_b = wrap(pos[b] - base);
             const double g1c = g1 + D(b, b2);
@@ -828,7 +829,9 @@ struct AtspSolver::Impl {
           // p2 (new edges a -> z, p -> e, e -> p2). The chain finds it only
           // when a -> z is among a's candidates; here the removal gain is
           // precomputed, so any candidate e of p is tried in O(1).
-          const double g1 = remOne[pos[e]] + g0;
+          // keep - D(p, e) afresh: a reversed insertion above may have
+          // changed p's successor.
+          const double g1 = remOne[pos[e]] + keep - ccp[r];
           if (g1 - D(e, p2) > eps) {
             const int a = pred(e), z = succ(e);
             if (a != p) {
