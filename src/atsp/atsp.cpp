@@ -23,6 +23,10 @@
 // tour (the evaluation of Johnson & McGeoch's ATSP study), recomputed lazily
 // after a tour change. At n = 30 this 2-opt-in-the-chain search reaches the
 // best-known tour in ~2x fewer trials than separate reversal passes did.
+// A third move per step (session 4) reverses and moves a segment of any length
+// in front of t2 (t1 -> b, y' -> t2, y -> succ b, y' from t2's in-candidates):
+// the failing local optima at n = 30 differ from the best-known tours by such
+// moved, reversed segments.
 #include "bubble/atsp/atsp.hpp"
 
 #include <algorithm>
@@ -62,6 +66,8 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(candidates >= 1 && candidates <= 64, "AtspParams.candidates", candidates);
   BUBBLE_CHECK_PARAM(inner_candidates >= 1 && inner_candidates <= 64, "AtspParams.inner_candidates",
                      inner_candidates);
+  BUBBLE_CHECK_PARAM(in_candidates >= 0 && in_candidates <= 64, "AtspParams.in_candidates",
+                     in_candidates);
   BUBBLE_CHECK_PARAM(kick_window >= 4, "AtspParams.kick_window", kick_window);
   BUBBLE_CHECK_PARAM(max_depth >= 1 && max_depth <= 10, "AtspParams.max_depth", max_depth);
   BUBBLE_CHECK_PARAM(!std::isnan(target_cost), "AtspParams.target_cost", target_cost);
@@ -70,7 +76,11 @@ void AtspParams::validate() const {
 AtspParams AtspParams::replanning() {
   AtspParams p;
   p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
-  p.trials_per_node = 7;
+  p.trials_per_node = 5;
+  // The reversed-segment 3-opt move and single-node Or-opt: at n = 30 they
+  // give the session-3 hit rate in 120 instead of 210 trials.
+  p.in_candidates = 3;
+  p.forward_insertion = true;
   p.min_auto_trials = 100;
   p.max_depth = 1;
   return p;
@@ -248,6 +258,12 @@ struct AtspSolver::Impl {
   double eps = 0.0;
   int k = 0;
   std::vector<int> cand;  // n * k out-candidates, smallest AP reduced cost first
+  // n * k3 in-candidates (i -> j with the smallest reduced costs into j) and
+  // their costs, for the 3-opt move whose second new edge enters t2.
+  int k3 = 0;
+  std::vector<int> candIn;
+  std::vector<double> candInCost, minIn;
+  bool forward_insertion = true;
   std::vector<double> candCost;  // D(i, cand[i * k + r]), contiguous for the hot loops
   // Smallest cost among the first k (minOut) and the first k2 (minInner)
   // candidates of each node: a gain bound that skips a whole candidate loop
@@ -274,6 +290,7 @@ struct AtspSolver::Impl {
   std::vector<char> dirtyFlag;
   std::vector<double> S;       // prefix sums of forward minus backward tour edges
   std::vector<double> rem[2];  // removal gains of reversed segments of 2 and 3 nodes
+  std::vector<double> remOne;  // removal gain of the node at each position
   std::vector<int> touched;
 
   struct Swap { int p, lx, ly; };
@@ -360,9 +377,10 @@ struct AtspSolver::Impl {
     }
   }
 
-  void buildCandidates(int want, int inner_want) {
+  void buildCandidates(int want, int inner_want, int in_want) {
     k = std::min(want, n - 1);
     k2 = std::min(k, inner_want);
+    k3 = std::min(in_want, n - 1);
     cand.resize(static_cast<std::size_t>(n) * k);
     assignmentDuals();
     // Top k of each row by (reduced cost, cost, index), kept sorted by
@@ -373,7 +391,7 @@ struct AtspSolver::Impl {
       if (x.c != y.c) return x.c < y.c;
       return x.j < y.j;
     };
-    std::vector<Key> top(static_cast<std::size_t>(k) + 1);
+    std::vector<Key> top(static_cast<std::size_t>(std::max(k, k3)) + 1);
     for (int i = 0; i < n; ++i) {
       int m = 0;
       for (int j = 0; j < n; ++j) {
@@ -388,6 +406,29 @@ struct AtspSolver::Impl {
         top[q] = key;
       }
       for (int r = 0; r < k; ++r) cand[static_cast<std::size_t>(i) * k + r] = top[r].j;
+    }
+    // In-candidates: the same ranking down each column.
+    candIn.resize(static_cast<std::size_t>(n) * k3);
+    candInCost.resize(candIn.size());
+    minIn.assign(n, std::numeric_limits<double>::infinity());
+    for (int j = 0; j < n && k3 > 0; ++j) {
+      int m = 0;
+      for (int i = 0; i < n; ++i) {
+        if (i == j) continue;
+        const Key key{D(i, j) - u[i + 1] - v[j + 1], D(i, j), i};
+        if (m == k3 && !before(key, top[k3 - 1])) continue;
+        int q = m < k3 ? m++ : k3 - 1;
+        while (q > 0 && before(key, top[q - 1])) {
+          top[q] = top[q - 1];
+          --q;
+        }
+        top[q] = key;
+      }
+      for (int r = 0; r < k3; ++r) {
+        candIn[static_cast<std::size_t>(j) * k3 + r] = top[r].j;
+        candInCost[static_cast<std::size_t>(j) * k3 + r] = top[r].c;
+        minIn[j] = std::min(minIn[j], top[r].c);
+      }
     }
     candCost.resize(cand.size());
     minOut.assign(n, std::numeric_limits<double>::infinity());
@@ -475,20 +516,27 @@ struct AtspSolver::Impl {
     ++tour_version;
     const int L = lx + ly;
     tmp.resize(L);
-    for (int i = 0; i < L; ++i) tmp[i] = at(p + i);
+    // Positions wrap with a compare, not a division (this is the search's
+    // only tour update, run after every applied move).
+    int q = p;
+    for (int i = 0; i < L; ++i) {
+      tmp[i] = tour[q];
+      if (++q == n) q = 0;
+    }
+    q = p;
     for (int i = 0; i < L; ++i) {
       const int v = i < ly ? tmp[lx + i] : tmp[i - ly];
-      const int q = (p + i) % n;
       tour[q] = v;
       pos[v] = q;
+      if (++q == n) q = 0;
     }
   }
 
   /// Swap segments [t2..b] and [b2..c] (t2 = succ t1, b2 = succ b, c2 = succ c),
   /// choosing the cheapest of the three equivalent rotations. Logs the inverse.
   void applySwap(int t2, int b, int b2, int c, int c2) {
-    const int r_b = (pos[b] - pos[t2] + n) % n;
-    const int r_c = (pos[c] - pos[t2] + n) % n;
+    const int r_b = wrap(pos[b] - pos[t2]);
+    const int r_c = wrap(pos[c] - pos[t2]);
     const int l1 = r_b + 1, l2 = r_c - r_b, l3 = n - l1 - l2;
     Swap s;
     if (l1 + l2 <= l2 + l3 && l1 + l2 <= l3 + l1) s = {pos[t2], l1, l2};
@@ -554,6 +602,37 @@ struct AtspSolver::Impl {
             for (int v : {t1, t2, b, b2}) touched.push_back(v);
             for (int v : touched) push(v);
             return true;
+          }
+          // 3-opt with the far segment reversed: t1 -> b, Y' = b..y2,
+          // y2 -> t2, X = t2..y, y -> b2 (y = pred y2, y2 from t2's
+          // in-candidates, strictly inside t2..b). Segment Y = y2..b moves in
+          // front of X, reversed: Or-opt with reversal for segments of any
+          // length. Measured at n = 30: with it and the single-node Or-opt,
+          // 120 trials reach the hit rate 210 trials had without them
+          // (docs/benchmarks.md, "## atsp").
+          if (k3 > 0) {
+            const int r_b = wrap(pos[b] - base);
+            const double g1c = g1 + D(b, b2);
+            if (r_b >= 2 && g1c - minIn[t2] > eps) {
+              const int* ci = &candIn[static_cast<std::size_t>(t2) * k3];
+              const double* cci = &candInCost[static_cast<std::size_t>(t2) * k3];
+              for (int r2 = 0; r2 < k3; ++r2) {
+                const double g2 = g1c - cci[r2];
+                if (g2 <= eps) continue;
+                const int y2 = ci[r2];
+                const int r_y2 = wrap(pos[y2] - base);
+                if (r_y2 < 1 || r_y2 > r_b - 1) continue;
+                const int y = pred(y2);
+                if (isAdded(y, y2)) continue;
+                if (g2 + D(y, y2) - D(y, b2) + segDiff(pos[y2], pos[b]) > eps) {
+                  applySwap(t2, y, y2, b, b2);
+                  applyReverse(pos[y2], r_b - r_y2 + 1);
+                  for (int v : {t1, t2, y, y2, b, b2}) touched.push_back(v);
+                  for (int v : touched) push(v);
+                  return true;
+                }
+              }
+            }
           }
           if (open > bestOpen) { bestOpen = open; bb = b; bb2 = b2; bestIsRev = true; }
         }
@@ -649,11 +728,14 @@ struct AtspSolver::Impl {
   }
   void reverseSegment(int i, int len) {
     ++tour_version;
+    int pi = i, pj = i + len - 1;
+    if (pj >= n) pj -= n;
     for (int x = 0, y = len - 1; x < y; ++x, --y) {
-      const int pi = (i + x) % n, pj = (i + y) % n;
       std::swap(tour[pi], tour[pj]);
       pos[tour[pi]] = pi;
       pos[tour[pj]] = pj;
+      if (++pi == n) pi = 0;
+      if (--pj < 0) pj = n - 1;
     }
   }
   /// Moves the dirty list into `work`, adding each node's predecessor (each
@@ -694,6 +776,14 @@ struct AtspSolver::Impl {
     }
     maxRem = -std::numeric_limits<double>::infinity();
     for (int q = 0; q < n; ++q) maxRem = std::max({maxRem, rem[0][q], rem[1][q]});
+    if (forward_insertion) {
+      remOne.resize(n);
+      for (int q = 0; q < n; ++q) {
+        const int a = tour[q == 0 ? n - 1 : q - 1], x = tour[q], z = tour[q + 1 == n ? 0 : q + 1];
+        remOne[q] = D(a, x) + D(x, z) - D(a, z);
+        maxRem = std::max(maxRem, remOne[q]);
+      }
+    }
     rem_version = tour_version;
   }
 
@@ -733,6 +823,27 @@ struct AtspSolver::Impl {
           p2 = succ(p);
           keep = D(p, p2);
           break;
+        }
+        if (forward_insertion && e != p2) {
+          // Or-opt of one node: e leaves a -> e -> z and goes between p and
+          // p2 (new edges a -> z, p -> e, e -> p2). The chain finds it only
+          // when a -> z is among a's candidates; here the removal gain is
+          // precomputed, so any candidate e of p is tried in O(1).
+          // keep - D(p, e) afresh: a reversed insertion above may have
+          // changed p's successor.
+          const double g1 = remOne[pos[e]] + keep - ccp[r];
+          if (g1 - D(e, p2) > eps) {
+            const int a = pred(e), z = succ(e);
+            if (a != p) {
+              const int ly = wrap(pos[p] - pos[z]) + 1;
+              swapAdjacent(pos[e], 1, ly);  // window e | z..p -> z..p | e
+              for (int x : {a, e, z, p, p2}) push(x);
+              any = true;
+              removalGains();
+              p2 = succ(p);
+              keep = D(p, p2);
+            }
+          }
         }
       }
     }
@@ -796,7 +907,8 @@ struct AtspSolver::Impl {
       std::iota(res.order.begin(), res.order.end(), 0);
       return;  // every edge forbidden; caller reports Infeasible
     }
-    buildCandidates(prm.candidates, prm.inner_candidates);
+    buildCandidates(prm.candidates, prm.inner_candidates, prm.in_candidates);
+    forward_insertion = prm.forward_insertion;
     queue.assign(n, 0);
     queued.assign(n, 0);
     q_head = q_size = 0;

@@ -11,7 +11,8 @@
 //     variable-depth moves chained LK-style: the reversal-free segment swap
 //     ("or-3opt", which contains Or-opt segment insertion) and the 2-opt
 //     segment reversal (exact O(1) gain from prefix sums, for near-symmetric
-//     costs), plus Or-opt with reversal; AP-reduced-cost candidate lists, a
+//     costs), the 3-opt move that moves a segment in front of t2 reversed,
+//     plus Or-opt (single nodes; 2-3 nodes reversed); AP-reduced-cost candidate lists, a
 //     don't-look-bit queue, and multi-trial search with
 //     local reversal-free double-bridge kicks (Martin, Otto & Felten 1991;
 //     Johnson & McGeoch 2002 "Experimental analysis of heuristics for the ATSP").
@@ -69,6 +70,13 @@ struct AtspParams {
   /// [1, 64] candidates of the second node tried for the second new edge of a
   /// segment swap (capped at `candidates`): the inner loop of the search.
   int inner_candidates = 5;
+  /// [0, 64] in-candidates of t2 tried by the 3-opt move that moves a segment
+  /// of any length in front of t2, reversed; 0 = move off. Off by default
+  /// (the TSPLIB budget was tuned without it), on (3) in replanning().
+  int in_candidates = 0;
+  /// Or-opt of single nodes in the insertion pass; off by default, on in
+  /// replanning(). With in_candidates 0 this is the session-3 search.
+  bool forward_insertion = false;
   int kick_window = 40;           ///< [4, ...) tour positions a kick may span (locality)
   /// [1, 10] steps of the LK-style chain (segment swaps and 2-opt
   /// reversals); a chain of s segment swaps is a sequential (2s+1)-opt
@@ -86,10 +94,12 @@ struct AtspParams {
   void validate() const;
 
   /// Budget for a planner that solves an open tour every cycle (n ~ 10..60):
-  /// max_depth 1 and 7 trials per node (>= 100), restarts automatic
+  /// max_depth 1 and 5 trials per node (>= 100), in_candidates 3 and
+  /// forward_insertion on, restarts automatic
   /// (docs/atsp.md, "Choosing a budget"); n <= exact_max_n stays exact.
-  /// At n = 30 (210 trials) 97% of path-like instances end at the best-known
-  /// tour (docs/benchmarks.md, "## atsp"). Set seed and time_limit_s as needed.
+  /// At n = 30 (150 trials) about 96.5% of path-like instances end at the
+  /// best-known tour (docs/benchmarks.md, "## atsp"). Set seed and
+  /// time_limit_s as needed.
   static AtspParams replanning();
 };
 
