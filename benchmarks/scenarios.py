@@ -138,6 +138,13 @@ def plot(groups, scene, sensor, path):
     plt.close(fig)
 
 
+def planner_time(r):
+    """Mean plan() time of a run [s]: thread CPU time when the run recorded it
+    (a shared machine does not inflate it; plan() runs on one thread), else
+    the wall clock."""
+    return r.get("planner_cpu_time_mean_s", r["planner_time_mean_s"])
+
+
 def aggregate(out, combos, seeds, cmdline):
     runs = {}
     for scene, sensor in combos:
@@ -152,10 +159,13 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("")
     L.append("### Table I — average planner run time per iteration [s]")
     L.append("")
+    L.append("Thread CPU time of plan() where the run recorded it (wall clock otherwise); the "
+             "per-stage times of Table II are wall clock.")
+    L.append("")
     L.append("| scene / sensor | " + " | ".join(PLANNERS) + " | fuel ÷ bubble |")
     L.append("|---|" + "---|" * (len(PLANNERS) + 1))
     for key, g in runs.items():
-        vals = {p: mean([r["planner_time_mean_s"] for r in g.get(p, [])]) for p in PLANNERS}
+        vals = {p: mean([planner_time(r) for r in g.get(p, [])]) for p in PLANNERS}
         ratio = vals["fuel"] / vals["bubble"] if vals["bubble"] and vals["bubble"] > 0 else float("nan")
         L.append(f"| {key[0]} / {key[1]} | " + " | ".join(fmt(vals[p], 4) for p in PLANNERS) +
                  f" | {fmt(ratio, 2)}× |")
@@ -205,7 +215,7 @@ def aggregate(out, combos, seeds, cmdline):
         b, f = g.get("bubble", []), g.get("fuel", [])
         if not b or not f:
             continue
-        sp = mean([r["planner_time_mean_s"] for r in f]) / max(1e-12, mean([r["planner_time_mean_s"] for r in b]))
+        sp = mean([planner_time(r) for r in f]) / max(1e-12, mean([planner_time(r) for r in b]))
         dd = 1 - mean([r["flight_distance_m"] for r in b]) / max(1e-12, mean([r["flight_distance_m"] for r in f]))
         ct = 1 - mean([r["completion_time_s"] for r in b]) / max(1e-12, mean([r["completion_time_s"] for r in f]))
         pp = PAPER.get(key, {})
