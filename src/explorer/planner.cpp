@@ -313,9 +313,9 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
   const auto key = std::make_pair(std::min(ua, ub), std::max(ua, ub));
   // Fuel keeps an entry while it is used: FUEL's frontier information
   // structure holds the connection costs of a cluster, computed once when
-  // the cluster is created (Zhou et al. 2021, Sec. IV); recomputing
-  // every pair of its all-cluster matrix each cost_cache_max_age_plans was
-  // most of its planning time (1.1-1.3 s per plan on Building and Forest).
+  // the cluster is created (Zhou et al. 2021, Sec. IV). (Session 2, when
+  // Fuel recomputed every pair each cost_cache_max_age_plans plans, its
+  // cost matrix took 1.1-1.3 s of its 1.4-3.0 s per plan.)
   auto it = pair_cost.find(key);
   if (it != pair_cost.end() &&
       (p.strategy == Strategy::Fuel || plan_count - it->second.plan <= p.cost_cache_max_age_plans)) {
@@ -575,10 +575,11 @@ void Explorer::Impl::extendAlongTour(PlanResult& r) {
   pass_yaws.clear();
   r.stats.passed_viewpoints = 0;
   if (!p.fly_through || r.tour.size() < 2 || r.path.size() < 2) return;
-  // Stopping at every viewpoint halves the mean speed (the viewpoints of a
-  // cluttered scene are 1-3 m apart: session-3 Forest runs flew 1.1 m/s
-  // at v_max 2.5). Only straight legs in known free space (the flown path
-  // must be known free; a leg A* would cost a full search per viewpoint).
+  // The viewpoints of a cluttered scene are 1-3 m apart and every
+  // trajectory to one ends at rest (session-3 Forest runs flew 1.1 m/s at
+  // v_max 2.5). Legs in known free space only (the flown path must be
+  // known free): straight, or a small A* around an obstacle. (Measured:
+  // no gain in speed or coverage, see fly_through in explorer.hpp.)
   // The legs are checked as trajectoryKnownFree will check them: a viewpoint
   // sits next to its frontier, so the vehicle's sphere there often reaches
   // unknown cells; it is then the end of the path (backOffArrival handles
