@@ -199,6 +199,12 @@ Explorer::Impl::Impl(const ExplorerParams& params)
     for (int y = -1; y <= 1; ++y)
       for (int z = -1; z <= 1; ++z)
         if (x != 0 || y != 0 || z != 0) shell_dirs.push_back(Vec3d(x, y, z).normalized());
+  {
+    const double lowest = (p.sensor.type == SensorFovType::Ring ? p.sensor.min_elevation_rad
+                                                                 : -0.5 * p.sensor.vertical_fov_rad) +
+                          p.sensor.mount_pitch_rad;
+    sensor_sees_little_below = lowest > -20.0 * M_PI / 180.0;
+  }
   stagnation_window_s = p.stagnation_window_s >= 0.0
                             ? p.stagnation_window_s
                             : std::max(40.0, 2.0 * (p.box.max - p.box.min).norm() / p.v_max_mps);

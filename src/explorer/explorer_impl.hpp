@@ -77,6 +77,11 @@ struct Explorer::Impl {
   /// (those with d . look > 0.3 excepted; vertical ones never; look zero:
   /// none excepted).
   bool shellKnown(const Vec3d& q, const Vec3d& look) const;
+  /// The shell_dirs pointing down (z < 0) at the vehicle radius are known.
+  bool belowKnown(const Vec3d& q) const;
+  /// The sensor's lowest viewing elevation is above -20 deg (Ring sensors
+  /// like the MID360); see trajectoryKnownFree.
+  bool sensor_sees_little_below = false;
   /// Shortens `seed` at its end to the last point (within
   /// arrival_backoff_max_m) that is free with shellKnown; unchanged if none.
   void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;

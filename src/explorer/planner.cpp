@@ -655,6 +655,16 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // Building run collided with an unseen wall beside a vehicle climbing
     // to a viewpoint.
     if (from_start > 1.2 && !shellKnown(q, (q - end).norm() < 1.5 ? look : Vec3d::Zero())) return false;
+    // A sensor that sees little below the horizon (MID360: nothing below
+    // -7 deg) never observes the space under the next metres of a
+    // descent, and each replan restarts the waiver above: such a vehicle
+    // would reach an unseen floor 1.2 m at a time (a Fuel run with the
+    // MID360 touched the forest ground that way after 18 s). For it,
+    // going lower than the start needs known cells below. (A forward-looking
+    // cone like the AVIA's, down to -38.6 deg, sees the space under the
+    // path ahead; it keeps the waiver, which hovering starts need.)
+    if (from_start <= 1.2 && sensor_sees_little_below && q.z() < start.z() - 0.05 && !belowKnown(q))
+      return false;
     if (tt >= T) break;
   }
   return true;
@@ -858,6 +868,12 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
     }
   }
   return false;
+}
+
+bool Explorer::Impl::belowKnown(const Vec3d& q) const {
+  for (const Vec3d& d : shell_dirs)
+    if (d.z() < 0.0 && grid.isUnknown(grid.coordToKey(q + p.vehicle_radius_m * d))) return false;
+  return true;
 }
 
 bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look) const {
