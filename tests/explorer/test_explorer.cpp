@@ -451,6 +451,51 @@ TEST(Explorer, WithoutFlyThroughTheTrajectoryEndsAtTheTarget) {
   }
 }
 
+TEST(Explorer, SensorBlindBelowNeverDescendsIntoUnknownAtTheStart) {
+  // MID360 (nothing below -7 deg) in the small room, started at 1.2 m: the
+  // floor under the vehicle is never seen from there. Every trajectory
+  // sample lower than the start must have known cells under the vehicle
+  // sphere, also within the start waiver (each replan restarts it, so
+  // without this a vehicle descends into the unseen floor 1.2 m at a time).
+  sim::Scene scene = test_scenes::smallRoom();
+  sim::LidarParams lp = sim::LidarParams::livoxMid360();
+  lp.points_per_scan = 8000;
+  sim::LidarModel lidar(lp);
+  ExplorerParams params = test_scenes::explorerParamsFor(scene);
+  params.sensor = lp.fov;
+  Explorer ex(params);
+  VehicleState state = scene.startState();
+  double t = 0.0;
+  int trajectories = 0, descending = 0;
+  for (int step = 0; step < 15; ++step) {
+    for (int i = 0; i < 3; ++i, t += 0.1) {
+      PointCloud pc;
+      lidar.scan(scene.occupancy, lidar.sensorPose(state.position, state.yaw_rad + 0.5 * i), t, pc);
+      ASSERT_TRUE(ex.addScan(pc));
+    }
+    state.stamp_s = t;
+    const auto r = ex.plan(state);
+    if (!r.hasTrajectory()) continue;
+    ++trajectories;
+    const double T = r.trajectory.duration();
+    for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
+      const Vec3d q = r.trajectory.position(std::min(tt, T));
+      if (q.z() >= state.position.z() - 0.06) continue;
+      ++descending;
+      for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy) {
+          const Vec3d d = Vec3d(dx, dy, -1).normalized();
+          EXPECT_FALSE(ex.grid().isUnknown(ex.grid().coordToKey(q + params.vehicle_radius_m * d)))
+              << "step " << step << " t " << tt << " at " << q.transpose();
+        }
+    }
+    state.position = r.trajectory.position(std::min(1.0, T));
+    state.yaw_rad = r.yawAt(std::min(1.0, T));
+  }
+  EXPECT_GT(trajectories, 3) << "the MID360 vehicle hardly moved in the test scene";
+  std::printf("[mid360 room] %d trajectories, %d samples below their start\n", trajectories, descending);
+}
+
 TEST(Explorer, ReplanNearTheEndOfTheTrajectory) {
   Warm w(test_scenes::smallPillars());
   const auto r = w.ex->plan(w.state);
