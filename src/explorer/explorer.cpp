@@ -204,6 +204,9 @@ Explorer::Impl::Impl(const ExplorerParams& params)
                                                                  : -0.5 * p.sensor.vertical_fov_rad) +
                           p.sensor.mount_pitch_rad;
     sensor_sees_little_below = lowest > -20.0 * M_PI / 180.0;
+    for (const map::CellKey& o : map::detail::inflationOffsets(p.vehicle_radius_m + 0.87 * p.map_resolution_m,
+                                                               p.map_resolution_m))
+      if (o.z < 0) below_offsets.push_back(o);
   }
   stagnation_window_s = p.stagnation_window_s >= 0.0
                             ? p.stagnation_window_s

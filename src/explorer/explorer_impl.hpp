@@ -77,8 +77,12 @@ struct Explorer::Impl {
   /// (those with d . look > 0.3 excepted; vertical ones never; look zero:
   /// none excepted).
   bool shellKnown(const Vec3d& q, const Vec3d& look) const;
-  /// The shell_dirs pointing down (z < 0) at the vehicle radius are known.
+  /// No unknown cell among below_offsets around q's cell.
   bool belowKnown(const Vec3d& q) const;
+  /// Cells below (dz < 0) within vehicle_radius_m + a half cell diagonal of
+  /// a cell centre: every cell of the layers below q's that the vehicle
+  /// sphere touches, q anywhere in its cell.
+  std::vector<map::CellKey> below_offsets;
   /// The sensor's lowest viewing elevation is above -20 deg (Ring sensors
   /// like the MID360); see trajectoryKnownFree.
   bool sensor_sees_little_below = false;

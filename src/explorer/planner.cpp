@@ -660,10 +660,12 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // descent, and each replan restarts the waiver above: such a vehicle
     // would reach an unseen floor 1.2 m at a time (a Fuel run with the
     // MID360 touched the forest ground that way after 18 s). For it,
-    // going lower than the start needs known cells below. (A forward-looking
+    // going lower than the start needs known cells below, and everywhere
+    // else every cell of the sphere's lower half must be known (a Bubble
+    // MID360 run touched an unseen ground cell between the shell points). (A forward-looking
     // cone like the AVIA's, down to -38.6 deg, sees the space under the
     // path ahead; it keeps the waiver, which hovering starts need.)
-    if (from_start <= 1.2 && sensor_sees_little_below && q.z() < start.z() - 0.05 && !belowKnown(q))
+    if (sensor_sees_little_below && (from_start > 1.2 || q.z() < start.z() - 0.05) && !belowKnown(q))
       return false;
     if (tt >= T) break;
   }
@@ -871,8 +873,13 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
 }
 
 bool Explorer::Impl::belowKnown(const Vec3d& q) const {
-  for (const Vec3d& d : shell_dirs)
-    if (d.z() < 0.0 && grid.isUnknown(grid.coordToKey(q + p.vehicle_radius_m * d))) return false;
+  // Every cell of the lower half of the vehicle sphere, not the 26 shell
+  // points: a sphere of 0.3 m touches cells between them (a MID360 run
+  // touched an unseen ground cell 0.25 m from the centre, between the
+  // shell points).
+  const map::CellKey c = grid.coordToKey(q);
+  for (const map::CellKey& o : below_offsets)
+    if (grid.isUnknown(map::CellKey(c.x + o.x, c.y + o.y, c.z + o.z))) return false;
   return true;
 }
 

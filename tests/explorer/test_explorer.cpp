@@ -482,12 +482,19 @@ TEST(Explorer, SensorBlindBelowNeverDescendsIntoUnknownAtTheStart) {
       const Vec3d q = r.trajectory.position(std::min(tt, T));
       if (q.z() >= state.position.z() - 0.06) continue;
       ++descending;
-      for (int dx = -1; dx <= 1; ++dx)
-        for (int dy = -1; dy <= 1; ++dy) {
-          const Vec3d d = Vec3d(dx, dy, -1).normalized();
-          EXPECT_FALSE(ex.grid().isUnknown(ex.grid().coordToKey(q + params.vehicle_radius_m * d)))
-              << "step " << step << " t " << tt << " at " << q.transpose();
-        }
+      // Every cell of the layers below q's cell that the vehicle sphere
+      // touches (box distance < radius).
+      const map::CellKey c = ex.grid().coordToKey(q);
+      const double res = params.map_resolution_m;
+      for (int dx = -4; dx <= 4; ++dx)
+        for (int dy = -4; dy <= 4; ++dy)
+          for (int dz = -4; dz <= -1; ++dz) {
+            const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
+            const Vec3d cc = ex.grid().keyToCoord(k);
+            const Vec3d gap = ((q - cc).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0);
+            if (gap.norm() >= params.vehicle_radius_m) continue;
+            EXPECT_FALSE(ex.grid().isUnknown(k)) << "step " << step << " t " << tt << " at " << q.transpose();
+          }
     }
     state.position = r.trajectory.position(std::min(1.0, T));
     state.yaw_rad = r.yawAt(std::min(1.0, T));
