@@ -96,8 +96,9 @@ struct Explorer::Impl {
   /// where the vehicle faces when arriving (see the .cpp).
   bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const Vec3d& look) const;
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
-  /// fly_through: appends to r.path the straight known-free legs along
-  /// r.tour while the path is shorter than horizon_m; fills pass_yaws.
+  /// fly_through: appends to r.path known-free legs (straight, or a small
+  /// A*) along r.tour while the path is shorter than horizon_m; fills
+  /// pass_yaws and r.stats.passed_viewpoints.
   void extendAlongTour(PlanResult& r);
   /// Viewpoints the current plan's path passes before its end: position and
   /// yaw (buildYaw turns to each while passing it).

@@ -622,6 +622,35 @@ struct MomentSums {
     m.ss[0] = xx, m.ss[1] = xy, m.ss[2] = xz, m.ss[3] = yy, m.ss[4] = yz, m.ss[5] = zz;
   }
 };
+/// Mean and first principal axis of a part's moments, the axis with a
+/// canonical sign (largest component positive, so equal inputs split
+/// identically); UnitX for a single cell. Returns the variance of the cells'
+/// projections on the axis [cells^2]. Closed-form 3x3 solver: much cheaper
+/// than the iterative one, and a scan emits ~10^3 parts; its accuracy only
+/// moves the cut plane.
+double principalAxis(const Moments& m, Vec3d& mean, Vec3d& axis) {
+  const double inv_n = 1.0 / m.n;
+  mean = Vec3d(m.s[0] * inv_n, m.s[1] * inv_n, m.s[2] * inv_n);
+  axis = Vec3d::UnitX();
+  if (m.n < 1.5) return 0.0;
+  Eigen::Matrix3d cov;
+  cov(0, 0) = m.ss[0] * inv_n - mean.x() * mean.x();
+  cov(0, 1) = cov(1, 0) = m.ss[1] * inv_n - mean.x() * mean.y();
+  cov(0, 2) = cov(2, 0) = m.ss[2] * inv_n - mean.x() * mean.z();
+  cov(1, 1) = m.ss[3] * inv_n - mean.y() * mean.y();
+  cov(1, 2) = cov(2, 1) = m.ss[4] * inv_n - mean.y() * mean.z();
+  cov(2, 2) = m.ss[5] * inv_n - mean.z() * mean.z();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+  es.computeDirect(cov);
+  axis = es.eigenvectors().col(2);  // eigenvalues ascending
+  if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
+  axis.normalize();
+  int big = 0;
+  for (int i = 1; i < 3; ++i)
+    if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
+  if (axis[big] < 0) axis = -axis;
+  return axis.dot(cov * axis);
+}
 }  // namespace
 
 void FrontierExtractor::retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids) {
@@ -690,30 +719,8 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     const Part part = work.back();
     work.pop_back();
     const std::size_t n = part.end - part.begin;
-    const double inv_n = 1.0 / part.m.n;
-    const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
-    Vec3d axis = Vec3d::UnitX();
-    if (n > 1) {
-      Eigen::Matrix3d cov;
-      cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
-      cov(0, 1) = cov(1, 0) = part.m.ss[1] * inv_n - mean.x() * mean.y();
-      cov(0, 2) = cov(2, 0) = part.m.ss[2] * inv_n - mean.x() * mean.z();
-      cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
-      cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
-      cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
-      // Closed-form 3x3 solver: much cheaper than the iterative one, and a
-      // scan emits ~10^3 parts. Its accuracy only moves the cut plane.
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
-      es.computeDirect(cov);
-      axis = es.eigenvectors().col(2);  // eigenvalues ascending
-      if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
-      axis.normalize();
-      // Canonical sign, so equal inputs split identically.
-      int big = 0;
-      for (int i = 1; i < 3; ++i)
-        if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
-      if (axis[big] < 0) axis = -axis;
-    }
+    Vec3d mean, axis;
+    principalAxis(part.m, mean, axis);
     // Projection of cell k: (k - ref - mean) . axis = k' . axis - c0.
     const double c0 = mean.dot(axis);
     const double box_proj = std::abs(axis.x()) * (part.m.hi[0] - part.m.lo[0]) +
@@ -923,29 +930,8 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
   while (!work.empty()) {
     const Part part = work.back();
     work.pop_back();
-    const double inv_n = 1.0 / part.m.n;
-    const Vec3d mean(part.m.s[0] * inv_n, part.m.s[1] * inv_n, part.m.s[2] * inv_n);
-    Vec3d axis = Vec3d::UnitX();
-    double var_axis = 0.0;  // variance of the cells' projections on axis [cells^2]
-    if (part.m.n > 1.5) {
-      Eigen::Matrix3d cov;
-      cov(0, 0) = part.m.ss[0] * inv_n - mean.x() * mean.x();
-      cov(0, 1) = cov(1, 0) = part.m.ss[1] * inv_n - mean.x() * mean.y();
-      cov(0, 2) = cov(2, 0) = part.m.ss[2] * inv_n - mean.x() * mean.z();
-      cov(1, 1) = part.m.ss[3] * inv_n - mean.y() * mean.y();
-      cov(1, 2) = cov(2, 1) = part.m.ss[4] * inv_n - mean.y() * mean.z();
-      cov(2, 2) = part.m.ss[5] * inv_n - mean.z() * mean.z();
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
-      es.computeDirect(cov);
-      axis = es.eigenvectors().col(2);
-      if (!axis.allFinite() || axis.squaredNorm() < 0.5) axis = Vec3d::UnitX();
-      axis.normalize();
-      int big = 0;
-      for (int i = 1; i < 3; ++i)
-        if (std::abs(axis[i]) > std::abs(axis[big])) big = i;
-      if (axis[big] < 0) axis = -axis;
-      var_axis = axis.dot(cov * axis);
-    }
+    Vec3d mean, axis;
+    const double var_axis = principalAxis(part.m, mean, axis);  // [cells^2]
     const double ax = axis.x(), ay = axis.y(), az = axis.z();
     const double c0 = mean.dot(axis);
     const double box_proj = std::abs(ax) * (part.m.hi[0] - part.m.lo[0]) + std::abs(ay) * (part.m.hi[1] - part.m.lo[1]) +
