@@ -23,6 +23,11 @@ const std::map<std::string, Setter>& setters() {
   using P = bubble::explorer::ExplorerParams;
   static const std::map<std::string, Setter> m = {
       {"fly_through", [](P& p, double v) { p.fly_through = v != 0.0; }},
+      {"bubble_gain", [](P& p, double v) {
+         // 0 sphere_radius, 1 coverage, 2 radius_times_coverage
+         if (v != 0.0 && v != 1.0 && v != 2.0) throw std::runtime_error("--param bubble_gain expects 0, 1 or 2");
+         p.bubble_gain = static_cast<bubble::explorer::BubbleGain>(static_cast<int>(v));
+       }},
       {"lambda_per_m", [](P& p, double v) { p.lambda_per_m = v; }},
       {"n_q", [](P& p, double v) { p.n_q = static_cast<std::size_t>(v); }},
       {"horizon_m", [](P& p, double v) { p.horizon_m = v; }},

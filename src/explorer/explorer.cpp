@@ -27,6 +27,15 @@ const char* toString(Strategy s) {
   return "unknown";
 }
 
+const char* toString(BubbleGain g) {
+  switch (g) {
+    case BubbleGain::SphereRadius: return "sphere_radius";
+    case BubbleGain::Coverage: return "coverage";
+    case BubbleGain::RadiusTimesCoverage: return "radius_times_coverage";
+  }
+  return "unknown";
+}
+
 Strategy strategyFromString(const std::string& name) {
   if (name == "bubble") return Strategy::Bubble;
   if (name == "fuel") return Strategy::Fuel;
@@ -64,6 +73,9 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(safety_margin_m >= 0.0 && safety_margin_m <= 1.0, "ExplorerParams.safety_margin_m",
                      safety_margin_m);
   sensor.validate();
+  BUBBLE_CHECK_PARAM(bubble_gain == BubbleGain::SphereRadius || bubble_gain == BubbleGain::Coverage ||
+                         bubble_gain == BubbleGain::RadiusTimesCoverage,
+                     "ExplorerParams.bubble_gain", static_cast<int>(bubble_gain));
   BUBBLE_CHECK_PARAM(viewpoint_range_m > 0.0 && std::isfinite(viewpoint_range_m),
                      "ExplorerParams.viewpoint_range_m", viewpoint_range_m);
   BUBBLE_CHECK_PARAM(v_max_mps > 0.0 && v_max_mps <= 20.0, "ExplorerParams.v_max_mps", v_max_mps);
@@ -195,10 +207,6 @@ Explorer::Impl::Impl(const ExplorerParams& params)
       fly_planner(grid, flyParams(p)),
       matrix_planner(grid, matrixParams(p)),
       sensor_model(p.sensor) {
-  for (int x = -1; x <= 1; ++x)
-    for (int y = -1; y <= 1; ++y)
-      for (int z = -1; z <= 1; ++z)
-        if (x != 0 || y != 0 || z != 0) shell_dirs.push_back(Vec3d(x, y, z).normalized());
   {
     const double lowest = (p.sensor.type == SensorFovType::Ring ? p.sensor.min_elevation_rad
                                                                  : -0.5 * p.sensor.vertical_fov_rad) +
@@ -207,6 +215,19 @@ Explorer::Impl::Impl(const ExplorerParams& params)
     for (const map::CellKey& o : map::detail::inflationOffsets(p.vehicle_radius_m + 0.87 * p.map_resolution_m,
                                                                p.map_resolution_m))
       if (o.z < 0) below_offsets.push_back(o);
+    // Every cell a sphere of vehicle_radius_m centred anywhere in the
+    // centre cell can touch (shellKnown tests the exact distance).
+    // With q within half a cell of the centre, the distance to cell o is at
+    // least res * max(0, |o_i| - 1) per axis.
+    const double lim = p.vehicle_radius_m / p.map_resolution_m;
+    const int n = static_cast<int>(std::ceil(lim)) + 1;
+    for (int x = -n; x <= n; ++x)
+      for (int y = -n; y <= n; ++y)
+        for (int z = -n; z <= n; ++z) {
+          const double dx = std::max(0, std::abs(x) - 1), dy = std::max(0, std::abs(y) - 1),
+                       dz = std::max(0, std::abs(z) - 1);
+          if (dx * dx + dy * dy + dz * dz <= lim * lim) sphere_offsets.push_back(map::CellKey(x, y, z));
+        }
   }
   stagnation_window_s = p.stagnation_window_s >= 0.0
                             ? p.stagnation_window_s

@@ -73,10 +73,12 @@ struct Explorer::Impl {
   bool planTrajectory(const VehicleState& s, const std::vector<Vec3d>& path, double target_yaw,
                       bool target_is_viewpoint, PlanResult& r);
   bool brakeTrajectory(const VehicleState& s, PlanResult& r);
-  /// No unknown cell at the vehicle radius around q, in the 26 shell_dirs
-  /// (those with d . look > 0.3 excepted; vertical ones never; look zero:
-  /// none excepted).
+  /// No unknown cell touched by the vehicle sphere at q (cells with
+  /// offset . look > 0.3 |offset| excepted; look zero: none excepted).
   bool shellKnown(const Vec3d& q, const Vec3d& look) const;
+  /// Cell offsets a vehicle sphere centred anywhere in the centre cell can
+  /// touch (a superset; shellKnown tests the exact distance).
+  std::vector<map::CellKey> sphere_offsets;
   /// No unknown cell among below_offsets around q's cell.
   bool belowKnown(const Vec3d& q) const;
   /// Cells below (dz < 0) within vehicle_radius_m + a half cell diagonal of
@@ -112,9 +114,6 @@ struct Explorer::Impl {
   bool searchStart(const Vec3d& pos, Vec3d& start);
 
   ExplorerParams p;
-  /// Unit directions to the 26 neighbours of a cell (the vehicle-sphere
-  /// test of trajectoryKnownFree; exact zeros in z for the sideways ones).
-  std::vector<Vec3d> shell_dirs;
   /// Effective stagnation window [s] (ExplorerParams::stagnation_window_s,
   /// automatic when negative).
   double stagnation_window_s = 0.0;

@@ -345,13 +345,18 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
 // ---------------------------------------------------------------- Bubble
 
 void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
-  // Gain (Sec. IV-C): g(v) = r(s) exp(-lambda c(v, xi)), c Euclidean.
+  // Gain (Sec. IV-C): g(v) = r(s) exp(-lambda c(v, xi)), c Euclidean (r(s)
+  // or another weight, ExplorerParams::bubble_gain).
   std::vector<std::pair<double, std::size_t>> order;
   order.reserve(cands.size());
   for (std::size_t i = 0; i < cands.size(); ++i) {
     if (skipped(cands[i].uid)) continue;
     const double c = (cands[i].vp.position - s.position).norm();
-    order.emplace_back(cands[i].vp.sphere_radius_m * std::exp(-p.lambda_per_m * c), i);
+    const double cov = static_cast<double>(cands[i].vp.coverage), rad = cands[i].vp.sphere_radius_m;
+    const double w = p.bubble_gain == BubbleGain::SphereRadius ? rad
+                     : p.bubble_gain == BubbleGain::Coverage   ? cov
+                                                               : rad * cov;
+    order.emplace_back(w * std::exp(-p.lambda_per_m * c), i);
   }
   r.stats.viewpoints = order.size();
   std::stable_sort(order.begin(), order.end(),
@@ -884,10 +889,27 @@ bool Explorer::Impl::belowKnown(const Vec3d& q) const {
 }
 
 bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look) const {
-  for (const Vec3d& d : shell_dirs) {
-    const bool vertical = d.x() == 0.0 && d.y() == 0.0;
-    if (!vertical && d.dot(look) > 0.3) continue;
-    if (grid.isUnknown(grid.coordToKey(q + p.vehicle_radius_m * d))) return false;
+  // Every cell the vehicle sphere touches (the cell's box within
+  // vehicle_radius_m of q), not 26 points on its shell: a sphere of 0.3 m
+  // touches cells between those points (a Building/AVIA run with the
+  // coverage-weighted gain hit an unseen wall cell 0.25 m beside the centre
+  // that no shell point fell in). Cells on the side the vehicle looks at
+  // (offset . look > 0.3 |offset|) are excepted when look is non-zero.
+  const map::CellKey c = grid.coordToKey(q);
+  const double res = p.map_resolution_m, h = 0.5 * res;
+  const double r2 = p.vehicle_radius_m * p.vehicle_radius_m;
+  const Vec3d rel = q - grid.keyToCoord(c);  // q within its cell, |rel_i| <= h
+  const bool waive = look.squaredNorm() > 0.0;
+  for (const map::CellKey& o : sphere_offsets) {
+    const double ox = o.x * res - rel.x(), oy = o.y * res - rel.y(), oz = o.z * res - rel.z();
+    const double dx = std::max(0.0, std::abs(ox) - h), dy = std::max(0.0, std::abs(oy) - h),
+                 dz = std::max(0.0, std::abs(oz) - h);
+    if (dx * dx + dy * dy + dz * dz > r2) continue;  // the sphere does not reach this cell
+    if (waive) {
+      const double dot = ox * look.x() + oy * look.y() + oz * look.z();
+      if (dot > 0.0 && dot * dot > 0.09 * (ox * ox + oy * oy + oz * oz)) continue;
+    }
+    if (grid.isUnknown(map::CellKey(c.x + o.x, c.y + o.y, c.z + o.z))) return false;
   }
   return true;
 }

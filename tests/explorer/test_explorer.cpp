@@ -503,6 +503,72 @@ TEST(Explorer, SensorBlindBelowNeverDescendsIntoUnknownAtTheStart) {
   std::printf("[mid360 room] %d trajectories, %d samples below their start\n", trajectories, descending);
 }
 
+TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
+  // AVIA-like test sensor in the pillar scene, closed loop. Beyond the
+  // start waiver (1.2 m) and before the last 1.5 m (where cells on the side
+  // the vehicle faces are excepted), every cell the vehicle sphere touches
+  // (box distance < radius) must be known (near the end: but those on the
+  // side it faces): not only the cells under 26
+  // points of its shell (a Building run hit an unseen wall cell 0.25 m
+  // beside the centre that no shell point fell in).
+  int total = 0;
+  for (const bool room : {false, true}) {
+    sim::Scene scene = room ? test_scenes::smallRoom() : test_scenes::smallPillars();
+    sim::LidarModel lidar = test_scenes::testLidar();
+    ExplorerParams params = test_scenes::explorerParamsFor(scene);
+    Explorer ex(params);
+    VehicleState state = scene.startState();
+    double t = 0.0;
+    int checked = 0, trajectories = 0;
+    for (int step = 0; step < 25; ++step) {
+      for (int i = 0; i < 3; ++i, t += 0.1) {
+        PointCloud pc;
+        lidar.scan(scene.occupancy, lidar.sensorPose(state.position, state.yaw_rad), t, pc);
+        ASSERT_TRUE(ex.addScan(pc));
+      }
+      state.stamp_s = t;
+      const auto r = ex.plan(state);
+      if (!r.hasTrajectory()) continue;
+      ++trajectories;
+      const double T = r.trajectory.duration();
+      const Vec3d end = r.trajectory.position(T);
+      // Near the end, cells on the side of the arrival yaw may be unknown
+      // (when the trajectory ends at its viewpoint; otherwise the look
+      // direction is not known here and those samples are not checked).
+      const bool at_vp = !r.tour.empty() && (end - r.tour[0].position).norm() < 0.05;
+      const Vec3d look = at_vp ? Vec3d(std::cos(r.tour[0].yaw_rad), std::sin(r.tour[0].yaw_rad), 0.0) : Vec3d::Zero();
+      const double res = params.map_resolution_m;
+      for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
+        const Vec3d q = r.trajectory.position(std::min(tt, T));
+        if ((q - state.position).norm() <= 1.25) continue;
+        const bool near_end = (q - end).norm() < 1.55;
+        if (near_end && !at_vp) continue;
+        ++checked;
+        const map::CellKey c = ex.grid().coordToKey(q);
+        for (int dx = -4; dx <= 4; ++dx)
+          for (int dy = -4; dy <= 4; ++dy)
+            for (int dz = -4; dz <= 4; ++dz) {
+              const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
+              const Vec3d gap = ((q - ex.grid().keyToCoord(k)).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0);
+              if (gap.norm() >= params.vehicle_radius_m - 1e-9) continue;
+              const Vec3d o = ex.grid().keyToCoord(k) - q;
+              if (near_end && o.dot(look) > 0.29 * o.norm()) continue;
+              ASSERT_FALSE(ex.grid().isUnknown(k))
+                  << (room ? "room" : "pillars") << " step " << step << " t " << tt << " at " << q.transpose();
+            }
+      }
+      state.position = r.trajectory.position(std::min(1.0, T));
+      state.yaw_rad = r.yawAt(std::min(1.0, T));
+    }
+    EXPECT_GT(trajectories, 5);
+    EXPECT_GT(checked, 5) << "too few samples away from the trajectories' ends";
+    total += checked;
+    std::printf("[sphere known] %s: %d trajectories, %d samples checked\n", room ? "room" : "pillars", trajectories,
+                checked);
+  }
+  EXPECT_GT(total, 50);
+}
+
 TEST(Explorer, ReplanNearTheEndOfTheTrajectory) {
   Warm w(test_scenes::smallPillars());
   const auto r = w.ex->plan(w.state);

@@ -62,6 +62,15 @@ namespace explorer {
 
 enum class Strategy { Bubble, Fuel, Greedy };
 const char* toString(Strategy s);
+
+/// Weight w(v) of the Bubble strategy's gain g(v) = w(v) exp(-lambda c(v, xi)),
+/// which picks the n_q viewpoints of the queue.
+enum class BubbleGain {
+  SphereRadius,  ///< w = r(s), the radius of the viewpoint's sphere (the paper, Sec. IV-C)
+  Coverage,      ///< w = the frontier cells the viewpoint covers (FUEL's / NBV's measure)
+  RadiusTimesCoverage,  ///< w = r(s) * coverage
+};
+const char* toString(BubbleGain g);
 /// "bubble" / "fuel" / "greedy" -> Strategy; throws InvalidArgument otherwise.
 Strategy strategyFromString(const std::string& name);
 
@@ -98,6 +107,8 @@ struct ExplorerParams {
   double yaw_rate_max_rps = 1.5;  ///< yaw reference rate limit. (0, 10]
   /// Gain decay lambda of g(v) = r(s) exp(-lambda c(v, xi)) [1/m]. [0, 10].
   double lambda_per_m = 0.15;
+  /// What the Bubble queue ranks viewpoints by (w of the gain above).
+  BubbleGain bubble_gain = BubbleGain::SphereRadius;
   /// Size n_q of the viewpoint queue of the Bubble strategy. [1, 64].
   /// The tour over n_q + 1 nodes is exact (Held-Karp) for n_q + 1 <= 10, else
   /// the LK heuristic with AtspParams::replanning() (optimal on 200 of 200
