@@ -28,6 +28,7 @@ const std::map<std::string, Setter>& setters() {
          if (v != 0.0 && v != 1.0 && v != 2.0) throw std::runtime_error("--param bubble_gain expects 0, 1 or 2");
          p.bubble_gain = static_cast<bubble::explorer::BubbleGain>(static_cast<int>(v));
        }},
+      {"bubble_time_cost", [](P& p, double v) { p.bubble_time_cost = v != 0.0; }},
       {"lambda_per_m", [](P& p, double v) { p.lambda_per_m = v; }},
       {"n_q", [](P& p, double v) { p.n_q = static_cast<std::size_t>(v); }},
       {"horizon_m", [](P& p, double v) { p.horizon_m = v; }},

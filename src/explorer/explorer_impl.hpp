@@ -68,6 +68,9 @@ struct Explorer::Impl {
   /// Strategies: fill r.queue / r.tour / r.path (and status on failure).
   void planBubble(const VehicleState& s, PlanResult& r);
   void planFuel(const VehicleState& s, PlanResult& r);
+  /// FUEL's time costs over the queue q (row0: A* lengths from the vehicle).
+  void fuelCostMatrix(const VehicleState& s, const std::vector<std::size_t>& q, const std::vector<double>& row0,
+                      Eigen::MatrixXd& c, PlanStats& stats);
   void planGreedy(const VehicleState& s, PlanResult& r);
   /// Local planner: trajectory along r.path; false when none passed the checks.
   bool planTrajectory(const VehicleState& s, const std::vector<Vec3d>& path, double target_yaw,

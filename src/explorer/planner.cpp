@@ -390,12 +390,17 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   Eigen::MatrixXd c = Eigen::MatrixXd::Zero(n, n);
   {
     ScopedStageTimer t(r.timings, "cost_matrix");
-    for (int i = 1; i < n; ++i) {
-      c(0, i) = row0[static_cast<std::size_t>(i - 1)];
-      c(i, 0) = 0.0;  // open tour: the return edge is free
-      for (int j = i + 1; j < n; ++j) {
-        const double l = pairLength(q[static_cast<std::size_t>(i - 1)], q[static_cast<std::size_t>(j - 1)], r.stats);
-        c(i, j) = c(j, i) = l;
+    if (p.bubble_time_cost) {
+      fuelCostMatrix(s, q, row0, c, r.stats);
+    } else {
+      for (int i = 1; i < n; ++i) {
+        c(0, i) = row0[static_cast<std::size_t>(i - 1)];
+        c(i, 0) = 0.0;  // open tour: the return edge is free
+        for (int j = i + 1; j < n; ++j) {
+          const double l =
+              pairLength(q[static_cast<std::size_t>(i - 1)], q[static_cast<std::size_t>(j - 1)], r.stats);
+          c(i, j) = c(j, i) = l;
+        }
       }
     }
   }
@@ -470,6 +475,37 @@ bool Explorer::Impl::selectTarget(std::vector<int> tour_order, const std::vector
 
 // ---------------------------------------------------------------- FUEL
 
+// FUEL's cost (Zhou et al. 2021, eq. 3/4): t_lb = max(len / v_max,
+// |dyaw| / yaw_rate_max), and on the first leg w_c * (angle between the
+// current velocity and the direction to the viewpoint). Row 0 from the
+// vehicle (row0: its A* lengths), open tour (column 0 free).
+void Explorer::Impl::fuelCostMatrix(const VehicleState& s, const std::vector<std::size_t>& q,
+                                    const std::vector<double>& row0, Eigen::MatrixXd& c, PlanStats& stats) {
+  const auto timeCost = [&](double len, double yaw_a, double yaw_b) {
+    return std::max(len / p.v_max_mps, std::abs(wrapAngle(yaw_b - yaw_a)) / p.yaw_rate_max_rps);
+  };
+  const int n = static_cast<int>(q.size()) + 1;
+  const double speed = s.velocity.norm();
+  for (int i = 1; i < n; ++i) {
+    const auto& vi = cands[q[static_cast<std::size_t>(i - 1)]].vp;
+    double c0 = timeCost(row0[static_cast<std::size_t>(i - 1)], s.yaw_rad, vi.yaw_rad);
+    if (speed > 0.1) {
+      const Vec3d d = vi.position - s.position;
+      if (d.norm() > 1e-6) {
+        const double cosang = std::clamp(s.velocity.dot(d) / (speed * d.norm()), -1.0, 1.0);
+        c0 += p.fuel_w_consistency * std::acos(cosang);
+      }
+    }
+    c(0, i) = c0;
+    c(i, 0) = 0.0;
+    for (int j = i + 1; j < n; ++j) {
+      const auto& vj = cands[q[static_cast<std::size_t>(j - 1)]].vp;
+      const double l = pairLength(q[static_cast<std::size_t>(i - 1)], q[static_cast<std::size_t>(j - 1)], stats);
+      c(i, j) = c(j, i) = timeCost(l, vi.yaw_rad, vj.yaw_rad);
+    }
+  }
+}
+
 void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
   // FUEL (Zhou et al. 2021, Sec. V): one viewpoint per cluster (the one of
   // highest coverage), the global tour over all clusters.
@@ -489,12 +525,6 @@ void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
                    [&](std::size_t x, std::size_t y) { return cands[x].vp.coverage > cands[y].vp.coverage; });
   r.stats.viewpoints = q.size();
 
-  // FUEL's cost (eq. 3/4): t_lb = max(len / v_max, |dyaw| / yaw_rate_max),
-  // and on the first leg w_c * (angle between the current velocity and the
-  // direction to the viewpoint).
-  const auto timeCost = [&](double len, double yaw_a, double yaw_b) {
-    return std::max(len / p.v_max_mps, std::abs(wrapAngle(yaw_b - yaw_a)) / p.yaw_rate_max_rps);
-  };
   std::vector<double> row0;
   {
     ScopedStageTimer t(r.timings, "cost_matrix");
@@ -513,25 +543,7 @@ void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
   Eigen::MatrixXd c = Eigen::MatrixXd::Zero(n, n);
   {
     ScopedStageTimer t(r.timings, "cost_matrix");
-    const double speed = s.velocity.norm();
-    for (int i = 1; i < n; ++i) {
-      const auto& vi = cands[q[static_cast<std::size_t>(i - 1)]].vp;
-      double c0 = timeCost(row0[static_cast<std::size_t>(i - 1)], s.yaw_rad, vi.yaw_rad);
-      if (speed > 0.1) {
-        const Vec3d d = vi.position - s.position;
-        if (d.norm() > 1e-6) {
-          const double cosang = std::clamp(s.velocity.dot(d) / (speed * d.norm()), -1.0, 1.0);
-          c0 += p.fuel_w_consistency * std::acos(cosang);
-        }
-      }
-      c(0, i) = c0;
-      c(i, 0) = 0.0;
-      for (int j = i + 1; j < n; ++j) {
-        const auto& vj = cands[q[static_cast<std::size_t>(j - 1)]].vp;
-        const double l = pairLength(q[static_cast<std::size_t>(i - 1)], q[static_cast<std::size_t>(j - 1)], r.stats);
-        c(i, j) = c(j, i) = timeCost(l, vi.yaw_rad, vj.yaw_rad);
-      }
-    }
+    fuelCostMatrix(s, q, row0, c, r.stats);
   }
   const std::vector<int> tour_order = solveTour(c, r);
   ScopedStageTimer t(r.timings, "cost_matrix");

@@ -109,6 +109,11 @@ struct ExplorerParams {
   double lambda_per_m = 0.15;
   /// What the Bubble queue ranks viewpoints by (w of the gain above).
   BubbleGain bubble_gain = BubbleGain::SphereRadius;
+  /// Bubble tour costs in time, as FUEL's (eq. 3-4, Zhou et al. 2021):
+  /// max(A* length / v_max, |yaw change| / yaw_rate_max), plus on the first
+  /// leg fuel_w_consistency x the angle between the velocity and the
+  /// direction to the viewpoint. false: the A* length (the paper's c).
+  bool bubble_time_cost = false;
   /// Size n_q of the viewpoint queue of the Bubble strategy. [1, 64].
   /// The tour over n_q + 1 nodes is exact (Held-Karp) for n_q + 1 <= 10, else
   /// the LK heuristic with AtspParams::replanning() (optimal on 200 of 200
