@@ -136,6 +136,9 @@ TEST(ExplorerParams, BadFieldsAreNamed) {
   p.vehicle_radius_m = 0.0;
   expectField(p, "ExplorerParams.vehicle_radius_m");
   p = {};
+  p.bubble_gain = static_cast<explorer::BubbleGain>(7);
+  expectField(p, "ExplorerParams.bubble_gain");
+  p = {};
   p.optimizer.rho_time = -1.0;  // component params are checked too, with their own names
   expectField(p, "rho_time");
 }
@@ -146,6 +149,7 @@ TEST(ExplorerParams, StrategyNames) {
   EXPECT_EQ(explorer::strategyFromString("greedy"), Strategy::Greedy);
   EXPECT_THROW(explorer::strategyFromString("nbvp"), InvalidArgument);
   EXPECT_STREQ(explorer::toString(PlanStatus::NoReachableFrontier), "NoReachableFrontier");
+  EXPECT_STREQ(explorer::toString(explorer::BubbleGain::RadiusTimesCoverage), "radius_times_coverage");
 }
 
 // ---------------------------------------------------------------- bad input
