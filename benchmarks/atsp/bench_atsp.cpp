@@ -7,7 +7,10 @@
 #include <time.h>
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <iomanip>
 #include <limits>
 #include <numeric>
 #include <string>
@@ -16,6 +19,7 @@
 #include "bubble/atsp/atsp.hpp"
 #include "bubble/atsp/tsplib.hpp"
 #include "baseline_s2/atsp_s2.hpp"
+#include "baseline_s4/atsp_s4.hpp"
 #include "instances.hpp"
 
 namespace ba = bubble::atsp;
@@ -85,22 +89,60 @@ BENCHMARK(BM_TsplibTimeToOptimum)->DenseRange(0, 8)->Iterations(1)->Unit(benchma
 // computed once per n and instance count and shared by the rows (the n = 30
 // rows below never beat it: `beat_best_known` = 0).
 struct BestKnown { int n = 0; std::vector<double> cost; };
+
+// The reference costs take ~5 CPU minutes at n = 30 (400 instances x 2 x
+// 20,000 trials), so they are cached on disk beside the benchmark binary
+// (BUBBLE_ATSP_BENCH_CACHE_DIR, the build folder): one file per n and count,
+// keyed by a checksum of the instance matrices (a changed generator
+// recomputes). A change of the reference solver does not invalidate it; the
+// `beat_best_known` counters show if a reference is ever beaten.
+double instancesChecksum(int n, int count) {
+  double s = 0.0;
+  for (int i = 0; i < count; ++i) s += ba::bench::pathLikeCosts(n, 500 + i).sum() * (1 + i % 7);
+  return s;
+}
+std::string bestKnownPath(int n, int count) {
+  return std::string(BUBBLE_ATSP_BENCH_CACHE_DIR) + "/best_known_open_n" + std::to_string(n) + "_" +
+         std::to_string(count) + "_t20000_s99_98.txt";
+}
+bool readBestKnown(const std::string& path, double checksum, int count, std::vector<double>& out) {
+  std::ifstream in(path);
+  if (!in) return false;
+  double sum = 0.0;
+  int m = 0;
+  in >> sum >> m;
+  if (!in || m != count || std::abs(sum - checksum) > 1e-6 * std::abs(checksum)) return false;
+  out.resize(static_cast<std::size_t>(count));
+  for (double& v : out) in >> v;
+  return static_cast<bool>(in);
+}
+
 const std::vector<double>& bestKnown(int n, int count) {
   static std::vector<BestKnown> cache;  // benchmark-local; the library keeps no state
   for (const BestKnown& b : cache)
     if (b.n == n && static_cast<int>(b.cost.size()) == count) return b.cost;
   BestKnown b;
   b.n = n;
-  for (int i = 0; i < count; ++i) {
-    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
-    double best = std::numeric_limits<double>::infinity();
-    for (std::uint64_t seed : {99u, 98u}) {
-      ba::AtspParams lp;
-      lp.max_trials = 20000;
-      lp.seed = seed;
-      best = std::min(best, ba::solveOpenTour(c, 0, lp).cost);
+  const double checksum = instancesChecksum(n, count);
+  const std::string path = bestKnownPath(n, count);
+  if (!readBestKnown(path, checksum, count, b.cost)) {
+    b.cost.clear();
+    for (int i = 0; i < count; ++i) {
+      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
+      double best = std::numeric_limits<double>::infinity();
+      for (std::uint64_t seed : {99u, 98u}) {
+        ba::AtspParams lp;
+        lp.max_trials = 20000;
+        lp.seed = seed;
+        best = std::min(best, ba::solveOpenTour(c, 0, lp).cost);
+      }
+      b.cost.push_back(best);
     }
-    b.cost.push_back(best);
+    std::ofstream out(path + ".tmp");
+    out << std::setprecision(17) << checksum << ' ' << count << '\n';
+    for (double v : b.cost) out << v << '\n';
+    out.close();
+    if (out) std::filesystem::rename(path + ".tmp", path);
   }
   cache.push_back(b);
   return cache.back().cost;
@@ -116,8 +158,11 @@ int openCount(int n) { return n == 30 ? 400 : n <= 20 ? 200 : 30; }
 // instance. Best-known: bestKnown() for n <= 30 (400 instances at n = 30); for
 // n = 60 (30 instances) the best of this solve and an 8000-trial run (seed 99).
 // range(0) = n, range(1) = max_trials (0 = default), range(2) = max_depth
-// (0 = default; 1 = replanning() with max_trials set). The row 30/150/1 is
-// AtspParams::replanning() at n = 30.
+// (0 = default; 1 = replanning() with max_trials set as the cap, 0 = its
+// automatic cap). The row 30/0/1 is AtspParams::replanning() at n = 30 (the
+// issue's target; session 4's replanning() was 150 fixed trials, so rows
+// 30/100/1 and 30/150/1 are the session-5 search with the agreement stop
+// under a lower cap).
 void BM_OpenRandom(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
   const int trials = static_cast<int>(state.range(1));
@@ -159,8 +204,8 @@ void BM_OpenRandom(benchmark::State& state) {
   state.counters["beat_best_known"] = beat;
 }
 BENCHMARK(BM_OpenRandom)
-    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 100, 1})->Args({30, 120, 1})
-    ->Args({30, 150, 1})->Args({60, 0, 0})->Args({60, 300, 1})->Args({60, 400, 1})
+    ->Args({10, 0, 0})->Args({30, 0, 0})->Args({30, 60, 0})->Args({30, 0, 1})->Args({30, 100, 1})
+    ->Args({30, 150, 1})->Args({60, 0, 0})->Args({60, 0, 1})->Args({60, 300, 1})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // The n = 30 target counted over instances x seeds: 400 instances x 3 seeds =
@@ -218,10 +263,12 @@ BENCHMARK(BM_OpenSeedsVsBaseline)
     ->Args({30, 150, 210})->Args({30, 150, 250})->Args({20, 100, 140})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
-// The session-4 search against the session-3 search in the same run: the
-// same solver with AtspParams.in_candidates = 0 and forward_insertion = false
-// is exactly the session-3 search (same tours as the session-3 code on these
-// 1200 solves; the session-4 commit only made its position wrapping cheaper).
+// The current search against the session-3 search in the same run: the
+// frozen session-4 solver (baseline_s4) with AtspParams.in_candidates = 0 and
+// forward_insertion = false is exactly the session-3 search (same tours as the
+// session-3 code on these 1200 solves; the session-4 commit only made its
+// position wrapping cheaper). The new side is replanning() (since session 5
+// with the agreement stop; range(1) > 0 sets its trial cap).
 // range(0) = n, range(1) = trials of the new search (0 = replanning() as is),
 // range(2) = trials of the session-3 search (replanning() before session 4:
 // 7 per node, 210 at n = 30, 140 at n = 20). Both max_depth 1.
@@ -239,7 +286,7 @@ void BM_OpenVsSession3Search(benchmark::State& state) {
         ba::AtspParams p = ba::AtspParams::replanning();
         if (state.range(1) > 0) p.max_trials = static_cast<int>(state.range(1));
         p.seed = static_cast<std::uint64_t>(s + 1);
-        ba::AtspParams q = ba::AtspParams::replanning();
+        bubble::atsp_s4::AtspParams q = bubble::atsp_s4::AtspParams::replanning();
         q.max_trials = static_cast<int>(state.range(2));
         q.in_candidates = 0;
         q.forward_insertion = false;
@@ -247,7 +294,7 @@ void BM_OpenVsSession3Search(benchmark::State& state) {
         const double c0 = cpuSeconds();
         const ba::TourResult r = ba::solveOpenTour(c, 0, p);
         const double c1 = cpuSeconds();
-        const ba::TourResult o = ba::solveOpenTour(c, 0, q);
+        const bubble::atsp_s4::TourResult o = bubble::atsp_s4::solveOpenTour(c, 0, q);
         t_new.push_back(c1 - c0);
         t_old.push_back(cpuSeconds() - c1);
         trials_new += r.trials;
@@ -270,6 +317,77 @@ void BM_OpenVsSession3Search(benchmark::State& state) {
 BENCHMARK(BM_OpenVsSession3Search)
     ->Args({30, 0, 210})->Args({30, 0, 250})->Args({30, 120, 210})->Args({30, 100, 210})
     ->Args({20, 0, 140})
+    ->Iterations(1)->Unit(benchmark::kMillisecond);
+
+// The row, same run: AtspParams::replanning() as is (session 5: the
+// agreement stop, 8 trials per node as the cap) against the frozen session-4
+// solver (benchmarks/atsp/baseline_s4, namespace bubble::atsp_s4) with its
+// replanning() (150 trials at n = 30), each solve followed by the baseline's
+// on the same matrix and seed. Best-known: bestKnown() for n <= 30 (400
+// instances at n = 30, 200 at n = 20), else the best of both solves and an
+// 8000-trial run (seed 99). range(0) = n, range(1) = seeds per instance
+// (1..seeds), range(2) = 1: the exact solver off (the explorer's sizes n <= 13
+// use the heuristic above exact_max_n = 10), best-known = Held–Karp.
+void BM_OpenReplanningVsSession4(benchmark::State& state) {
+  const int n = static_cast<int>(state.range(0));
+  const int seeds = static_cast<int>(state.range(1));
+  const bool exact_off = state.range(2) == 1;
+  const int count = exact_off ? 400 : openCount(n);
+  const std::vector<double>* known =
+      !exact_off && n <= 30 && n > 13 ? &bestKnown(n, count) : nullptr;
+  std::vector<double> t_new, t_old;
+  int hits_new = 0, hits_old = 0, beat = 0;
+  long long trials_new = 0;
+  for (auto _ : state) {
+    for (int i = 0; i < count; ++i) {
+      const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 500 + i);
+      double ref = known ? (*known)[static_cast<std::size_t>(i)]
+                         : std::numeric_limits<double>::infinity();
+      if (exact_off) {
+        ref = ba::solveOpenTourExact(c, 0).cost;
+      } else if (!known) {
+        ba::AtspParams lp;
+        lp.max_trials = 8000;
+        lp.seed = 99;
+        ref = ba::solveOpenTour(c, 0, lp).cost;
+      }
+      for (int s = 0; s < seeds; ++s) {
+        ba::AtspParams p = ba::AtspParams::replanning();
+        p.seed = static_cast<std::uint64_t>(s + 1);
+        bubble::atsp_s4::AtspParams q = bubble::atsp_s4::AtspParams::replanning();
+        q.seed = p.seed;
+        if (exact_off) p.exact_max_n = q.exact_max_n = 0;
+        const double c0 = cpuSeconds();
+        const ba::TourResult r = ba::solveOpenTour(c, 0, p);
+        const double c1 = cpuSeconds();
+        const bubble::atsp_s4::TourResult o = bubble::atsp_s4::solveOpenTour(c, 0, q);
+        t_new.push_back(c1 - c0);
+        t_old.push_back(cpuSeconds() - c1);
+        trials_new += r.trials;
+        const double b = known || exact_off ? ref : std::min({ref, r.cost, o.cost});
+        hits_new += r.cost <= b + 1e-9;
+        hits_old += o.cost <= b + 1e-9;
+        beat += r.cost < ref - 1e-9 || o.cost < ref - 1e-9;
+      }
+    }
+  }
+  const double solves = static_cast<double>(count) * seeds;
+  auto mean = [](const std::vector<double>& v) {
+    return std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+  };
+  state.counters["solves"] = solves;
+  state.counters["new_trials"] = static_cast<double>(trials_new) / solves;
+  state.counters["new_median_ms"] = median(t_new) * 1e3;
+  state.counters["new_mean_ms"] = mean(t_new) * 1e3;
+  state.counters["new_pct_at_best"] = 100.0 * hits_new / solves;
+  state.counters["s4_median_ms"] = median(t_old) * 1e3;
+  state.counters["s4_mean_ms"] = mean(t_old) * 1e3;
+  state.counters["s4_pct_at_best"] = 100.0 * hits_old / solves;
+  state.counters["time_ratio"] = median(t_new) / median(t_old);
+  state.counters["beat_best_known"] = beat;  // > 0 for n <= 30: the reference is weak
+}
+BENCHMARK(BM_OpenReplanningVsSession4)
+    ->Args({30, 1, 0})->Args({30, 3, 0})->Args({20, 3, 0})->Args({60, 3, 0})->Args({13, 1, 1})
     ->Iterations(1)->Unit(benchmark::kMillisecond);
 
 // Named baseline for speed: Held–Karp on the same n = 12 open instances; the

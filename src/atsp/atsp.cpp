@@ -56,6 +56,8 @@ void AtspParams::validate() const {
   BUBBLE_CHECK_PARAM(min_auto_trials >= 1, "AtspParams.min_auto_trials", min_auto_trials);
   BUBBLE_CHECK_PARAM(trials_per_node >= 1, "AtspParams.trials_per_node", trials_per_node);
   BUBBLE_CHECK_PARAM(max_stall_trials >= 0, "AtspParams.max_stall_trials", max_stall_trials);
+  BUBBLE_CHECK_PARAM(stop_after_agreeing_runs >= 0, "AtspParams.stop_after_agreeing_runs",
+                     stop_after_agreeing_runs);
   BUBBLE_CHECK_PARAM(restart_stall_trials >= 0, "AtspParams.restart_stall_trials",
                      restart_stall_trials);
   BUBBLE_CHECK_PARAM(restart_noise >= 0.0 && std::isfinite(restart_noise), "AtspParams.restart_noise",
@@ -76,7 +78,12 @@ void AtspParams::validate() const {
 AtspParams AtspParams::replanning() {
   AtspParams p;
   p.max_trials = 0;  // automatic: max(min_auto_trials, trials_per_node * n)
-  p.trials_per_node = 5;
+  // Session 5: stop once 4 runs have reached the same best cost, with 8
+  // trials per node as the cap. At n = 30 the median solve runs ~95 trials
+  // (the fixed 150 of session 4 before) at the same hit rate: easy instances
+  // stop early, hard ones (runs disagree) get up to 240 trials.
+  p.trials_per_node = 8;
+  p.stop_after_agreeing_runs = 4;
   // The reversed-segment 3-opt move and single-node Or-opt: at n = 30 they
   // give the session-3 hit rate in 120 instead of 210 trials.
   p.in_candidates = 3;
@@ -270,6 +277,14 @@ struct AtspSolver::Impl {
   // when no candidate can give a positive partial gain (exact pruning: the
   // loop would have rejected every candidate).
   std::vector<double> minOut, minInner;
+  // Search order: the same candidate sets (the k and k2 out-candidates and
+  // the k3 in-candidates, chosen by reduced cost) sorted by cost, so a loop
+  // pruned by "partial gain - cost <= eps" stops at its first failure instead
+  // of testing every later candidate (session 5: fewer branches; on the n = 30
+  // benchmark instances 0.95 of the time, hit rate unchanged within noise).
+  std::vector<int> outC, innC, inC;
+  std::vector<double> outCost, innCost, inCost;
+  std::vector<std::pair<double, int>> sortBuf;
   double maxRem = 0.0;  // largest entry of rem[0], rem[1]
   std::vector<double> u, v;  // assignment duals
 
@@ -441,6 +456,28 @@ struct AtspSolver::Impl {
         if (r < k2) minInner[i] = std::min(minInner[i], c);
       }
     }
+    // Ties keep the reduced-cost order (stable sort): deterministic.
+    auto sortedCopy = [&](const std::vector<int>& ids, int stride, int take, std::vector<int>& oc,
+                          std::vector<double>& ocost, bool in) {
+      oc.resize(static_cast<std::size_t>(n) * take);
+      ocost.resize(oc.size());
+      sortBuf.resize(static_cast<std::size_t>(take));
+      for (int i = 0; i < n; ++i) {
+        for (int r = 0; r < take; ++r) {
+          const int j = ids[static_cast<std::size_t>(i) * stride + r];
+          sortBuf[r] = {in ? D(j, i) : D(i, j), j};
+        }
+        std::stable_sort(sortBuf.begin(), sortBuf.end(),
+                         [](const auto& a, const auto& b) { return a.first < b.first; });
+        for (int r = 0; r < take; ++r) {
+          oc[static_cast<std::size_t>(i) * take + r] = sortBuf[r].second;
+          ocost[static_cast<std::size_t>(i) * take + r] = sortBuf[r].first;
+        }
+      }
+    };
+    sortedCopy(cand, k, k, outC, outCost, false);
+    sortedCopy(cand, k, k2, innC, innCost, false);
+    if (k3 > 0) sortedCopy(candIn, k3, k3, inC, inCost, true);
   }
 
   void setTour(const std::vector<int>& order) {
@@ -583,8 +620,8 @@ struct AtspSolver::Impl {
       // Every move of this step needs G - D(t1, x) > eps for a candidate x.
       if (G - minOut[t1] <= eps) break;
       const int base = pos[t2];
-      const int* ct1 = &cand[static_cast<std::size_t>(t1) * k];
-      const double* cc1 = &candCost[static_cast<std::size_t>(t1) * k];
+      const int* ct1 = &outC[static_cast<std::size_t>(t1) * k];
+      const double* cc1 = &outCost[static_cast<std::size_t>(t1) * k];
       if (chain_reversals) {
         // 2-opt step: new edge t1 -> b, the segment t2..b reversed, pending
         // edge t2 -> b2 (b2 = succ b). Exact gain in O(1) from prefix sums.
@@ -592,7 +629,7 @@ struct AtspSolver::Impl {
           const int b = ct1[r1];
           if (b == t2) continue;
           const double g1 = G - cc1[r1];
-          if (g1 <= eps) continue;
+          if (g1 <= eps) break;  // cost order: no later candidate passes
           const int b2 = succ(b);
           if (isAdded(b, b2)) continue;
           ensureSums();  // lazily: most calls have no candidate left here
@@ -614,11 +651,11 @@ struct AtspSolver::Impl {
             const int r_b = wrap(pos[b] - base);
             const double g1c = g1 + D(b, b2);
             if (r_b >= 2 && g1c - minIn[t2] > eps) {
-              const int* ci = &candIn[static_cast<std::size_t>(t2) * k3];
-              const double* cci = &candInCost[static_cast<std::size_t>(t2) * k3];
+              const int* ci = &inC[static_cast<std::size_t>(t2) * k3];
+              const double* cci = &inCost[static_cast<std::size_t>(t2) * k3];
               for (int r2 = 0; r2 < k3; ++r2) {
                 const double g2 = g1c - cci[r2];
-                if (g2 <= eps) continue;
+                if (g2 <= eps) break;  // cost order: no later candidate passes
                 const int y2 = ci[r2];
                 const int r_y2 = wrap(pos[y2] - base);
                 if (r_y2 < 1 || r_y2 > r_b - 1) continue;
@@ -640,19 +677,19 @@ struct AtspSolver::Impl {
       for (int r1 = 0; r1 < k; ++r1) {
         const int b2 = ct1[r1];
         const double g1 = G - cc1[r1];
-        if (g1 <= eps) continue;
+        if (g1 <= eps) break;  // cost order: no later candidate passes
         if (b2 == t2) continue;
         const int b = pred(b2);
         if (isAdded(b, b2)) continue;
         const int r_b2 = wrap(pos[b2] - base);
         const double g1b = g1 + D(b, b2);
         if (g1b - minInner[b] <= eps) continue;  // no c2 gives g2 > eps
-        const int* cb = &cand[static_cast<std::size_t>(b) * k];
-        const double* ccb = &candCost[static_cast<std::size_t>(b) * k];
+        const int* cb = &innC[static_cast<std::size_t>(b) * k2];
+        const double* ccb = &innCost[static_cast<std::size_t>(b) * k2];
         for (int r2 = 0; r2 < k2; ++r2) {
           const int c2 = cb[r2];
           const double g2 = g1b - ccb[r2];
-          if (g2 <= eps) continue;
+          if (g2 <= eps) break;  // cost order: no later candidate passes
           if (c2 == b2) continue;
           const int c = pred(c2);
           const int r_c = wrap(pos[c] - base);
@@ -797,11 +834,12 @@ struct AtspSolver::Impl {
       double keep = D(p, p2);
       // g1 = rem + keep - D(p, e) must exceed eps for some candidate e.
       if (maxRem + keep - minOut[p] <= eps) continue;
-      const int* cp = &cand[static_cast<std::size_t>(p) * k];
-      const double* ccp = &candCost[static_cast<std::size_t>(p) * k];
+      const int* cp = &outC[static_cast<std::size_t>(p) * k];
+      const double* ccp = &outCost[static_cast<std::size_t>(p) * k];
       for (int r = 0; r < k; ++r) {
         const int e = cp[r];
         const double g0 = keep - ccp[r];
+        if (maxRem + g0 <= eps) break;  // cost order: no later candidate passes
         const int pe = pos[e];
         for (int L = 2; L <= maxL; ++L) {
           const double g1 = rem[L - 2][pe] + g0;
@@ -854,8 +892,11 @@ struct AtspSolver::Impl {
     do {
       while (q_size > 0) {
         const int a = pop();
-        while (improveFrom(a, max_depth)) {
-        }
+        // One chain per pop: an improving chain re-queues its endpoints
+        // (a among them), so a is searched again from the queue; retrying it
+        // at once as well cost one extra, usually failing, search per
+        // improvement (session 5: 0.95 of the time at n = 30).
+        improveFrom(a, max_depth);
       }
       takeDirty();
     } while (reverse_insertion && reversedInsertionPass());
@@ -933,25 +974,42 @@ struct AtspSolver::Impl {
     // max(25, n^2/36) stalled trials (measured: 25 at n = 30, where the hard
     // instances' tail of trials-to-best-known shrinks from 257 to ~210 trials at
     // the 97th percentile; at n = 60 and 300 trials an interval of 37-60 lost
-    // 8-13 points of hit rate against 120, docs/benchmarks.md).
+    // 8-13 points of hit rate against 120, docs/benchmarks.md). With the
+    // agreement stop, runs of max(30, n^2/30) stalled trials: 30 at n <= 30
+    // (at n = 30 against 20/25/40: the same time/quality curve within noise;
+    // at n = 13-20 shorter runs agreed more often on a wrong cost), 120 at
+    // n = 60.
     const int restartAfter =
         prm.restart_stall_trials > 0
             ? prm.restart_stall_trials
+            : prm.stop_after_agreeing_runs > 0 ? std::max(30, n * n / 30)
             : static_cast<int>(std::min<long long>(
                   std::max(50, 2 * n),
                   std::max<long long>(std::max(25, n * n / 36), trials / 8)));
-    int stall = 0, runStall = 0;
+    int stall = 0, runStall = 0, agreeing = 0;
+    // Agreement stop (stop_after_agreeing_runs): `agreeing` counts the runs
+    // that reached the best cost so far, the run that found it included; a
+    // new best resets it. runFoundBest: the current run set the best cost;
+    // runAgreed: the current run was already counted.
+    bool runAgreed = false, runFoundBest = true;
+    const bool agreement = prm.stop_after_agreeing_runs > 0;
     res.trials = 1;
     for (long long t = 1; t < trials; ++t) {
       if (bestCost <= prm.target_cost) break;
       if (prm.max_stall_trials > 0 && stall >= prm.max_stall_trials) break;
       if (secondsSince(t0) > prm.time_limit_s) { res.status = TourStatus::Timeout; break; }
       if (runStall >= restartAfter) {
+        // The run ended: count it if it reached the best cost found so far
+        // (a new best resets the count).
+        if (runCost <= bestCost + eps && !runAgreed) ++agreeing;
+        runAgreed = false;
+        if (agreement && agreeing >= prm.stop_after_agreeing_runs) break;
         // The run is stuck in a deep basin that local kicks do not leave:
         // start a new run from a randomised greedy tour (LKH's RUNS).
         construct(&rng, prm.restart_noise);
         for (int p = 0; p < n; ++p) push(tour[p]);
         ++res.restarts;
+        runFoundBest = false;
         runStall = 0;
         runCost = std::numeric_limits<double>::infinity();
       } else {
@@ -965,6 +1023,8 @@ struct AtspSolver::Impl {
         bestCost = c;
         best = tour;
         stall = 0;
+        agreeing = 0;
+        runFoundBest = true;
         ++res.improvements;
         res.time_to_best_s = secondsSince(t0);
       }
@@ -972,6 +1032,14 @@ struct AtspSolver::Impl {
         runCost = c;
         runBest = tour;
         runStall = 0;
+        if (agreement && !runFoundBest && c <= bestCost + eps) {
+          // A later run re-found the best cost: count it and end the run now
+          // (its remaining stalled trials would repeat the search the finder
+          // already made from a tour of this cost).
+          ++agreeing;
+          runAgreed = true;
+          runStall = restartAfter;
+        }
       } else if (c <= runCost + eps) {
         runBest = tour;  // equal cost: move along the plateau
         ++runStall;

@@ -252,6 +252,9 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
   p.max_trials = -1;
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.max_trials"));
   p = {};
+  p.stop_after_agreeing_runs = -1;
+  EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.stop_after_agreeing_runs"));
+  p = {};
   p.restart_noise = -0.5;
   EXPECT_TRUE(throwsWith([&] { p.validate(); }, "AtspParams.restart_noise"));
   p.restart_noise = std::nan("");
@@ -264,17 +267,27 @@ TEST(AtspInput, BadInputThrowsNamingTheArgument) {
 // 200 trials) on near-symmetric open n = 30 instances: valid open tours, never
 // below a long run's cost (the long run is not proven optimal, so compare
 // loosely), and within 1% of it on every instance.
-// The replanning preset: valid, 5 trials per node at n = 30, open tours
+// The replanning preset: valid, at most 8 trials per node at n = 30 (the
+// agreement stop ends most solves earlier, after at least 4 runs), open tours
 // within 1% of a long run on path-like instances.
 TEST(AtspOpen, ReplanningPreset) {
   const ba::AtspParams p = ba::AtspParams::replanning();
   EXPECT_NO_THROW(p.validate());
   EXPECT_EQ(p.max_depth, 1);
+  EXPECT_EQ(p.stop_after_agreeing_runs, 4);
+  int early = 0;
   for (int i = 0; i < 10; ++i) {
     const Eigen::MatrixXd c = ba::bench::pathLikeCosts(30, 3000 + i);
     const ba::TourResult r = ba::solveOpenTour(c, 0, p);
     ASSERT_TRUE(r);
-    EXPECT_EQ(r.trials, 150);
+    EXPECT_EQ(r.status, ba::TourStatus::Heuristic);
+    EXPECT_LE(r.trials, 240);
+    if (r.trials < 240) {
+      ++early;
+      // Stopped by agreement: 4 runs ended at the best cost, so at least 3
+      // restarts, each run given 30 stalled trials unless it re-found the best.
+      EXPECT_GE(r.restarts, 3) << "instance " << i;
+    }
     EXPECT_EQ(r.order.front(), 0);
     ba::AtspParams lp;
     lp.max_trials = 3000;
@@ -282,6 +295,54 @@ TEST(AtspOpen, ReplanningPreset) {
     const double ref = ba::solveOpenTour(c, 0, lp).cost;
     EXPECT_LE(r.cost, 1.01 * ref) << "instance " << i;
   }
+  EXPECT_GE(early, 5);  // the rule stops typical instances before the cap
+}
+
+// The agreement stop: off, the budget runs out; on, the same seed gives the
+// same (shorter) search every time, also on a reused solver.
+TEST(AtspBudget, AgreeingRunsStopEarlyAndDeterministically) {
+  const Eigen::MatrixXd c = ba::bench::pathLikeCosts(25, 77);
+  ba::AtspParams p = ba::AtspParams::replanning();
+  p.max_trials = 2000;
+  p.stop_after_agreeing_runs = 0;
+  const ba::TourResult full = ba::solveOpenTour(c, 0, p);
+  EXPECT_EQ(full.trials, 2000);
+  p.stop_after_agreeing_runs = 3;
+  ba::AtspSolver solver(p);
+  const ba::TourResult a = solver.solveOpenTour(c, 0);
+  solver.solveOpenTour(ba::bench::pathLikeCosts(31, 5), 3);
+  const ba::TourResult b = solver.solveOpenTour(c, 0);
+  EXPECT_LT(a.trials, 2000);
+  EXPECT_GE(a.restarts, 2);
+  EXPECT_EQ(a.order, b.order);
+  EXPECT_EQ(a.trials, b.trials);
+  EXPECT_EQ(a.restarts, b.restarts);
+  EXPECT_LE(a.cost, 1.01 * full.cost);
+}
+
+// The planner's sizes: the explorer solves n = n_q + 1 <= 13 with
+// replanning() and Held-Karp only up to 10 nodes. With the exact solver off,
+// the preset against Held-Karp on 600 path-like open instances, n = 5..13,
+// random starts: valid tours, never below the optimum, and optimal on all but
+// a few (1 of these 600 when written; on 1200 solves at n = 13 99.8% optimal,
+// where the session-4 fixed budget was optimal on all at 2.3x the time).
+TEST(AtspHeuristic, ReplanningPresetAgreesWithHeldKarpAtPlannerSizes) {
+  ba::AtspParams p = ba::AtspParams::replanning();
+  p.exact_max_n = 0;
+  ba::AtspSolver solver(p);
+  int worse = 0;
+  for (int rep = 0; rep < 600; ++rep) {
+    const int n = 5 + rep % 9;
+    const Eigen::MatrixXd c = ba::bench::pathLikeCosts(n, 11000 + rep);
+    const ba::TourResult h = solver.solveOpenTour(c, rep % n);
+    const ba::TourResult e = ba::solveOpenTourExact(c, rep % n);
+    ASSERT_TRUE(isPermutation(h.order, n));
+    ASSERT_EQ(h.order[0], rep % n);
+    EXPECT_NEAR(h.cost, ba::openTourCost(c, h.order), 1e-9);
+    EXPECT_GE(h.cost, e.cost - 1e-9);
+    worse += h.cost > e.cost + 1e-9;
+  }
+  EXPECT_LE(worse, 3) << worse << " of 600 above the Held-Karp optimum";
 }
 
 TEST(AtspOpen, FastConfigurationStaysCloseToLongRun) {

@@ -55,6 +55,9 @@ struct AtspParams {
   int trials_per_node = 50;       ///< [1, ...) automatic trial count per node
   /// Stop after this many consecutive trials without improvement; 0 = never.
   int max_stall_trials = 0;
+  /// Stop once this many runs (see restart_stall_trials) have ended at the
+  /// best cost found so far; 0 = never. The trial budget stays the cap.
+  int stop_after_agreeing_runs = 0;
   /// Start a new run (randomised greedy tour) after this many trials without
   /// improving the current run; 0 = automatic, min(max(50, 2n), max(25, n²/36, T/8))
   /// for a budget of T trials (frequent restarts pay off on small budgets).
