@@ -15,7 +15,9 @@
 //     plus Or-opt (single nodes; 2-3 nodes reversed); AP-reduced-cost candidate lists, a
 //     don't-look-bit queue, and multi-trial search with
 //     local reversal-free double-bridge kicks (Martin, Otto & Felten 1991;
-//     Johnson & McGeoch 2002 "Experimental analysis of heuristics for the ATSP").
+//     Johnson & McGeoch 2002 "Experimental analysis of heuristics for the ATSP"),
+//     restarts (runs), and optionally a stop once several runs agree on the
+//     best cost (AtspParams::stop_after_agreeing_runs, on in replanning()).
 //
 //   Eigen::MatrixXd c = ...;                       // c(i, j): cost from i to j
 //   bubble::atsp::TourResult r = bubble::atsp::solveOpenTour(c, /*start=*/0);
@@ -55,12 +57,18 @@ struct AtspParams {
   int trials_per_node = 50;       ///< [1, ...) automatic trial count per node
   /// Stop after this many consecutive trials without improvement; 0 = never.
   int max_stall_trials = 0;
-  /// Stop once this many runs (see restart_stall_trials) have ended at the
-  /// best cost found so far; 0 = never. The trial budget stays the cap.
+  /// [0, ...) stop once this many runs (see restart_stall_trials) have
+  /// reached the best cost found so far (a new best resets the count; a run
+  /// that re-finds the best cost is counted and ended at once); 0 = never.
+  /// The trial budget stays the cap. With it on, the automatic restart
+  /// interval is max(30, n²/30). On (4) in replanning(): easy instances,
+  /// where every run ends in the same tour, stop after ~4 short runs; hard
+  /// ones, where runs disagree, use the cap.
   int stop_after_agreeing_runs = 0;
   /// Start a new run (randomised greedy tour) after this many trials without
   /// improving the current run; 0 = automatic, min(max(50, 2n), max(25, n²/36, T/8))
-  /// for a budget of T trials (frequent restarts pay off on small budgets).
+  /// for a budget of T trials (frequent restarts pay off on small budgets),
+  /// max(30, n²/30) with stop_after_agreeing_runs.
   int restart_stall_trials = 0;
   /// [0, inf) randomisation of a restart's greedy tour: each candidate edge's
   /// key gets up to restart_noise x the mean candidate reduced cost added.
@@ -97,12 +105,13 @@ struct AtspParams {
   void validate() const;
 
   /// Budget for a planner that solves an open tour every cycle (n ~ 10..60):
-  /// max_depth 1 and 5 trials per node (>= 100), in_candidates 3 and
-  /// forward_insertion on, restarts automatic
-  /// (docs/atsp.md, "Choosing a budget"); n <= exact_max_n stays exact.
-  /// At n = 30 (150 trials) about 96.5% of path-like instances end at the
-  /// best-known tour (docs/benchmarks.md, "## atsp"). Set seed and
-  /// time_limit_s as needed.
+  /// max_depth 1, in_candidates 3 and forward_insertion on, stop after 4
+  /// agreeing runs (stop_after_agreeing_runs) with 8 trials per node
+  /// (>= 100) as the cap, restarts automatic (docs/atsp.md, "Choosing a
+  /// budget"); n <= exact_max_n stays exact. At n = 30 about 97% of
+  /// path-like instances end at the best-known tour, the median solve after
+  /// ~95 trials (docs/benchmarks.md, "## atsp"). Set seed and time_limit_s
+  /// as needed.
   static AtspParams replanning();
 };
 
