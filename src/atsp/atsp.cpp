@@ -467,8 +467,13 @@ struct AtspSolver::Impl {
           const int j = ids[static_cast<std::size_t>(i) * stride + r];
           sortBuf[r] = {in ? D(j, i) : D(i, j), j};
         }
-        std::stable_sort(sortBuf.begin(), sortBuf.end(),
-                         [](const auto& a, const auto& b) { return a.first < b.first; });
+        // Insertion sort (stable, no allocation; take <= 64).
+        for (int r = 1; r < take; ++r) {
+          const std::pair<double, int> x = sortBuf[r];
+          int q = r;
+          for (; q > 0 && x.first < sortBuf[q - 1].first; --q) sortBuf[q] = sortBuf[q - 1];
+          sortBuf[q] = x;
+        }
         for (int r = 0; r < take; ++r) {
           oc[static_cast<std::size_t>(i) * take + r] = sortBuf[r].second;
           ocost[static_cast<std::size_t>(i) * take + r] = sortBuf[r].first;
@@ -803,24 +808,30 @@ struct AtspSolver::Impl {
     ensureSums();
     rem[0].resize(n);
     rem[1].resize(n);
+    remOne.resize(n);
+    // One sweep with the three nodes before q rolling along (same values as
+    // separate sweeps; this runs after every tour change of the pass).
+    double mx = -std::numeric_limits<double>::infinity();
+    int p3 = tour[n - 3], p2 = tour[n - 2], p1 = tour[n - 1];  // tour[q-3], tour[q-2], tour[q-1]
     for (int q = 0; q < n; ++q) {
       const int e = tour[q], e2 = tour[q + 1 == n ? 0 : q + 1];
-      for (int L = 2; L <= 3; ++L) {
-        const int pa2 = wrap(q - (L - 1));
-        const int a2 = tour[pa2], a = tour[pa2 == 0 ? n - 1 : pa2 - 1];
-        rem[L - 2][q] = D(a, a2) + D(e, e2) - D(a, e2) + segDiff(pa2, q);
+      const double out = D(e, e2);
+      // L = 2: segment p1 e after p2; L = 3: segment p2 p1 e after p3.
+      const double r2 = D(p2, p1) + out - D(p2, e2) + segDiff(q == 0 ? n - 1 : q - 1, q);
+      const double r3 = D(p3, p2) + out - D(p3, e2) + segDiff(wrap(q - 2), q);
+      rem[0][q] = r2;
+      rem[1][q] = r3;
+      mx = std::max(mx, std::max(r2, r3));
+      if (forward_insertion) {
+        const double r1 = D(p1, e) + out - D(p1, e2);
+        remOne[q] = r1;
+        mx = std::max(mx, r1);
       }
+      p3 = p2;
+      p2 = p1;
+      p1 = e;
     }
-    maxRem = -std::numeric_limits<double>::infinity();
-    for (int q = 0; q < n; ++q) maxRem = std::max({maxRem, rem[0][q], rem[1][q]});
-    if (forward_insertion) {
-      remOne.resize(n);
-      for (int q = 0; q < n; ++q) {
-        const int a = tour[q == 0 ? n - 1 : q - 1], x = tour[q], z = tour[q + 1 == n ? 0 : q + 1];
-        remOne[q] = D(a, x) + D(x, z) - D(a, z);
-        maxRem = std::max(maxRem, remOne[q]);
-      }
-    }
+    maxRem = mx;
     rem_version = tour_version;
   }
 
