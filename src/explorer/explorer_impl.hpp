@@ -94,6 +94,10 @@ struct Explorer::Impl {
   /// Shortens `seed` at its end to the last point (within
   /// arrival_backoff_max_m) that is free with shellKnown; unchanged if none.
   void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;
+  /// The start of `path` up to 0.5 m before its first point (beyond the
+  /// 1.2 m start waiver) where the vehicle sphere would reach unknown
+  /// space; empty when there is no such point.
+  std::vector<Vec3d> knownPrefix(const std::vector<Vec3d>& path) const;
   /// Seed polyline that runs out to the stopping point along v0 and rejoins
   /// `path`; empty when v0 is slow or along the path, or the run-out is blocked.
   std::vector<Vec3d> brakingSeed(const Vec3d& pos, const Vec3d& v0, const std::vector<Vec3d>& path);

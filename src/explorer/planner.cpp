@@ -63,7 +63,8 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // With fly_through the vehicle passes its target: a closest approach
   // within 1 m counts (needsReplan samples it; the smooth trajectory cuts
   // the corner at the viewpoint by up to about half a metre).
-  const bool arrived = !current.stats.horizon_cut && current.stats.passed_viewpoints == 0 &&
+  const bool arrived = !current.stats.horizon_cut && !current.stats.known_prefix &&
+                       current.stats.passed_viewpoints == 0 &&
                        (state.position - current.goal).norm() < 0.5;
   const bool passed = current.stats.passed_viewpoints > 0 &&
                       std::min(target_closest_m, (state.position - target_position).norm()) < 1.0;
@@ -819,6 +820,68 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   // 1 m and 0.5 m, and the other seeds after a seed whose trajectory failed,
   // were tried too: on Forest they rescued 5 of 560 attempts, so a failed
   // target now goes straight to the next target of the tour.)
+  enum class Outcome { Accepted, NextSeed, NextVariant };
+  bool left_known = false;
+  // One seed through corridor, optimiser and the checks; `is_vp`: the seed
+  // ends at the viewpoint (else at an intermediate goal, see below).
+  const auto trySeed = [&](const std::vector<Vec3d>& seed, const trajectory::SphereCorridorBuilder& builder,
+                           bool is_vp) -> Outcome {
+    ++r.stats.trajectory_attempts;
+    trajectory::CorridorResult cr = builder.build(seed, dist);
+    if (!cr) {
+      r.message = std::string("corridor: ") + trajectory::toString(cr.status);
+      return Outcome::NextSeed;
+    }
+    only_corridor_failures = false;
+    // Shorter than the path: the target lies beyond the horizon.
+    const double seed_len = map::pathLength(seed);
+    const bool cut = cr.covered_path_length_m + 1e-6 < seed_len - 0.05;
+    const Vec3d goal = cut ? cr.end_point : seed.back();
+    trajectory::OptimizeResult opt;
+    try {
+      opt = optimizer.optimize(cr.corridor, start, trajectory::BoundaryState(goal));
+    } catch (const InvalidArgument& e) {
+      r.message = std::string("optimizer: ") + e.what();
+      return Outcome::NextSeed;
+    }
+    if (!opt.feasible) {
+      char buf[160];
+      if (opt.rounds == 0)
+        std::snprintf(buf, sizeof buf, "optimizer: %s (boundary state outside the corridor or over the limits)",
+                      trajectory::toString(opt.status));
+      else
+        std::snprintf(buf, sizeof buf,
+                      "optimizer: %s after %d rounds (corridor violation %.3f m, speed %.2f m/s, acc %.2f m/s^2)",
+                      trajectory::toString(opt.status), opt.rounds, opt.max_corridor_violation_m, opt.max_speed_mps,
+                      opt.max_acceleration_mps2);
+      r.message = buf;
+      return Outcome::NextVariant;
+    }
+    if (gate.firstCollisionTime(opt.trajectory)) {
+      r.message = "collision gate";
+      return Outcome::NextVariant;
+    }
+    // Arriving at a viewpoint the vehicle faces its yaw; at a horizon cut
+    // (or an intermediate goal) it faces along the last leg.
+    Vec3d look = arrive_look;
+    if (cut || !is_vp) {
+      look = Vec3d::Zero();
+      const Vec3d leg = goal - opt.trajectory.position(std::max(0.0, opt.trajectory.duration() - 0.5));
+      const double h = std::hypot(leg.x(), leg.y());
+      if (h > 0.05) look = Vec3d(leg.x() / h, leg.y() / h, 0.0);
+    }
+    if (!trajectoryKnownFree(opt.trajectory, s.position, look)) {
+      r.message = "leaves known free space";
+      left_known = true;
+      return Outcome::NextVariant;
+    }
+    r.trajectory = std::move(opt.trajectory);
+    r.corridor = std::move(cr.corridor);
+    r.goal = goal;
+    r.stats.horizon_cut = cut;
+    buildYaw(s, target_yaw, is_vp && !cut, r);
+    return Outcome::Accepted;
+  };
   for (int variant : {0, 3}) {
     trajectory::SphereCorridorParams cp = p.corridor;
     if (variant == 3) {
@@ -830,60 +893,27 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
     if (variant == 3 && !near_obstacle && !only_corridor_failures) break;
     const trajectory::SphereCorridorBuilder builder(cp);
     for (const auto& seed : seeds) {
-      ++r.stats.trajectory_attempts;
-      trajectory::CorridorResult cr = builder.build(seed, dist);
-      if (!cr) {
-        r.message = std::string("corridor: ") + trajectory::toString(cr.status);
-        continue;
+      const Outcome o = trySeed(seed, builder, target_is_viewpoint);
+      if (o == Outcome::Accepted) return true;
+      if (o == Outcome::NextVariant) break;
+    }
+  }
+  // The path runs through space the vehicle's sphere may not enter yet
+  // (free cells next to unknown ones: far, sparsely seen space). Fly the
+  // part of it that is known, stopping short of the first such point: the
+  // vehicle sees the rest on the way and the next plan continues (without
+  // this, a Forest run with 20 m free-space range hovered at the start: all
+  // its targets lay beyond such space).
+  if (left_known) {
+    std::vector<Vec3d> prefix = knownPrefix(fly_planner.shortenPath(path));
+    if (prefix.size() >= 2 && map::pathLength(prefix) >= 0.5) {
+      const std::string why = r.message;
+      if (trySeed(prefix, trajectory::SphereCorridorBuilder(p.corridor), false) == Outcome::Accepted) {
+        r.stats.known_prefix = true;
+        r.message = "known prefix of the path (beyond it: " + why + ")";
+        return true;
       }
-      only_corridor_failures = false;
-      // Shorter than the path: the target lies beyond the horizon.
-      const double seed_len = map::pathLength(seed);
-      const bool cut = cr.covered_path_length_m + 1e-6 < seed_len - 0.05;
-      const Vec3d goal = cut ? cr.end_point : seed.back();
-      trajectory::OptimizeResult opt;
-      try {
-        opt = optimizer.optimize(cr.corridor, start, trajectory::BoundaryState(goal));
-      } catch (const InvalidArgument& e) {
-        r.message = std::string("optimizer: ") + e.what();
-        continue;
-      }
-      if (!opt.feasible) {
-        char buf[160];
-        if (opt.rounds == 0)
-          std::snprintf(buf, sizeof buf, "optimizer: %s (boundary state outside the corridor or over the limits)",
-                        trajectory::toString(opt.status));
-        else
-          std::snprintf(buf, sizeof buf,
-                        "optimizer: %s after %d rounds (corridor violation %.3f m, speed %.2f m/s, acc %.2f m/s^2)",
-                        trajectory::toString(opt.status), opt.rounds, opt.max_corridor_violation_m,
-                        opt.max_speed_mps, opt.max_acceleration_mps2);
-        r.message = buf;
-        break;
-      }
-      if (gate.firstCollisionTime(opt.trajectory)) {
-        r.message = "collision gate";
-        break;
-      }
-      // Arriving at a viewpoint the vehicle faces its yaw; at a horizon cut
-      // it faces along the last leg.
-      Vec3d look = arrive_look;
-      if (cut || !target_is_viewpoint) {
-        look = Vec3d::Zero();
-        const Vec3d leg = goal - opt.trajectory.position(std::max(0.0, opt.trajectory.duration() - 0.5));
-        const double h = std::hypot(leg.x(), leg.y());
-        if (h > 0.05) look = Vec3d(leg.x() / h, leg.y() / h, 0.0);
-      }
-      if (!trajectoryKnownFree(opt.trajectory, s.position, look)) {
-        r.message = "leaves known free space";
-        break;
-      }
-      r.trajectory = std::move(opt.trajectory);
-      r.corridor = std::move(cr.corridor);
-      r.goal = goal;
-      r.stats.horizon_cut = cut;
-      buildYaw(s, target_yaw, target_is_viewpoint && !cut, r);
-      return true;
+      r.message = why + "; known prefix: " + r.message;
     }
   }
   return false;
@@ -924,6 +954,42 @@ bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look) const {
     if (grid.isUnknown(map::CellKey(c.x + o.x, c.y + o.y, c.z + o.z))) return false;
   }
   return true;
+}
+
+std::vector<Vec3d> Explorer::Impl::knownPrefix(const std::vector<Vec3d>& path) const {
+  // Half-cell steps from the start; beyond the start waiver (1.2 m) each
+  // point must be free with every cell of the vehicle sphere known (and
+  // known below for a sensor that sees little below). Cut 0.5 m before the
+  // first point that is not (the smooth trajectory strays from the seed).
+  const double step = 0.5 * p.map_resolution_m, back = 0.5;
+  const Vec3d start = path.front();
+  double walked = 0.0, cut_at = -1.0;
+  for (std::size_t i = 1; i < path.size() && cut_at < 0.0; ++i) {
+    const Vec3d a = path[i - 1], b = path[i];
+    const double len = (b - a).norm();
+    for (double t = 0.0; t < len; t += step) {
+      const Vec3d q = a + (b - a) * (t / len);
+      if ((q - start).norm() <= 1.2) continue;
+      if (!grid.isFree(q) || !shellKnown(q, Vec3d::Zero()) || (sensor_sees_little_below && !belowKnown(q))) {
+        cut_at = walked + t - back;
+        break;
+      }
+    }
+    walked += len;
+  }
+  if (cut_at < 0.0) return {};  // the whole path is known: nothing to shorten
+  std::vector<Vec3d> out{start};
+  double acc = 0.0;
+  for (std::size_t i = 1; i < path.size(); ++i) {
+    const double len = (path[i] - path[i - 1]).norm();
+    if (acc + len >= cut_at) {
+      if (cut_at > acc) out.push_back(path[i - 1] + (path[i] - path[i - 1]) * ((cut_at - acc) / len));
+      break;
+    }
+    out.push_back(path[i]);
+    acc += len;
+  }
+  return out;
 }
 
 void Explorer::Impl::backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const {

@@ -259,6 +259,9 @@ struct PlanStats {
   double path_length_m = 0.0;          ///< A* path to the target
   std::size_t passed_viewpoints = 0;   ///< tour viewpoints after tour[0] on the path (fly_through)
   bool horizon_cut = false;            ///< the trajectory ends at the horizon, not the target
+  /// The path to the target reaches space the vehicle may not enter yet:
+  /// the trajectory ends before it, on the known part of the path.
+  bool known_prefix = false;
 };
 
 struct PlanResult {
