@@ -523,7 +523,7 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     Explorer ex(params);
     VehicleState state = scene.startState();
     double t = 0.0;
-    int checked = 0, trajectories = 0;
+    int checked = 0, trajectories = 0, prefixes = 0;
     for (int step = 0; step < 25; ++step) {
       for (int i = 0; i < 3; ++i, t += 0.1) {
         PointCloud pc;
@@ -536,6 +536,11 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
       ++trajectories;
       const double T = r.trajectory.duration();
       const Vec3d end = r.trajectory.position(T);
+      if (r.stats.known_prefix) {
+        ++prefixes;
+        ASSERT_FALSE(r.tour.empty());
+        EXPECT_GT((end - r.tour[0].position).norm(), 0.45) << "a known prefix ends short of its target";
+      }
       // Near the end, cells on the side of the arrival yaw may be unknown
       // (when the trajectory ends at its viewpoint; otherwise the look
       // direction is not known here and those samples are not checked).
@@ -567,8 +572,8 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     EXPECT_GT(trajectories, 5);
     EXPECT_GT(checked, 5) << "too few samples away from the trajectories' ends";
     total += checked;
-    std::printf("[sphere known] %s: %d trajectories, %d samples checked\n", room ? "room" : "pillars", trajectories,
-                checked);
+    std::printf("[sphere known] %s: %d trajectories (%d known prefixes), %d samples checked\n",
+                room ? "room" : "pillars", trajectories, prefixes, checked);
   }
   EXPECT_GT(total, 50);
 }
