@@ -159,6 +159,8 @@ struct Explorer::Impl {
   };
   std::size_t dead_plans = 0;
   std::deque<std::pair<double, std::size_t>> known_history;  ///< (stamp, known cells) per plan
+  /// Stamp of the last plan that returned an Exploring trajectory (or of the first plan).
+  double last_exploring_s = 0.0;
   // Frontier cells looked at from close range, unoccluded, in many scans but
   // still frontier (their unknown side cannot be seen: grazing surfaces,
   // gaps between obstacles): ignored from then on, or exploration would

@@ -42,6 +42,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
       if (!r.timings.has(n)) r.timings.add(n, 0.0);
     r.timings.add("total", total.elapsedSeconds() + r.timings.get("frontier"));
     if (r.hasTrajectory() || st != PlanStatus::Exploring) adoptTrajectory(r);
+    if (st == PlanStatus::Exploring && r.hasTrajectory()) last_exploring_s = state.stamp_s;
     return r;
   };
 
@@ -51,6 +52,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   if (!home_set) {
     home_set = true;
     home = state.position;
+    last_exploring_s = state.stamp_s;
   }
   if (grid.isOccupied(state.position) || gate.inCollision(state.position))
     return finish(PlanStatus::StartBlocked, "vehicle inside an obstacle");
@@ -90,6 +92,11 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
       static_cast<double>(grid.knownCellCount()) <
           (1.0 + p.stagnation_growth) * static_cast<double>(known_history.front().second);
   pass_yaws.clear();
+  // Stagnant because no plan found a safe trajectory over the whole window
+  // (the vehicle hovered): that is not the end of the exploration.
+  if (stagnant && !fe.clusters().empty() && state.stamp_s - last_exploring_s >= stagnation_window_s)
+    return finish(PlanStatus::NoReachableFrontier,
+                  "stuck: no safe trajectory to any viewpoint since t = " + std::to_string(last_exploring_s) + " s");
   if (fe.clusters().empty() || stagnant) {
     if (p.return_home && (state.position - home).norm() > 0.5) {
       StartPath sp = pathFromStart(home, true, r.stats);

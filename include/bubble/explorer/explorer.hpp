@@ -222,7 +222,9 @@ struct ExplorerParams {
   /// automatic: max(40 s, the time to fly the box diagonal twice at v_max) —
   /// long enough to cross the map to a far frontier (a fixed 40 s ended a
   /// Forest run at 22% while it crossed explored space; a fixed 120 s added
-  /// a two-minute tail to the small Pillars scene).
+  /// a two-minute tail to the small Pillars scene). Not when no plan found a
+  /// trajectory over the whole window (the vehicle hovered, stuck): that
+  /// returns NoReachableFrontier, and planning goes on.
   double stagnation_window_s = -1.0;
   double stagnation_growth = 0.002;
 
