@@ -237,16 +237,21 @@ TEST_P(PlanInvariants, QueueTourPathAndTrajectory) {
   if (GetParam() == Strategy::Bubble) {
     EXPECT_LE(r.queue.size(), p.n_q);
     EXPECT_EQ(r.queue.size(), std::min(p.n_q, r.stats.viewpoints));
-    // Gain recomputed from its definition: r(s) exp(-lambda |v - xi|).
-    for (std::size_t i = 0; i < r.queue.size(); ++i) {
-      const double g = r.queue[i].sphere_radius_m *
-                       std::exp(-p.lambda_per_m * (r.queue[i].position - w.state.position).norm());
-      EXPECT_NEAR(r.queue_gains[i], g, 1e-9);
-    }
+    // Gain recomputed from its definition: w(v) exp(-lambda |v - xi|), w the
+    // sphere radius times the coverage (the default bubble_gain).
+    EXPECT_EQ(p.bubble_gain, explorer::BubbleGain::RadiusTimesCoverage);
+    const auto gain = [&](const viewpoint::Viewpoint& v) {
+      return v.sphere_radius_m * static_cast<double>(v.coverage) *
+             std::exp(-p.lambda_per_m * (v.position - w.state.position).norm());
+    };
+    for (std::size_t i = 0; i < r.queue.size(); ++i) EXPECT_NEAR(r.queue_gains[i], gain(r.queue[i]), 1e-9);
     // No candidate outside the queue has a higher gain than its last entry.
     for (const auto& v : w.ex->viewpoints()) {
-      const double g = v.sphere_radius_m * std::exp(-p.lambda_per_m * (v.position - w.state.position).norm());
-      EXPECT_LE(g, r.queue_gains.front() + 1e-9);
+      bool queued = false;
+      for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
+      if (!queued) {
+        EXPECT_LE(gain(v), r.queue_gains.back() + 1e-9);
+      }
     }
   }
   for (std::size_t i = 1; i < r.queue_gains.size(); ++i) EXPECT_GE(r.queue_gains[i - 1], r.queue_gains[i]);

@@ -107,12 +107,21 @@ struct ExplorerParams {
   double yaw_rate_max_rps = 1.5;  ///< yaw reference rate limit. (0, 10]
   /// Gain decay lambda of g(v) = r(s) exp(-lambda c(v, xi)) [1/m]. [0, 10].
   double lambda_per_m = 0.15;
-  /// What the Bubble queue ranks viewpoints by (w of the gain above).
-  BubbleGain bubble_gain = BubbleGain::SphereRadius;
+  /// What the Bubble queue ranks viewpoints by (w of the gain above). The
+  /// default weights the paper's sphere radius by the viewpoint's coverage:
+  /// the radius alone picks big spheres that see little (11-33 frontier
+  /// cells) next to the vehicle. Measured closed loop, AVIA, 300 s, seeds
+  /// 1 / 2 (docs/benchmarks.md, explorer): coverage Building 36.0 / 36.4%
+  /// (radius alone 27.2 / 31.2%, coverage alone 26.8 / 30.8%), Forest
+  /// 37.5 / 29.4% (15.0 / 34.7%, 20.5 / 16.9%).
+  BubbleGain bubble_gain = BubbleGain::RadiusTimesCoverage;
   /// Bubble tour costs in time, as FUEL's (eq. 3-4, Zhou et al. 2021):
   /// max(A* length / v_max, |yaw change| / yaw_rate_max), plus on the first
   /// leg fuel_w_consistency x the angle between the velocity and the
   /// direction to the viewpoint. false: the A* length (the paper's c).
+  /// Off: no clear gain measured (300 s, AVIA, seeds 1 / 2, with the
+  /// coverage-weighted gain: Building 34.6 / 37.7% vs 36.0 / 36.4%, Forest
+  /// 53.4 / 18.9% vs 37.5 / 29.4%; single runs differ by +-10 points).
   bool bubble_time_cost = false;
   /// Size n_q of the viewpoint queue of the Bubble strategy. [1, 64].
   /// The tour over n_q + 1 nodes is exact (Held-Karp) for n_q + 1 <= 10, else
