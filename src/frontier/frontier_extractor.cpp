@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <iterator>
+#include <cstring>
 #include <limits>
 
 #include "bubble/core/error.hpp"
@@ -457,15 +458,7 @@ void FrontierExtractor::recomputeAll() {
   Stopwatch sw;
   for (FrontierCluster& c : clusters_) {
     removed_ids_.push_back(c.id);
-    // Keep the storage for the clusters about to be emitted (as update does).
-    if (key_pool_.size() < 4096 && c.keys.capacity() > 0) {
-      c.keys.clear();
-      key_pool_.push_back(std::move(c.keys));
-    }
-    if (cell_pool_.size() < 4096 && c.cells.capacity() > 0) {
-      c.cells.clear();
-      cell_pool_.push_back(std::move(c.cells));
-    }
+    poolStorage(c);  // keep the storage for the clusters about to be emitted (as update does)
   }
   clusters_.clear();
   components_.clear();
@@ -662,14 +655,7 @@ void FrontierExtractor::retireClusters(const std::vector<std::uint64_t>& ids, st
     if (it == clusters_.end() || it->id != id) continue;
     // Keep the storage: the next cluster of similar size reuses it instead
     // of a fresh allocation (a scan re-emits ~2e5 cells, see docs/frontier.md).
-    if (key_pool_.size() < 4096 && it->keys.capacity() > 0) {
-      it->keys.clear();
-      key_pool_.push_back(std::move(it->keys));
-    }
-    if (cell_pool_.size() < 4096 && it->cells.capacity() > 0) {
-      it->cells.clear();
-      cell_pool_.push_back(std::move(it->cells));
-    }
+    poolStorage(*it);
   }
 }
 
@@ -787,7 +773,8 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     }
     // Output pass: keys, centres and the extent along the axis in one sweep,
     // into storage recycled from retired clusters when there is some.
-    FrontierCluster fc = takePooledCluster();
+    FrontierCluster fc = takePooledCluster(n);
+    fc.keys.clear();
     if (part.rev) {
       const std::reverse_iterator<const CellKey*> rb(buf[part.buf] + part.end), re(buf[part.buf] + part.begin);
       fc.keys.assign(rb, re);
@@ -825,16 +812,32 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
   }
 }
 
-FrontierCluster FrontierExtractor::takePooledCluster() {
+namespace {
+inline int floorLog2(std::size_t v) { return v == 0 ? 0 : 63 - __builtin_clzll(static_cast<unsigned long long>(v)); }
+}  // namespace
+
+void FrontierExtractor::poolStorage(FrontierCluster& c) {
+  // Contents are kept (no clear): see PooledStorage.
+  const std::size_t n = std::min(c.keys.size(), c.cells.size());
+  if (n == 0 || pool_count_ >= 4096) return;
+  const int cls = std::min(kPoolClasses - 1, floorLog2(n));
+  pool_[cls].push_back(PooledStorage{std::move(c.keys), std::move(c.cells)});
+  ++pool_count_;
+}
+
+FrontierCluster FrontierExtractor::takePooledCluster(std::size_t n) {
+  // Smallest class whose vectors surely hold n elements (the top of class
+  // floor(log2 n) when it is large enough): no reallocation on output.
   FrontierCluster fc;
-  if (!key_pool_.empty()) {
-    fc.keys = std::move(key_pool_.back());
-    key_pool_.pop_back();
-  }
-  if (!cell_pool_.empty()) {
-    fc.cells = std::move(cell_pool_.back());
-    cell_pool_.pop_back();
-  }
+  if (pool_count_ == 0) return fc;
+  int cls = std::min(kPoolClasses - 1, floorLog2(n));
+  if (pool_[cls].empty() || pool_[cls].back().keys.size() < n || pool_[cls].back().cells.size() < n) ++cls;
+  while (cls < kPoolClasses && pool_[cls].empty()) ++cls;
+  if (cls >= kPoolClasses) return fc;
+  fc.keys = std::move(pool_[cls].back().keys);
+  fc.cells = std::move(pool_[cls].back().cells);
+  pool_[cls].pop_back();
+  --pool_count_;
   return fc;
 }
 
@@ -880,43 +883,51 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
   // integers.
   if (ncols == 0) return;
   const double r = grid_.resolution();
-  std::vector<std::uint16_t>& ac = arena_col_;
-  std::vector<std::uint64_t>& ab = arena_bits_;
-  std::vector<ColSums>& as = arena_sums_;
-  ac.assign(col, col + ncols);
-  ab.assign(bits, bits + ncols);
+  // The arena holds parts as ranges of column records (one array: one store
+  // stream per side in the partition). Its size only grows; `top` is the
+  // used length, so no value-initialisation on every cut.
+  std::vector<ArenaCol>& arena = arena_;
+  if (arena.size() < 4 * ncols + 64) arena.resize(4 * ncols + 64);
+  std::size_t top = ncols;
   const std::uint8_t* colx = col_x_.data();
   const std::uint8_t* coly = col_y_.data();
   const int nbytes = (map::detail::kChunkDim << block_shift_) / 8;
-  // Each arena column carries its cells' count, sum and sum of squares of z:
-  // a column wholly on one side of a cut keeps them, only the columns the
-  // plane crosses are summed again.
-  as.resize(ncols);
-  for (std::size_t i = 0; i < ncols; ++i) {
-    std::int64_t n, sz, szz;
-    columnSums(bits[i], nbytes, n, sz, szz);
-    as[i] = ColSums{static_cast<std::int32_t>(n), static_cast<std::int32_t>(sz), static_cast<std::int32_t>(szz)};
+  double zc[64];  // cell-centre z of each bit, as (z + 0.5) * r
+  for (int b = 0; b < 64; ++b) zc[b] = (oz + b + 0.5) * r;
+  // Each column record carries its x, y, lowest and highest z and its
+  // cells' count, sum and sum of squares of z: a column wholly on one side
+  // of a cut keeps them, only the columns the plane crosses are summed again.
+  {
+    ArenaCol* ac = arena.data();
+    for (std::size_t i = 0; i < ncols; ++i) {
+      std::int64_t n, sz, szz;
+      columnSums(bits[i], nbytes, n, sz, szz);
+      ac[i] = ArenaCol{bits[i], static_cast<std::int32_t>(n), static_cast<std::int32_t>(sz),
+                       static_cast<std::int32_t>(szz), colx[col[i]], coly[col[i]],
+                       static_cast<std::uint8_t>(__builtin_ctzll(bits[i])),
+                       static_cast<std::uint8_t>(63 - __builtin_clzll(bits[i]))};
+    }
   }
   const auto sums = [&](std::size_t b0, std::size_t e0) {
+    const ArenaCol* ac = arena.data();
     std::int64_t n = 0, sx = 0, sy = 0, szs = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
     std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
     std::int32_t zlo = ylo, zhi = yhi;
     for (std::size_t i = b0; i < e0; ++i) {
-      const std::int64_t x = colx[ac[i]], y = coly[ac[i]];
-      const std::uint64_t w = ab[i];
-      const std::int64_t nc = as[i].n, sc = as[i].sz, scc = as[i].szz;
+      const std::int64_t x = ac[i].x, y = ac[i].y;
+      const std::int64_t nc = ac[i].n, sc = ac[i].sz, scc = ac[i].szz;
       n += nc, sx += x * nc, sy += y * nc, szs += sc;
       xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
       ylo = std::min(ylo, static_cast<std::int32_t>(y)), yhi = std::max(yhi, static_cast<std::int32_t>(y));
-      zlo = std::min(zlo, static_cast<std::int32_t>(__builtin_ctzll(w)));
-      zhi = std::max(zhi, static_cast<std::int32_t>(63 - __builtin_clzll(w)));
+      zlo = std::min(zlo, static_cast<std::int32_t>(ac[i].zl));
+      zhi = std::max(zhi, static_cast<std::int32_t>(ac[i].zh));
     }
     Moments m;
     m.n = static_cast<double>(n);
     m.s[0] = static_cast<double>(sx), m.s[1] = static_cast<double>(sy), m.s[2] = static_cast<double>(szs);
     m.ss[0] = static_cast<double>(xx), m.ss[1] = static_cast<double>(xy), m.ss[2] = static_cast<double>(xz);
     m.ss[3] = static_cast<double>(yy), m.ss[4] = static_cast<double>(yz), m.ss[5] = static_cast<double>(zz);
-    m.lo[0] = colx[ac[b0]], m.hi[0] = colx[ac[e0 - 1]];  // columns sorted by x first
+    m.lo[0] = ac[b0].x, m.hi[0] = ac[e0 - 1].x;  // columns sorted by x first
     m.lo[1] = ylo, m.hi[1] = yhi, m.lo[2] = zlo, m.hi[2] = zhi;
     return m;
   };
@@ -940,11 +951,11 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     bool have_extent = false;
     const auto extentPass = [&]() {
+      const ArenaCol* ac = arena.data();
       for (std::size_t i = part.begin; i < part.end; ++i) {
-        const std::uint64_t w = ab[i];
-        const double A = colx[ac[i]] * ax + coly[ac[i]] * ay - c0;
-        const double p1 = A + az * static_cast<double>(__builtin_ctzll(w));
-        const double p2 = A + az * static_cast<double>(63 - __builtin_clzll(w));
+        const double A = ac[i].x * ax + ac[i].y * ay - c0;
+        const double p1 = A + az * static_cast<double>(ac[i].zl);
+        const double p2 = A + az * static_cast<double>(ac[i].zh);
         pmin = std::min(pmin, std::min(p1, p2));
         pmax = std::max(pmax, std::max(p1, p2));
       }
@@ -963,10 +974,11 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     if (must_cut || (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m)) {
       // Partition into the arena's end: side a at [E, E + na),
       // side b at [E + len, E + len + nb), b then moved down behind a.
-      const std::size_t E = ac.size();
-      ac.resize(E + 2 * len);
-      ab.resize(E + 2 * len);
-      as.resize(E + 2 * len);
+      const std::size_t E = top;
+      if (arena.size() < E + 2 * len) arena.resize(2 * (E + 2 * len));
+      ArenaCol* ac = arena.data();
+      ArenaCol* outa = ac + E;
+      ArenaCol* outb = ac + E + len;
       std::size_t na = 0, nb = 0;
       // Side a's moments (side b's are the difference) and both sides' y/z
       // bounds, summed in the same pass.
@@ -976,18 +988,30 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
       for (std::size_t i = part.begin; i < part.end; ++i) {
-        const std::uint16_t c = ac[i];
-        const std::uint64_t w = ab[i];
-        const std::int32_t cxi = colx[c], cyi = coly[c];
+        const ArenaCol c = ac[i];
+        const std::int32_t cxi = c.x, cyi = c.y;
         const double A = cxi * ax + cyi * ay - c0;
-        const std::int64_t zl = __builtin_ctzll(w), zh = 63 - __builtin_clzll(w);
+        const std::int64_t zl = c.zl, zh = c.zh;
         const double p1 = A + az * static_cast<double>(zl), p2 = A + az * static_cast<double>(zh);
+        if (p1 < 0.0 && p2 < 0.0) {  // wholly on side a
+          const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
+          const std::int64_t x = cxi, y = cyi;
+          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
+          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
+          bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
+          outa[na++] = c;
+          continue;
+        }
+        if (p1 >= 0.0 && p2 >= 0.0) {  // wholly on side b
+          bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
+          bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(zl)), bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(zh));
+          outb[nb++] = c;
+          continue;
+        }
+        const std::uint64_t w = c.bits;
         std::uint64_t ma;
-        if (p1 < 0.0 && p2 < 0.0) {
-          ma = w;
-        } else if (p1 >= 0.0 && p2 >= 0.0) {
-          ma = 0;
-        } else if (az > 0.0) {  // side a: z below the first z with p >= 0
+        if (az > 0.0) {  // side a: z below the first z with p >= 0
           std::int64_t t = static_cast<std::int64_t>(std::ceil(-A / az));
           t = std::max(zl, std::min(zh + 1, t));
           while (t > zl && A + az * static_cast<double>(t - 1) >= 0.0) --t;
@@ -1001,56 +1025,58 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
           ma = w & ~lowBits(t);
         }
         const std::uint64_t mb = w & ~ma;
-        ColSums sa = as[i], sb{0, 0, 0};
-        if (ma != w) {
-          if (ma == 0) {
-            sb = sa, sa = ColSums{0, 0, 0};
+        // The plane crosses the column (p1, p2 on both sides), so both
+        // halves hold cells: ma holds the end with p < 0, mb the other
+        // (guarded all the same).
+        if (ma == 0 || mb == 0) {
+          if (ma) {
+            const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
+            const std::int64_t x = cxi, y = cyi;
+            sn += nc, sx += x * nc, sy += y * nc, szs += sc;
+            xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+            bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
+            bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
+            outa[na++] = c;
           } else {
-            std::int64_t n1, s1, q1;
-            columnSums(ma, nbytes, n1, s1, q1);
-            sb = ColSums{sa.n - static_cast<std::int32_t>(n1), sa.sz - static_cast<std::int32_t>(s1),
-                         sa.szz - static_cast<std::int32_t>(q1)};
-            sa = ColSums{static_cast<std::int32_t>(n1), static_cast<std::int32_t>(s1), static_cast<std::int32_t>(q1)};
+            bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
+            bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(zl)), bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(zh));
+            outb[nb++] = c;
           }
+          continue;
         }
-        if (ma) {
-          const std::int64_t nc = sa.n, sc = sa.sz, scc = sa.szz;
+        std::int64_t n1, s1, q1;
+        columnSums(ma, nbytes, n1, s1, q1);
+        ArenaCol a = c, b = c;
+        a.bits = ma, a.n = static_cast<std::int32_t>(n1), a.sz = static_cast<std::int32_t>(s1),
+        a.szz = static_cast<std::int32_t>(q1);
+        a.zl = static_cast<std::uint8_t>(__builtin_ctzll(ma)), a.zh = static_cast<std::uint8_t>(63 - __builtin_clzll(ma));
+        b.bits = mb, b.n = c.n - a.n, b.sz = c.sz - a.sz, b.szz = c.szz - a.szz;
+        b.zl = static_cast<std::uint8_t>(__builtin_ctzll(mb)), b.zh = static_cast<std::uint8_t>(63 - __builtin_clzll(mb));
+        {
+          const std::int64_t nc = a.n, sc = a.sz, scc = a.szz;
           const std::int64_t x = cxi, y = cyi;
           sn += nc, sx += x * nc, sy += y * nc, szs += sc;
           xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
-          bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
-          bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(__builtin_ctzll(ma)));
-          bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(63 - __builtin_clzll(ma)));
         }
-        if (mb) {
-          bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
-          bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(__builtin_ctzll(mb)));
-          bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(63 - __builtin_clzll(mb)));
-        }
-        ac[E + na] = c, ab[E + na] = ma, as[E + na] = sa;
-        na += ma != 0;
-        ac[E + len + nb] = c, ab[E + len + nb] = mb, as[E + len + nb] = sb;
-        nb += mb != 0;
+        bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
+        bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(a.zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(a.zh));
+        bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
+        bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(b.zl)), bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(b.zh));
+        outa[na++] = a;
+        outb[nb++] = b;
       }
       if (na > 0 && nb > 0) {
-        std::copy(ac.begin() + static_cast<std::ptrdiff_t>(E + len), ac.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
-                  ac.begin() + static_cast<std::ptrdiff_t>(E + na));
-        std::copy(ab.begin() + static_cast<std::ptrdiff_t>(E + len), ab.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
-                  ab.begin() + static_cast<std::ptrdiff_t>(E + na));
-        std::copy(as.begin() + static_cast<std::ptrdiff_t>(E + len), as.begin() + static_cast<std::ptrdiff_t>(E + len + nb),
-                  as.begin() + static_cast<std::ptrdiff_t>(E + na));
-        ac.resize(E + na + nb);
-        ab.resize(E + na + nb);
-        as.resize(E + na + nb);
+        std::memmove(outa + na, outb, nb * sizeof(ArenaCol));
+        top = E + na + nb;
         Moments ma_m;
         ma_m.n = static_cast<double>(sn);
         ma_m.s[0] = static_cast<double>(sx), ma_m.s[1] = static_cast<double>(sy), ma_m.s[2] = static_cast<double>(szs);
         ma_m.ss[0] = static_cast<double>(xx), ma_m.ss[1] = static_cast<double>(xy), ma_m.ss[2] = static_cast<double>(xz);
         ma_m.ss[3] = static_cast<double>(yy), ma_m.ss[4] = static_cast<double>(yz), ma_m.ss[5] = static_cast<double>(zz);
         Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
-        ma_m.lo[0] = colx[ac[E]], ma_m.hi[0] = colx[ac[E + na - 1]];
+        ma_m.lo[0] = ac[E].x, ma_m.hi[0] = ac[E + na - 1].x;
         ma_m.lo[1] = bnd[0], ma_m.hi[1] = bnd[1], ma_m.lo[2] = bnd[2], ma_m.hi[2] = bnd[3];
-        mb_m.lo[0] = colx[ac[E + na]], mb_m.hi[0] = colx[ac[E + na + nb - 1]];
+        mb_m.lo[0] = ac[E + na].x, mb_m.hi[0] = ac[E + na + nb - 1].x;
         mb_m.lo[1] = bnd[4], mb_m.hi[1] = bnd[5], mb_m.lo[2] = bnd[6], mb_m.hi[2] = bnd[7];
         // Push b first so a (lower side) is emitted first: deterministic order.
         work.push_back(Part{E + na, E + na + nb, mb_m});
@@ -1059,27 +1085,40 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       }
       // All on one side (cannot happen for an extent above the limit, > 0):
       // the part stays as it is.
-      ac.resize(E);
-      ab.resize(E);
-      as.resize(E);
       have_extent = false;
       pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     }
     if (!have_extent) extentPass();
-    // Output: keys and centres, columns ascending and z ascending (CellKey order).
-    FrontierCluster fc = takePooledCluster();
+    // Output: keys and centres, columns ascending and z ascending (CellKey
+    // order), straight into the cluster's vectors.
     const std::size_t n = static_cast<std::size_t>(part.m.n);
-    fc.keys.clear();
-    fc.keys.reserve(n);
+    FrontierCluster fc = takePooledCluster(n);
     fc.cells.resize(n);  // Vec3d's default constructor does not initialise
     Vec3d* cd = fc.cells.data();
-    for (std::size_t i = part.begin; i < part.end; ++i) {
-      const std::int32_t x = ox + colx[ac[i]], y = oy + coly[ac[i]];
-      const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
-      for (std::uint64_t v = ab[i]; v; v &= v - 1) {
-        const std::int32_t z = oz + __builtin_ctzll(v);
-        fc.keys.emplace_back(x, y, z);
-        *cd++ = Vec3d(xr, yr, (z + 0.5) * r);
+    const ArenaCol* ac = arena.data();
+    if (fc.keys.size() >= n) {  // pooled: shrinks, no allocation, no initialisation
+      fc.keys.resize(n);
+      CellKey* kd = fc.keys.data();
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
+        const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
+        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) {
+          const int b = __builtin_ctzll(v);
+          *kd++ = CellKey(x, y, oz + b);
+          *cd++ = Vec3d(xr, yr, zc[b]);
+        }
+      }
+    } else {  // fresh storage: appended (resize would zero the keys first)
+      fc.keys.clear();
+      fc.keys.reserve(n);
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
+        const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
+        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) {
+          const int b = __builtin_ctzll(v);
+          fc.keys.emplace_back(x, y, oz + b);
+          *cd++ = Vec3d(xr, yr, zc[b]);
+        }
       }
     }
     const std::int32_t* lo = part.m.lo;
@@ -1171,11 +1210,18 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   if (stack_.size() < block_bits + 9) stack_.resize(block_bits + 9);
   if (pend_.size() != PP) pend_.assign(PP, 0);
   if (touched_.size() < PP) touched_.resize(PP);
-  std::vector<BlockComp> old;
+  std::vector<BlockComp>& old = old_comps_;
+  old.clear();
   auto it = block_comps_.find(packed_block);
   if (it != block_comps_.end()) old.swap(it->second);
   std::size_t oi = 0;  // next stored component not yet matched or retired
-  std::vector<BlockComp> now;
+  std::vector<BlockComp>& now = now_comps_;
+  now.clear();
+  // A retired component's vectors are reused (contents kept, as pool_).
+  const auto retireComp = [&](BlockComp& bc) {
+    retireClusters(bc.cluster_ids, dead_ids);
+    if (comp_pool_.size() < 4096) comp_pool_.push_back(std::move(bc));
+  };
   const std::int32_t ox = bx * W - 1, oy = by * W - 1, oz = bz * W;  // -1: padding
   const std::ptrdiff_t off[8] = {-P - 1, -P, -P + 1, -1, 1, P - 1, P, P + 1};
   std::uint64_t* cols = cols_.data();
@@ -1258,7 +1304,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       };
       const std::uint64_t key = orderKey(c0, seed);
       while (oi < old.size() && orderKey(old[oi].col.front(), old[oi].bits.front()) < key) {
-        retireClusters(old[oi].cluster_ids, dead_ids);
+        retireComp(old[oi]);
         ++oi;
       }
       // Unchanged component (same cell set as before): keep its clusters.
@@ -1267,15 +1313,22 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         ++oi;
         continue;
       }
-      now.emplace_back();
-      now.back().col = sc_col;
-      now.back().bits = sc_bits;
-      now.back().small = small;
-      now.back().fresh = small;
-      if (!small) emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, now.back().cluster_ids);
+      if (comp_pool_.empty()) {
+        now.emplace_back();
+      } else {
+        now.push_back(std::move(comp_pool_.back()));
+        comp_pool_.pop_back();
+      }
+      BlockComp& nc = now.back();
+      nc.col.assign(sc_col.begin(), sc_col.end());
+      nc.bits.assign(sc_bits.begin(), sc_bits.end());
+      nc.cluster_ids.clear();
+      nc.small = small;
+      nc.fresh = small;
+      if (!small) emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, nc.cluster_ids);
     }
   }
-  for (; oi < old.size(); ++oi) retireClusters(old[oi].cluster_ids, dead_ids);
+  for (; oi < old.size(); ++oi) retireComp(old[oi]);
   if (now.empty()) {
     if (it != block_comps_.end()) block_comps_.erase(it);
   } else if (it != block_comps_.end()) {

@@ -175,8 +175,11 @@ class FrontierExtractor {
   /// is per column, not per cell (frontier columns hold ~7 cells on average).
   void emitColumns(const std::uint16_t* col, const std::uint64_t* bits, std::size_t ncols, std::int32_t ox,
                    std::int32_t oy, std::int32_t oz, std::vector<std::uint64_t>& ids);
-  /// A cluster object with storage recycled from retired clusters.
-  FrontierCluster takePooledCluster();
+  /// A cluster object with storage recycled from retired clusters (one whose
+  /// vectors hold at least n elements when the pool has one).
+  FrontierCluster takePooledCluster(std::size_t n);
+  /// Moves a retired cluster's vectors into the pool.
+  void poolStorage(FrontierCluster& c);
   /// Marks the clusters with these ids dead (their vectors go to the pool
   /// for reuse by emitClusters) and appends the ids to `dead_ids`.
   void retireClusters(const std::vector<std::uint64_t>& ids, std::vector<std::uint64_t>& dead_ids);
@@ -243,14 +246,28 @@ class FrontierExtractor {
   std::vector<std::uint16_t> scratch_col_;
   std::vector<std::uint8_t> col_x_, col_y_;  ///< padded column index -> x + 1, y + 1
   std::vector<std::uint64_t> scratch_bits_;
-  std::vector<std::uint16_t> arena_col_;  ///< emitColumns: parts as column ranges
-  std::vector<std::uint64_t> arena_bits_;
-  struct ColSums {
-    std::int32_t n, sz, szz;  ///< count, sum and sum of squares of the column's z bits
+  /// emitColumns: a column of a part: its z bits, their count, sum and sum
+  /// of squares, padded column x and y, lowest and highest bit.
+  struct ArenaCol {
+    std::uint64_t bits;
+    std::int32_t n, sz, szz;
+    std::uint8_t x, y, zl, zh;
   };
-  std::vector<ColSums> arena_sums_;
-  std::vector<std::vector<map::CellKey>> key_pool_;  ///< retired clusters' vectors, reused
-  std::vector<std::vector<Vec3d>> cell_pool_;
+  std::vector<ArenaCol> arena_;  ///< emitColumns: parts as column ranges
+  /// Retired clusters' vectors, reused by the next emitted clusters, in
+  /// classes by floor(log2(size)). Pooled vectors keep their old contents
+  /// (size = the retired cluster's size): a copied std::vector has capacity
+  /// equal to its size, so a copy of the extractor keeps the pooled capacity.
+  struct PooledStorage {
+    std::vector<map::CellKey> keys;
+    std::vector<Vec3d> cells;
+  };
+  static constexpr int kPoolClasses = 40;
+  std::vector<PooledStorage> pool_[kPoolClasses];
+  std::size_t pool_count_ = 0;
+  /// Retired block components (their vectors keep their contents, as above).
+  std::vector<BlockComp> comp_pool_;
+  std::vector<BlockComp> old_comps_, now_comps_;  ///< clusterBlock scratch
   std::vector<map::CellKey> split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
