@@ -1320,12 +1320,12 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         comp_pool_.pop_back();
       }
       BlockComp& nc = now.back();
-      nc.col.assign(sc_col.begin(), sc_col.end());
-      nc.bits.assign(sc_bits.begin(), sc_bits.end());
+      nc.col.swap(sc_col);  // no copy: the scratch takes the recycled vectors
+      nc.bits.swap(sc_bits);
       nc.cluster_ids.clear();
       nc.small = small;
       nc.fresh = small;
-      if (!small) emitColumns(sc_col.data(), sc_bits.data(), sc_col.size(), ox, oy, oz, nc.cluster_ids);
+      if (!small) emitColumns(nc.col.data(), nc.bits.data(), nc.col.size(), ox, oy, oz, nc.cluster_ids);
     }
   }
   for (; oi < old.size(); ++oi) retireComp(old[oi]);
@@ -1356,11 +1356,14 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
            static_cast<std::uint32_t>(y - lo[1]) < static_cast<std::uint32_t>(W) &&
            static_cast<std::uint32_t>(z - lo[2]) < static_cast<std::uint32_t>(W);
   };
-  const auto inPiece = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
-    const std::uint16_t c = static_cast<std::uint16_t>((x - ox) * (W + 2) + (y - oy));
-    const auto it = std::lower_bound(piece.col.begin(), piece.col.end(), c);
-    if (it == piece.col.end() || *it != c) return false;
-    return ((piece.bits[static_cast<std::size_t>(it - piece.col.begin())] >> (z - oz)) & 1ull) != 0;
+  // The piece's bits by padded column (a direct lookup; cleared on return).
+  const std::size_t PP = static_cast<std::size_t>(W + 2) * static_cast<std::size_t>(W + 2);
+  if (piece_map_.size() != PP) piece_map_.assign(PP, 0);
+  std::uint64_t* pmap = piece_map_.data();
+  for (std::size_t i = 0; i < piece.col.size(); ++i) pmap[piece.col[i]] = piece.bits[i];
+  const auto inPiece = [&](std::int32_t x, std::int32_t y, std::int32_t z) {  // (x, y, z) in the block
+    const std::size_t c = static_cast<std::size_t>((x - ox) * (W + 2) + (y - oy));
+    return ((pmap[c] >> (z - oz)) & 1ull) != 0;
   };
   std::vector<CellKey>& seen = reach_seen_;  // reached cells that are not piece cells
   std::vector<CellKey>& todo = reach_todo_;
@@ -1391,6 +1394,7 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
   // looked at, grown by one, changes (true: one of those cells went; false:
   // they were the whole component, which only a cell next to it can join).
   const auto finish = [&](bool reach) {
+    for (const std::uint16_t c : piece.col) pmap[c] = 0;
     for (int a = 0; a < 3; ++a) piece.watch_lo[a] = wlo[a] - 1, piece.watch_hi[a] = whi[a] + 1;
     return reach;
   };

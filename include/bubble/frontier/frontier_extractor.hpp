@@ -275,6 +275,7 @@ class FrontierExtractor {
   std::vector<std::uint64_t> resolve_blocks_;
   std::vector<std::uint64_t> changed_masks_;  ///< update(): chunks whose frontier mask changed
   std::vector<map::CellKey> reach_seen_, reach_todo_;
+  std::vector<std::uint64_t> piece_map_;  ///< componentReaches: piece bits by padded column
   std::vector<FrontierCluster> clusters_;
   std::vector<std::uint64_t> removed_ids_;
   std::uint64_t next_id_ = 1;
