@@ -867,6 +867,14 @@ inline void columnSums(std::uint64_t b, int nbytes, std::int64_t& n, std::int64_
   }
   n = cn, sz = cs, szz = cq;
 }
+/// Key value marking an empty slot of componentReaches' set (no key reaches it).
+constexpr std::int32_t kEmptyKey = std::numeric_limits<std::int32_t>::min();
+inline std::size_t CellKeyHashLocal(const CellKey& k) {
+  std::uint64_t h = static_cast<std::uint32_t>(k.x);
+  h = h * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint32_t>(k.y);
+  h = h * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint32_t>(k.z);
+  return static_cast<std::size_t>((h * 0xBF58476D1CE4E5B9ull) >> 32);
+}
 inline std::uint64_t lowBits(std::int64_t t) { return t >= 64 ? ~0ull : t <= 0 ? 0 : (1ull << t) - 1; }
 }  // namespace
 
@@ -1365,9 +1373,7 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
     const std::size_t c = static_cast<std::size_t>((x - ox) * (W + 2) + (y - oy));
     return ((pmap[c] >> (z - oz)) & 1ull) != 0;
   };
-  std::vector<CellKey>& seen = reach_seen_;  // reached cells that are not piece cells
   std::vector<CellKey>& todo = reach_todo_;
-  seen.clear();
   todo.clear();
   std::size_t count = 0;
   std::int32_t wlo[3] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::max(),
@@ -1393,7 +1399,27 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
   // The answer can only change when a frontier cell in the box of the cells
   // looked at, grown by one, changes (true: one of those cells went; false:
   // they were the whole component, which only a cell next to it can join).
+  // Reached non-piece cells: a small open-addressing set (at most need - 1
+  // entries, so at most a quarter full), cleared on return.
+  std::size_t hcap = 64;
+  while (hcap < 4 * need) hcap <<= 1;
+  if (reach_hash_.size() != hcap) reach_hash_.assign(hcap, CellKey(kEmptyKey, 0, 0));
+  CellKey* hset = reach_hash_.data();
+  std::vector<std::uint32_t>& hused = reach_slots_;
+  hused.clear();
+  const std::size_t hmask = hcap - 1;
+  const auto insertSeen = [&](const CellKey& n) {  // false when present already
+    std::size_t h = CellKeyHashLocal(n) & hmask;
+    while (hset[h].x != kEmptyKey) {
+      if (hset[h] == n) return false;
+      h = (h + 1) & hmask;
+    }
+    hset[h] = n;
+    hused.push_back(static_cast<std::uint32_t>(h));
+    return true;
+  };
   const auto finish = [&](bool reach) {
+    for (const std::uint32_t h : hused) hset[h].x = kEmptyKey;
     for (const std::uint16_t c : piece.col) pmap[c] = 0;
     for (int a = 0; a < 3; ++a) piece.watch_lo[a] = wlo[a] - 1, piece.watch_hi[a] = whi[a] + 1;
     return reach;
@@ -1424,8 +1450,7 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
       if (from_piece && nin) continue;  // in the piece or not a frontier cell
       if (!frontierAt(n.x, n.y, n.z)) continue;
       if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
-      if (std::find(seen.begin(), seen.end(), n) != seen.end()) continue;
-      seen.push_back(n);
+      if (!insertSeen(n)) continue;
       widen(n.x, n.y, n.z);
       if (++count >= need) return finish(true);
       todo.push_back(n);

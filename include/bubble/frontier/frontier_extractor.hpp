@@ -274,7 +274,9 @@ class FrontierExtractor {
   std::vector<std::uint64_t> dedupe_table_;
   std::vector<std::uint64_t> resolve_blocks_;
   std::vector<std::uint64_t> changed_masks_;  ///< update(): chunks whose frontier mask changed
-  std::vector<map::CellKey> reach_seen_, reach_todo_;
+  std::vector<map::CellKey> reach_todo_;
+  std::vector<map::CellKey> reach_hash_;  ///< componentReaches: set of reached cells (x = INT32_MIN: empty)
+  std::vector<std::uint32_t> reach_slots_;
   std::vector<std::uint64_t> piece_map_;  ///< componentReaches: piece bits by padded column
   std::vector<FrontierCluster> clusters_;
   std::vector<std::uint64_t> removed_ids_;
