@@ -1225,6 +1225,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   std::size_t oi = 0;  // next stored component not yet matched or retired
   std::vector<BlockComp>& now = now_comps_;
   now.clear();
+  std::vector<std::uint32_t>& emit = emit_comps_;  // components of `now` to split, in order
+  emit.clear();
   // A retired component's vectors are reused (contents kept, as pool_).
   const auto retireComp = [&](BlockComp& bc) {
     retireClusters(bc.cluster_ids, dead_ids);
@@ -1333,10 +1335,16 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       nc.cluster_ids.clear();
       nc.small = small;
       nc.fresh = small;
-      if (!small) emitColumns(nc.col.data(), nc.bits.data(), nc.col.size(), ox, oy, oz, nc.cluster_ids);
+      if (!small) emit.push_back(static_cast<std::uint32_t>(now.size() - 1));
     }
   }
   for (; oi < old.size(); ++oi) retireComp(old[oi]);
+  // The changed components are split only now, after every component of
+  // the block that is gone has been retired: the new clusters then reuse
+  // the storage of the ones they replace (similar sizes), not fresh memory.
+  // Same order as the components, so the same ids.
+  for (const std::uint32_t k : emit)
+    emitColumns(now[k].col.data(), now[k].bits.data(), now[k].col.size(), ox, oy, oz, now[k].cluster_ids);
   if (now.empty()) {
     if (it != block_comps_.end()) block_comps_.erase(it);
   } else if (it != block_comps_.end()) {

@@ -268,6 +268,7 @@ class FrontierExtractor {
   /// Retired block components (their vectors keep their contents, as above).
   std::vector<BlockComp> comp_pool_;
   std::vector<BlockComp> old_comps_, now_comps_;  ///< clusterBlock scratch
+  std::vector<std::uint32_t> emit_comps_;
   std::vector<map::CellKey> split_keys_, split_tmp_;
   std::vector<std::uint64_t> dirty_;    ///< scratch: chunks to re-examine
   std::vector<std::uint64_t> sort_scratch_;
