@@ -232,9 +232,8 @@ void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, s
     const std::uint64_t b = n.box.word(w);
     return n.g ? b & ~(n.g->free_bits[w] | n.g->occ_bits[w]) : b;
   };
-  Nbr nb;
+  Nbr nb, nzp, nzm;
   std::uint64_t xp[4], xm[4], yp[16], ym[16];
-  Mask zp, zm;
   prepare(cx + 1, cy, cz, nb);
   for (int j = 0; j < 4; ++j) xp[j] = unknownWord(nb, j);  // its x = 0 plane
   prepare(cx - 1, cy, cz, nb);
@@ -243,16 +242,16 @@ void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, s
   for (int x = 0; x < 16; ++x) yp[x] = unknownWord(nb, x << 2);  // y = 0 lanes
   prepare(cx, cy - 1, cz, nb);
   for (int x = 0; x < 16; ++x) ym[x] = unknownWord(nb, (x << 2) | 3);  // y = 15 lanes
-  prepare(cx, cy, cz + 1, nb);
-  for (int w = 0; w < kWords; ++w) zp[w] = unknownWord(nb, w) & kLaneBottom;
-  prepare(cx, cy, cz - 1, nb);
-  for (int w = 0; w < kWords; ++w) zm[w] = unknownWord(nb, w) & kLaneTop;
+  // The z neighbours' face words only where this chunk has candidates.
+  prepare(cx, cy, cz + 1, nzp);
+  prepare(cx, cy, cz - 1, nzm);
   for (int w = 0; w < kWords; ++w) {
     if (cand[w] == 0) continue;
     const int x = w >> 2, yg = w & 3;
+    const std::uint64_t zp = unknownWord(nzp, w) & kLaneBottom, zm = unknownWord(nzm, w) & kLaneTop;
     // Bit of cell c in each term = unknown at c + e (one per face direction).
-    const std::uint64_t n_zp = ((u[w] >> 1) & ~kLaneTop) | (zp[w] << 15);
-    const std::uint64_t n_zm = ((u[w] << 1) & ~kLaneBottom) | (zm[w] >> 15);
+    const std::uint64_t n_zp = ((u[w] >> 1) & ~kLaneTop) | (zp << 15);
+    const std::uint64_t n_zm = ((u[w] << 1) & ~kLaneBottom) | (zm >> 15);
     const std::uint64_t nxt = yg < 3 ? u[w + 1] : yp[x];
     const std::uint64_t prv = yg > 0 ? u[w - 1] : ym[x];
     const std::uint64_t n_yp = (u[w] >> 16) | ((nxt & 0xFFFFull) << 48);
