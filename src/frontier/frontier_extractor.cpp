@@ -1186,6 +1186,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
   const std::size_t nbw = (PP + 63) / 64;
   if (touched_bits_.size() != nbw) touched_bits_.assign(nbw, 0);
+  if (nonzero_bits_.size() != nbw) nonzero_bits_.assign(nbw, 0);  // columns holding frontier bits
   if (col_x_.size() != PP) {  // padded column -> (x, y), no division per column
     col_x_.resize(PP);
     col_y_.resize(PP);
@@ -1194,7 +1195,6 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       col_y_[c] = static_cast<std::uint8_t>(c % static_cast<std::size_t>(P));
     }
   }
-  bool any = false;
   std::size_t block_bits = 0;
   for (int ix = 0; ix < kb; ++ix)
     for (int iy = 0; iy < kb; ++iy)
@@ -1204,13 +1204,16 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         for (int w = 0; w < kWords; ++w) {
           const std::uint64_t v = (*m)[w];
           if (!v) continue;
-          any = true;
           block_bits += static_cast<std::size_t>(popcount64(v));
           const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
           const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
           for (int j = 0; j < 4; ++j) {
             const std::uint64_t seg = (v >> (16 * j)) & 0xFFFFull;
-            if (seg) cols_[x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j)] |= seg << (16 * iz);
+            if (seg) {
+              const std::size_t c = x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j);
+              cols_[c] |= seg << (16 * iz);
+              nonzero_bits_[c >> 6] |= 1ull << (c & 63);
+            }
           }
         }
       }
@@ -1236,7 +1239,10 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   std::uint64_t* cols = cols_.data();
   std::vector<std::uint16_t>& sc_col = scratch_col_;
   std::vector<std::uint64_t>& sc_bits = scratch_bits_;
-  for (std::size_t c0 = static_cast<std::size_t>(P) + 1; any && c0 + static_cast<std::size_t>(P) + 1 < PP; ++c0) {
+  // Seeds in column order: only the columns that hold frontier bits.
+  for (std::size_t wi = 0; wi < nbw; ++wi) {
+   for (std::uint64_t nzw = nonzero_bits_[wi]; nzw; nzw &= nzw - 1) {
+    const std::size_t c0 = (wi << 6) | static_cast<std::size_t>(__builtin_ctzll(nzw));
     while (cols[c0]) {
       const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
       cols[c0] &= ~seed;
@@ -1336,6 +1342,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       nc.fresh = small;
       if (!small) emit.push_back(static_cast<std::uint32_t>(now.size() - 1));
     }
+   }
+   nonzero_bits_[wi] = 0;
   }
   for (; oi < old.size(); ++oi) retireComp(old[oi]);
   // The changed components are split only now, after every component of

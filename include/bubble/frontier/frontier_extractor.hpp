@@ -243,6 +243,7 @@ class FrontierExtractor {
   std::vector<std::uint32_t> stack_;
   std::vector<std::uint32_t> touched_;
   std::vector<std::uint64_t> touched_bits_;  ///< bitmap over padded columns
+  std::vector<std::uint64_t> nonzero_bits_;  ///< clusterBlock: padded columns holding frontier bits
   std::vector<std::uint16_t> scratch_col_;
   std::vector<std::uint8_t> col_x_, col_y_;  ///< padded column index -> x + 1, y + 1
   std::vector<std::uint64_t> scratch_bits_;
