@@ -632,6 +632,10 @@ void Explorer::Impl::extendAlongTour(PlanResult& r) {
     for (std::size_t i = 0; i + 1 < r.path.size() && !revisits; ++i)
       revisits = (r.path[i] - b).norm() < 1.0;
     if (revisits) break;
+    // Nor a turn of more than 90 degrees at the viewpoint: the vehicle has
+    // to slow down there anyway, and the smooth trajectory would cut the
+    // corner by more than the 1 m that counts as passing it.
+    if (r.path.size() >= 2 && (a - r.path[r.path.size() - 2]).dot(b - a) <= 0.0) break;
     std::vector<Vec3d> leg;
     if (fly_planner.segmentFree(a, b)) {
       leg = {a, b};
@@ -799,6 +803,20 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   const Vec3d arrive_look = target_is_viewpoint ? Vec3d(std::cos(target_yaw), std::sin(target_yaw), 0.0)
                                                 : Vec3d::Zero();
   for (auto& seed : seeds) backOffArrival(seed, arrive_look);
+  // The back-off may end the seed before viewpoints it was to pass: those
+  // are no longer passed (the pass vertices are kept by the shortening).
+  if (!pass_yaws.empty()) {
+    const std::vector<Vec3d>& sd = seeds.front();
+    std::size_t keep = 0;
+    for (const PassYaw& py : pass_yaws) {
+      bool on = false;
+      for (std::size_t i = 1; i + 1 < sd.size() && !on; ++i) on = (sd[i] - py.position).norm() < 1e-9;
+      if (!on) break;
+      ++keep;
+    }
+    pass_yaws.resize(keep);
+    r.stats.passed_viewpoints = keep;
+  }
   // A vehicle flying across (or away from) the new path cannot turn inside
   // the first spheres of a corridor along it: at 1.5 m/s and 2 m/s^2 it
   // needs 0.6 m to stop, about the radius of a sphere in clutter, and the

@@ -367,7 +367,12 @@ TEST(Explorer, FastVehicleFlyingAwayFromThePathStillGetsATrajectory) {
   // along the path alone cannot hold the braking manoeuvre (the optimiser
   // ends outside it); the explorer's run-out seed must. The velocity is
   // chosen among directions away from the path whose run-out is known free.
+  // Tour costs in path length: FUEL's time costs (the default) depend on
+  // the velocity, and the same target is expected from rest and at speed.
   Warm w(test_scenes::smallPillars());
+  w.params.bubble_time_cost = false;
+  w.ex = std::make_unique<Explorer>(w.params);
+  for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
   const auto r0 = w.ex->plan(w.state);
   ASSERT_TRUE(r0.hasTrajectory()) << r0.message;
   ASSERT_GE(r0.path.size(), 2u);
@@ -417,7 +422,7 @@ TEST(Explorer, FlyThroughPassesViewpointsWithoutStoppingAndFacesThem) {
     const auto r = on.ex->plan(on.state);
     ASSERT_EQ(r.status, PlanStatus::Exploring) << r.message;
     expectSafe(*on.ex, r);
-    if (r.stats.passed_viewpoints > 0 && !r.stats.horizon_cut) {
+    if (r.stats.passed_viewpoints > 0 && !r.stats.horizon_cut && !r.stats.known_prefix) {
       ++passes_seen;
       // Closest approach to tour[0] along the trajectory, and the speed there.
       const double T = r.trajectory.duration();

@@ -119,10 +119,13 @@ struct ExplorerParams {
   /// max(A* length / v_max, |yaw change| / yaw_rate_max), plus on the first
   /// leg fuel_w_consistency x the angle between the velocity and the
   /// direction to the viewpoint. false: the A* length (the paper's c).
-  /// Off: no clear gain measured (300 s, AVIA, seeds 1 / 2, with the
-  /// coverage-weighted gain: Building 34.6 / 37.7% vs 36.0 / 36.4%, Forest
-  /// 53.4 / 18.9% vs 37.5 / 29.4%; single runs differ by +-10 points).
-  bool bubble_time_cost = false;
+  /// On by default: with a narrow forward FoV (AVIA, 70 deg) the yaw turns
+  /// between close viewpoints cost more time than the flight. Measured 300 s,
+  /// AVIA, coverage-weighted gain (docs/benchmarks.md, explorer): Forest
+  /// 53.4 / 18.9 / 42.5 / 48.7 / 27.4% (5 runs, seeds 1-3, mean 38.2%) vs
+  /// 37.5 / 29.4 / 20.0% without (mean 29.0%); Building 34.6 / 37.7 / 37.4 /
+  /// 34.9% vs 36.0 / 36.4% (no difference). Single runs differ by +-10 points.
+  bool bubble_time_cost = true;
   /// Size n_q of the viewpoint queue of the Bubble strategy. [1, 64].
   /// The tour over n_q + 1 nodes is exact (Held-Karp) for n_q + 1 <= 10, else
   /// the LK heuristic with AtspParams::replanning() (optimal on 200 of 200
