@@ -650,33 +650,137 @@ bool OccupancyGrid::isOccupiedInflated(const Vec3d& p, double radius_m) const {
 
 OccupancyGrid::RayHit OccupancyGrid::castRay(const Vec3d& from, const Vec3d& to, bool unknown_blocks) const {
   RayHit hit;
-  CellKey ka, kb;
-  if (!coordToKeyChecked(from, ka) || !coordToKeyChecked(to, kb)) {
-    hit.blocked = true;
-    hit.state = CellState::Unknown;
-    hit.point = from;
-    hit.key = ka;
-    return hit;
+  // coordToKeyChecked on both end points, inline: floor(v) > -lim and
+  // floor(v) < lim with lim an integer is v >= 1 - lim and v < lim (false
+  // for NaN and +-inf). The failure path calls the real thing so that
+  // hit.key is what it always was.
+  const double lim = static_cast<double>(detail::kKeyLimit - 1);
+  double A[3], B[3];
+  bool in_range = true;
+  for (int i = 0; i < 3; ++i) {
+    A[i] = from[i] * inv_res_;
+    B[i] = to[i] * inv_res_;
+    in_range = in_range && A[i] >= 1.0 - lim && A[i] < lim && B[i] >= 1.0 - lim && B[i] < lim;
   }
-  detail::Dda dda(from, to, inv_res_);
-  Accessor acc(*this);
-  while (true) {
-    const CellState s = acc.state(dda.key[0], dda.key[1], dda.key[2]);
-    if (s == CellState::Occupied || (unknown_blocks && s == CellState::Unknown)) {
+  if (!in_range) {
+    CellKey ka, kb;
+    if (!coordToKeyChecked(from, ka) || !coordToKeyChecked(to, kb)) {
       hit.blocked = true;
-      hit.key = CellKey(dda.key[0], dda.key[1], dda.key[2]);
-      hit.point = from + std::min(1.0, std::max(0.0, dda.t_entry)) * (to - from);
-      hit.state = s;
+      hit.state = CellState::Unknown;
+      hit.point = from;
+      hit.key = ka;
       return hit;
     }
-    if (dda.done()) {
-      hit.blocked = false;
-      hit.key = CellKey(dda.key[0], dda.key[1], dda.key[2]);
-      hit.point = to;
-      hit.state = s;
-      return hit;
+  }
+  // The cells of detail::Dda(from, to, inv_res_), visited in the same order
+  // (same set-up arithmetic term by term, same axis choice: the lowest t_max
+  // among the axes with steps left, ties to the lower axis), so the answer,
+  // the hit key and the hit point are those of the DDA walk. Only the cell
+  // lookup is cheaper: the chunk's Free / Occupied bitsets, the local index
+  // stepped incrementally and the chunk looked up only when the walk crosses
+  // into another one (session 5: castRay from the sampling viewpoint
+  // generator was half of a FUEL-style plan's CPU time).
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  std::int32_t key[3];
+  int step[3], loc[3];
+  double t_max[3], t_delta[3];
+  std::int64_t rem[3];
+  for (int i = 0; i < 3; ++i) {
+    const double D = B[i] - A[i];
+    const std::int64_t ka = detail::floorToInt(A[i]);
+    const std::int64_t kb = detail::floorToInt(B[i]);
+    key[i] = static_cast<std::int32_t>(ka);
+    if (kb > ka) {
+      step[i] = 1;
+      t_delta[i] = 1.0 / D;
+      t_max[i] = (static_cast<double>(ka + 1) - A[i]) / D;
+      rem[i] = kb - ka;
+    } else if (kb < ka) {
+      step[i] = -1;
+      t_delta[i] = -1.0 / D;
+      t_max[i] = (A[i] - static_cast<double>(ka)) / -D;
+      rem[i] = ka - kb;
+    } else {
+      step[i] = 0;
+      t_delta[i] = kInf;
+      t_max[i] = kInf;
+      rem[i] = 0;
     }
-    dda.advance();
+    loc[i] = key[i] & detail::kChunkMask;
+  }
+  // An exhausted axis gets t = inf: with steps left on another axis its t
+  // is finite (a step on an axis needs |D| > 2^-52 or an endpoint within
+  // 1e-300 of 0, where t_max stays finite and only t_delta may overflow,
+  // which matters only once that axis is exhausted), so "lowest t, ties to
+  // the lower axis" picks the axis Dda::advance picks.
+  double tx = t_max[0], ty = t_max[1], tz = t_max[2];
+  const double dx = t_delta[0], dy = t_delta[1], dz = t_delta[2];
+  std::int64_t rx = rem[0], ry = rem[1], rz = rem[2];
+  std::int64_t total = rx + ry + rz;
+  int lx = loc[0], ly = loc[1], lz = loc[2];
+  const int sx = step[0], sy = step[1], sz = step[2];
+  std::int32_t kx = key[0], ky = key[1], kz = key[2];
+  double t_entry = 0.0;
+  // A missing chunk is all Unknown: zero bitsets.
+  static const std::uint64_t kNoBits[detail::kChunkWords] = {};
+  const std::uint64_t* occ = kNoBits;
+  const std::uint64_t* fre = kNoBits;
+  const auto load = [&]() {
+    const detail::GridChunk* c = findChunkPacked(detail::chunkOfKey(kx, ky, kz));
+    occ = c != nullptr ? c->occ_bits : kNoBits;
+    fre = c != nullptr ? c->free_bits : kNoBits;
+  };
+  load();
+  int li = detail::localIndex(lx, ly, lz);
+  const auto finish = [&](bool blocked, CellState s) {
+    hit.blocked = blocked;
+    hit.key = CellKey(kx, ky, kz);
+    hit.point = blocked ? Vec3d(from + std::min(1.0, std::max(0.0, t_entry)) * (to - from)) : to;
+    hit.state = s;
+    return hit;
+  };
+  for (;;) {
+    const int w = li >> 6;
+    const std::uint64_t b = std::uint64_t{1} << (li & 63);
+    if (occ[w] & b) return finish(true, CellState::Occupied);
+    const bool is_free = (fre[w] & b) != 0;
+    if (unknown_blocks && !is_free) return finish(true, CellState::Unknown);
+    if (total == 0) return finish(false, is_free ? CellState::Free : CellState::Unknown);
+    --total;
+    if (tx <= ty && tx <= tz) {
+      t_entry = tx;
+      tx = --rx == 0 ? kInf : tx + dx;
+      kx += sx;
+      lx += sx;
+      li += sx * (1 << (2 * detail::kChunkBits));
+      if (lx & ~detail::kChunkMask) {
+        lx &= detail::kChunkMask;
+        load();
+        li = detail::localIndex(lx, ly, lz);
+      }
+    } else if (ty <= tz) {
+      t_entry = ty;
+      ty = --ry == 0 ? kInf : ty + dy;
+      ky += sy;
+      ly += sy;
+      li += sy * (1 << detail::kChunkBits);
+      if (ly & ~detail::kChunkMask) {
+        ly &= detail::kChunkMask;
+        load();
+        li = detail::localIndex(lx, ly, lz);
+      }
+    } else {
+      t_entry = tz;
+      tz = --rz == 0 ? kInf : tz + dz;
+      kz += sz;
+      lz += sz;
+      li += sz;
+      if (lz & ~detail::kChunkMask) {
+        lz &= detail::kChunkMask;
+        load();
+        li = detail::localIndex(lx, ly, lz);
+      }
+    }
   }
 }
 

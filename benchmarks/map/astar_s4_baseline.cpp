@@ -1,0 +1,720 @@
+// Session-4 PathPlanner (src/map/astar.cpp at c8e866f), kept verbatim in a
+// namespace of its own (bubble::map_s4) as the same-run baseline of
+// bench_astar_s5. Only the namespace and the includes differ. Not part of the
+// library.
+#include "astar_s4_baseline.hpp"  // NOLINT
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <unordered_map>
+
+#include "bubble/core/error.hpp"
+#include "bubble/map/detail/dda.hpp"
+
+namespace bubble {
+namespace map_s4 {
+
+using map::CellKey;
+using map::CellKeyHash;
+using map::CellState;
+using map::OccupancyGrid;
+using map::pathLength;
+using map::PathStatus;
+using map::MapChange;
+
+namespace detail {
+using namespace map::detail;
+namespace {
+
+constexpr std::uint32_t kNone = 0xffffffffu;
+constexpr int kMaxFastPad = 24;  // padded column (16 + 2 * pad bits) fits in 64 bits
+
+/// The 26 moves, indexed 0..25; kBox[d] = bits of the 3x3x3 neighbourhood
+/// (bit (dx+1)*9 + (dy+1)*3 + (dz+1)) that the box spanned by the move covers.
+struct Moves {
+  int dx[26], dy[26], dz[26];
+  std::uint32_t box[26];
+  int len2[26];
+  Moves() {
+    int d = 0;
+    for (int x = -1; x <= 1; ++x)
+      for (int y = -1; y <= 1; ++y)
+        for (int z = -1; z <= 1; ++z) {
+          if (x == 0 && y == 0 && z == 0) continue;
+          dx[d] = x;
+          dy[d] = y;
+          dz[d] = z;
+          len2[d] = x * x + y * y + z * z;
+          std::uint32_t m = 0;
+          for (int ix = std::min(0, x); ix <= std::max(0, x); ++ix)
+            for (int iy = std::min(0, y); iy <= std::max(0, y); ++iy)
+              for (int iz = std::min(0, z); iz <= std::max(0, z); ++iz)
+                m |= 1u << ((ix + 1) * 9 + (iy + 1) * 3 + (iz + 1));
+          box[d] = m;
+          ++d;
+        }
+  }
+};
+const Moves& moves() {
+  static const Moves m;
+  return m;
+}
+
+struct NodeCell {
+  double g;
+  std::uint32_t gen;
+  std::uint8_t dir;     ///< move index that reached this cell (parent = cell - move)
+  std::uint8_t closed;
+  std::uint8_t goal;    ///< a pending goal of the current search sits here
+};
+
+struct OpenEntry {
+  double f, g;
+  std::uint32_t id;  ///< (chunk index << 12) | local index
+};
+/// Heap order for std::push_heap (max-heap: "less" = worse): lower f first,
+/// on ties larger g (deeper, i.e. toward the goal), which cuts expansions on
+/// the plateaus of equal f that open space produces.
+struct WorseEntry {
+  bool operator()(const OpenEntry& a, const OpenEntry& b) const {
+    if (a.f != b.f) return a.f > b.f;
+    return a.g < b.g;
+  }
+};
+
+}  // namespace
+}  // namespace detail
+
+struct PathPlanner::Impl {
+  struct Chunk {
+    std::int32_t cx, cy, cz;
+    std::uint32_t index;  ///< position in `chunks`
+    bool trav_valid = false;
+    std::uint16_t trav[256];  ///< column (lx << 4 | ly), bit lz: traversable
+    std::unique_ptr<detail::NodeCell[]> nodes;
+  };
+
+  const OccupancyGrid* grid;
+  AStarParams p;
+  double res, inv_res;
+  int pad = 0;
+  bool fast = true;
+  std::vector<CellKey> offsets;
+  struct XyOff {
+    int dx, dy, h;
+  };
+  std::vector<XyOff> xy_offsets;
+  std::vector<std::unique_ptr<Chunk>> chunks;
+  detail::ChunkTable table;
+  std::uint64_t last_packed = ~0ull;
+  Chunk* last_chunk = nullptr;
+  std::uint32_t gen = 0;
+  std::vector<detail::OpenEntry> heap;
+  std::vector<std::uint64_t> occ_scratch, dil_scratch;
+
+  Impl(const OccupancyGrid& g, const AStarParams& params) : grid(&g), p(params) {
+    p.validate();
+    res = g.resolution();
+    inv_res = 1.0 / res;
+    offsets = detail::inflationOffsets(p.vehicle_radius_m, res);
+    for (const CellKey& o : offsets) pad = std::max({pad, std::abs(o.x), std::abs(o.y), std::abs(o.z)});
+    fast = pad <= detail::kMaxFastPad;
+    if (fast) {
+      // The inflation set is symmetric and, for each (dx, dy), an interval
+      // in dz: store its half-height, so one dilated column covers it.
+      const int n = 2 * pad + 1;
+      std::vector<int> h(static_cast<std::size_t>(n * n), -1);
+      for (const CellKey& o : offsets) {
+        int& v = h[static_cast<std::size_t>((o.x + pad) * n + (o.y + pad))];
+        v = std::max(v, std::abs(o.z));
+      }
+      for (int x = 0; x < n; ++x)
+        for (int y = 0; y < n; ++y) {
+          const int v = h[static_cast<std::size_t>(x * n + y)];
+          if (v >= 0) xy_offsets.push_back(XyOff{x - pad, y - pad, v});
+        }
+    }
+  }
+
+  Chunk* chunkOf(std::int32_t x, std::int32_t y, std::int32_t z) {
+    const std::uint64_t packed = detail::chunkOfKey(x, y, z);
+    if (packed == last_packed) return last_chunk;
+    std::uint32_t i = table.find(packed);
+    if (i == detail::ChunkTable::kNone) {
+      i = static_cast<std::uint32_t>(chunks.size());
+      auto c = std::make_unique<Chunk>();
+      c->cx = x >> detail::kChunkBits;
+      c->cy = y >> detail::kChunkBits;
+      c->cz = z >> detail::kChunkBits;
+      c->index = i;
+      chunks.push_back(std::move(c));
+      table.insert(packed, i);
+    }
+    Chunk* c = chunks[i].get();
+    if (!c->trav_valid) computeMask(*c);
+    last_packed = packed;
+    last_chunk = c;
+    return c;
+  }
+  static std::uint32_t chunkIndex(const Chunk* c) { return c->index; }
+
+  bool trav(std::int32_t x, std::int32_t y, std::int32_t z) {
+    const Chunk* c = chunkOf(x, y, z);
+    return (c->trav[((x & detail::kChunkMask) << detail::kChunkBits) | (y & detail::kChunkMask)] >>
+            (z & detail::kChunkMask)) & 1u;
+  }
+
+  /// Per-axis validity of a cell index for `bounds` and the key range.
+  bool axisOk(std::int64_t k, int axis) const {
+    if (k <= -detail::kKeyLimit || k >= detail::kKeyLimit) return false;
+    if (p.bounds.isEmpty()) return true;
+    const double c = (static_cast<double>(k) + 0.5) * res;  // as keyToCoord
+    return c >= p.bounds.min[axis] && c <= p.bounds.max[axis];
+  }
+
+  void computeMask(Chunk& c) {
+    c.trav_valid = true;
+    const std::int32_t bx = c.cx * detail::kChunkDim, by = c.cy * detail::kChunkDim, bz = c.cz * detail::kChunkDim;
+    bool xok[16], yok[16];
+    std::uint16_t zmask = 0;
+    for (int i = 0; i < 16; ++i) {
+      xok[i] = axisOk(static_cast<std::int64_t>(bx) + i, 0);
+      yok[i] = axisOk(static_cast<std::int64_t>(by) + i, 1);
+      if (axisOk(static_cast<std::int64_t>(bz) + i, 2)) zmask = static_cast<std::uint16_t>(zmask | (1u << i));
+    }
+    const detail::GridChunk* gc = grid->findChunkPacked(detail::packChunk(c.cx, c.cy, c.cz));
+    // Candidate cells: Free, or Unknown when allowed.
+    std::uint16_t cand[256];
+    for (int col = 0; col < 256; ++col) {
+      std::uint16_t m = 0;
+      if (gc) {
+        const std::uint16_t* cells = gc->cell + col * 16;
+        for (int z = 0; z < 16; ++z) {
+          const std::uint8_t s = detail::cellState(cells[z]);
+          if (s == 1 || (s == 0 && p.unknown_is_free)) m = static_cast<std::uint16_t>(m | (1u << z));
+        }
+      } else if (p.unknown_is_free) {
+        m = 0xFFFF;
+      }
+      const bool ok = xok[col >> 4] && yok[col & 15];
+      c.trav[col] = ok ? static_cast<std::uint16_t>(m & zmask) : 0;
+      cand[col] = c.trav[col];
+    }
+    bool any = false;
+    for (int col = 0; col < 256; ++col) any = any || cand[col] != 0;
+    if (!any || pad == 0) return;  // pad 0: the only offset is the cell itself
+    if (!fast) {
+      OccupancyGrid::Accessor acc(*grid);
+      for (int col = 0; col < 256; ++col)
+        for (int z = 0; z < 16; ++z) {
+          if (!((c.trav[col] >> z) & 1u)) continue;
+          const std::int32_t x = bx + (col >> 4), y = by + (col & 15), zz = bz + z;
+          for (const CellKey& o : offsets)
+            if (acc.state(x + o.x, y + o.y, zz + o.z) == CellState::Occupied) {
+              c.trav[col] = static_cast<std::uint16_t>(c.trav[col] & ~(1u << z));
+              break;
+            }
+        }
+      return;
+    }
+    // Occupied bits of the padded block [b - pad, b + 16 + pad) per axis, as
+    // z columns (bit j = z of bz - pad + j), from the (up to) 27 grid chunks
+    // it overlaps.
+    const int W = 16 + 2 * pad;
+    occ_scratch.assign(static_cast<std::size_t>(W * W), 0ull);
+    bool any_occ = false;
+    const int dlo = pad > 0 ? -1 : 0, dhi = pad > 0 ? 1 : 0;
+    for (int dcx = dlo; dcx <= dhi; ++dcx)
+      for (int dcy = dlo; dcy <= dhi; ++dcy)
+        for (int dcz = dlo; dcz <= dhi; ++dcz) {
+          const std::uint16_t* oc = occColumns(c.cx + dcx, c.cy + dcy, c.cz + dcz);
+          if (!oc) continue;
+          // Overlap in block-local padded coordinates (0..W-1); (ox, oy, oz)
+          // is where the neighbour chunk's local (0, 0, 0) lands.
+          const int ox = dcx * 16 + pad, oy = dcy * 16 + pad, oz = dcz * 16 + pad;
+          const int x0 = std::max(0, ox), x1 = std::min(W, ox + 16);
+          const int y0 = std::max(0, oy), y1 = std::min(W, oy + 16);
+          const std::uint64_t wmask = W >= 64 ? ~0ull : (1ull << W) - 1;
+          for (int x = x0; x < x1; ++x)
+            for (int y = y0; y < y1; ++y) {
+              const std::uint64_t col = oc[((x - ox) << 4) | (y - oy)];
+              const std::uint64_t bits = oz >= 0 ? (col << oz) : (col >> -oz);
+              occ_scratch[static_cast<std::size_t>(x * W + y)] |= bits & wmask;
+              any_occ = any_occ || (bits & wmask) != 0;
+            }
+        }
+    if (!any_occ) return;  // nothing occupied within reach: candidates stand
+    // z dilation by each half-height h: dil[h] = OR of occ shifted by -h..h.
+    const std::size_t WW = static_cast<std::size_t>(W * W);
+    dil_scratch.assign(WW * static_cast<std::size_t>(pad + 1), 0ull);
+    for (std::size_t i = 0; i < WW; ++i) {
+      const std::uint64_t o = occ_scratch[i];
+      std::uint64_t d = o;
+      dil_scratch[i] = d;
+      for (int h = 1; h <= pad; ++h) {
+        d |= (o << h) | (o >> h);
+        dil_scratch[static_cast<std::size_t>(h) * WW + i] = d;
+      }
+    }
+    for (int lx = 0; lx < 16; ++lx)
+      for (int ly = 0; ly < 16; ++ly) {
+        const int col = (lx << 4) | ly;
+        if (c.trav[col] == 0) continue;
+        std::uint64_t blocked = 0;
+        for (const XyOff& o : xy_offsets)
+          blocked |= dil_scratch[static_cast<std::size_t>(o.h) * WW +
+                                 static_cast<std::size_t>((lx + pad + o.dx) * W + (ly + pad + o.dy))];
+        c.trav[col] = static_cast<std::uint16_t>(c.trav[col] & ~(blocked >> pad));
+      }
+  }
+
+  // Occupied bits per z column of grid chunks (read once per chunk, shared
+  // by the masks of its up to 27 neighbours). Dropped on any invalidate.
+  detail::ChunkTable occ_table;
+  std::vector<std::array<std::uint16_t, 256>> occ_cols;
+  static constexpr std::uint32_t kNoOccupied = 0xfffffffeu;
+  const std::uint16_t* occColumns(std::int32_t cx, std::int32_t cy, std::int32_t cz) {
+    const std::uint64_t packed = detail::packChunk(cx, cy, cz);
+    std::uint32_t i = occ_table.find(packed);
+    if (i == detail::ChunkTable::kNone) {
+      const detail::GridChunk* g = grid->findChunkPacked(packed);
+      std::array<std::uint16_t, 256> cols{};
+      bool any = false;
+      if (g && g->known) {
+        for (int col = 0; col < 256; ++col) {
+          const std::uint16_t* cells = g->cell + col * 16;
+          std::uint16_t m = 0;
+          for (int z = 0; z < 16; ++z)
+            if (detail::cellState(cells[z]) == 2) m = static_cast<std::uint16_t>(m | (1u << z));
+          cols[static_cast<std::size_t>(col)] = m;
+          any = any || m != 0;
+        }
+      }
+      if (any) {
+        i = static_cast<std::uint32_t>(occ_cols.size());
+        occ_cols.push_back(cols);
+      } else {
+        i = kNoOccupied;
+      }
+      occ_table.insert(packed, i);
+    }
+    return i == kNoOccupied ? nullptr : occ_cols[i].data();
+  }
+  void dropOccupiedColumns() {
+    occ_table.clear();
+    occ_cols.clear();
+  }
+  /// After any invalidation: the chunk-pointer shortcut, the connectivity
+  /// caches (connectivity may change anywhere) and the occupied columns.
+  void dropDerivedCaches() {
+    last_packed = ~0ull;
+    last_chunk = nullptr;
+    pocket_of.clear();
+    large_component.clear();
+    dropOccupiedColumns();
+  }
+
+  /// Bits (z-1, z, z+1) of column (x, y).
+  std::uint32_t col3(std::int32_t x, std::int32_t y, std::int32_t z) {
+    const int lz = z & detail::kChunkMask;
+    if (lz >= 1 && lz <= 14) {
+      const Chunk* c = chunkOf(x, y, z);
+      return (static_cast<std::uint32_t>(
+                  c->trav[((x & detail::kChunkMask) << detail::kChunkBits) | (y & detail::kChunkMask)]) >>
+              (lz - 1)) & 7u;
+    }
+    return (trav(x, y, z - 1) ? 1u : 0u) | (trav(x, y, z) ? 2u : 0u) | (trav(x, y, z + 1) ? 4u : 0u);
+  }
+
+  detail::NodeCell& node(Chunk* c, int local) {
+    if (!c->nodes) {
+      c->nodes.reset(new detail::NodeCell[detail::kChunkCells]);
+      for (int i = 0; i < detail::kChunkCells; ++i) c->nodes[i].gen = 0;
+    }
+    detail::NodeCell& n = c->nodes[local];
+    if (n.gen != gen) {
+      n.g = std::numeric_limits<double>::infinity();
+      n.gen = gen;
+      n.dir = 0;
+      n.closed = 0;
+      n.goal = 0;
+    }
+    return n;
+  }
+  CellKey keyOf(std::uint32_t id) const {
+    const Chunk& c = *chunks[id >> 12];
+    const int l = static_cast<int>(id & 4095u);
+    return CellKey(c.cx * detail::kChunkDim + (l >> 8), c.cy * detail::kChunkDim + ((l >> 4) & 15),
+                   c.cz * detail::kChunkDim + (l & 15));
+  }
+
+  bool segmentFree(const Vec3d& a, const Vec3d& b) {
+    CellKey ka, kb;
+    if (!grid->coordToKeyChecked(a, ka) || !grid->coordToKeyChecked(b, kb)) return false;
+    detail::Dda dda(a, b, inv_res);
+    while (true) {
+      if (!trav(dda.key[0], dda.key[1], dda.key[2])) return false;
+      if (dda.done()) return true;
+      dda.advance();
+    }
+  }
+
+  /// 27-bit traversability of the 3x3x3 neighbourhood of k.
+  std::uint32_t neighbourhood(const CellKey& k) {
+    std::uint32_t nb = 0;
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy) nb |= col3(k.x + dx, k.y + dy, k.z) << ((dx + 1) * 9 + (dy + 1) * 3);
+    return nb;
+  }
+
+  // Small closed components ("pockets"): a goal in a pocket the start is not
+  // in is unreachable, which A* alone only finds after flooding everything
+  // reachable from the start (the whole budget in a large map). The graph is
+  // undirected (a move's box test is symmetric), so a flood from the goal
+  // that runs out of cells within kPocketCells proves it. Cached per planner.
+  static constexpr std::size_t kPocketCells = 2048;
+  std::unordered_map<CellKey, std::uint32_t, CellKeyHash> pocket_of;
+  std::unordered_map<CellKey, char, CellKeyHash> large_component;
+  std::uint32_t pockets = 0;
+  /// Pocket id of k's component, or -1 when it has more than kPocketCells.
+  std::int64_t pocketOf(const CellKey& k) {
+    const auto it = pocket_of.find(k);
+    if (it != pocket_of.end()) return it->second;
+    if (large_component.count(k)) return -1;
+    const detail::Moves& mv = detail::moves();
+    std::vector<CellKey> stack{k}, seen{k};
+    std::unordered_map<CellKey, char, CellKeyHash> in;
+    in.reserve(2 * kPocketCells);
+    in.emplace(k, 1);
+    while (!stack.empty()) {
+      const CellKey c = stack.back();
+      stack.pop_back();
+      const std::uint32_t nb = neighbourhood(c);
+      for (int d = 0; d < 26; ++d) {
+        if ((nb & mv.box[d]) != mv.box[d]) continue;
+        const CellKey n(c.x + mv.dx[d], c.y + mv.dy[d], c.z + mv.dz[d]);
+        if (!in.emplace(n, 1).second) continue;
+        if (seen.size() >= kPocketCells) {
+          large_component.emplace(k, 1);
+          return -1;
+        }
+        seen.push_back(n);
+        stack.push_back(n);
+      }
+    }
+    const std::uint32_t id = pockets++;
+    for (const CellKey& c : seen) pocket_of.emplace(c, id);
+    return id;
+  }
+
+  std::vector<PathResult> costsFrom(const Vec3d& start, const std::vector<Vec3d>& goals);
+};
+
+std::vector<PathResult> PathPlanner::Impl::costsFrom(const Vec3d& start, const std::vector<Vec3d>& goals) {
+  BUBBLE_CHECK_PARAM(start.allFinite(), "findPath start", start.norm());
+  for (const Vec3d& g : goals) BUBBLE_CHECK_PARAM(g.allFinite(), "findPath goal", g.norm());
+  std::vector<PathResult> out(goals.size());
+  CellKey ks;
+  if (!grid->coordToKeyChecked(start, ks) || !trav(ks.x, ks.y, ks.z)) {
+    for (PathResult& r : out) r.status = PathStatus::StartBlocked;
+    return out;
+  }
+  std::vector<std::size_t> pending;
+  std::vector<CellKey> gkeys(goals.size());
+  for (std::size_t i = 0; i < goals.size(); ++i) {
+    CellKey& kg = gkeys[i];
+    if (!grid->coordToKeyChecked(goals[i], kg) || !trav(kg.x, kg.y, kg.z)) {
+      out[i].status = PathStatus::GoalBlocked;
+    } else if (kg == ks || (p.shortcut_straight_line && segmentFree(start, goals[i]))) {
+      out[i].status = PathStatus::Success;
+      out[i].path = {start, goals[i]};
+      out[i].length_m = (goals[i] - start).norm();
+    } else {
+      pending.push_back(i);
+    }
+  }
+  if (pending.empty()) return out;
+  {
+    // Drop goals in another component than the start (see pocketOf).
+    const std::int64_t ps = pocketOf(ks);
+    std::vector<std::size_t> keep;
+    for (std::size_t i : pending) {
+      bool same;
+      if (ps >= 0) {
+        const auto it = pocket_of.find(gkeys[i]);
+        same = it != pocket_of.end() && it->second == ps;
+      } else {
+        same = pocketOf(gkeys[i]) < 0;  // both in components larger than a pocket
+      }
+      if (same) keep.push_back(i);
+      else out[i].status = PathStatus::Unreachable;
+    }
+    pending.swap(keep);
+    if (pending.empty()) return out;
+  }
+
+  // Targets nearest first (Euclidean from the start).
+  std::sort(pending.begin(), pending.end(), [&](std::size_t a, std::size_t b) {
+    const double da = (goals[a] - start).squaredNorm(), db = (goals[b] - start).squaredNorm();
+    return da != db ? da < db : a < b;
+  });
+  if (++gen == 0) {  // generation wrap: forget all stamps
+    for (auto& c : chunks)
+      if (c->nodes)
+        for (int i = 0; i < detail::kChunkCells; ++i) c->nodes[i].gen = 0;
+    gen = 1;
+  }
+  std::unordered_multimap<CellKey, std::size_t, CellKeyHash> goal_at;
+  for (std::size_t i : pending) {
+    const CellKey& k = gkeys[i];
+    node(chunkOf(k.x, k.y, k.z), detail::localIndexOfKey(k.x, k.y, k.z)).goal = 1;
+    goal_at.emplace(k, i);
+  }
+  std::vector<char> settled(goals.size(), 0);
+  std::size_t target_pos = 0, remaining = pending.size();
+  CellKey kt = gkeys[pending[0]];
+  const double w = p.heuristic_weight;
+  const auto hval = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    const double dx = x - kt.x, dy = y - kt.y, dz = z - kt.z;
+    return w * res * std::sqrt(dx * dx + dy * dy + dz * dz);
+  };
+  const detail::Moves& mv = detail::moves();
+  double step_cost[4];
+  for (int i = 0; i < 4; ++i) step_cost[i] = res * std::sqrt(static_cast<double>(i));
+
+  heap.clear();
+  {
+    Chunk* c = chunkOf(ks.x, ks.y, ks.z);
+    detail::NodeCell& n = node(c, detail::localIndexOfKey(ks.x, ks.y, ks.z));
+    n.g = 0.0;
+    heap.push_back(detail::OpenEntry{hval(ks.x, ks.y, ks.z), 0.0,
+                                     (chunkIndex(c) << 12) | static_cast<std::uint32_t>(
+                                                                 detail::localIndexOfKey(ks.x, ks.y, ks.z))});
+  }
+  std::size_t expansions = 0, target_start = 0;
+  // New target: re-key the open list for its heuristic (keys may go down as
+  // well as up, so a lazy fix-up on pop would be wrong).
+  const auto nextTarget = [&] {
+    while (settled[pending[target_pos]]) ++target_pos;
+    kt = gkeys[pending[target_pos]];
+    target_start = expansions;
+    for (detail::OpenEntry& o : heap) {
+      const CellKey k = keyOf(o.id);
+      o.f = o.g + hval(k.x, k.y, k.z);
+    }
+    std::make_heap(heap.begin(), heap.end(), detail::WorseEntry());
+  };
+  while (remaining > 0) {
+    if (heap.empty()) break;
+    std::pop_heap(heap.begin(), heap.end(), detail::WorseEntry());
+    const detail::OpenEntry e = heap.back();
+    heap.pop_back();
+    Chunk* cc = chunks[e.id >> 12].get();
+    const int cl = static_cast<int>(e.id & 4095u);
+    detail::NodeCell& cur = node(cc, cl);
+    if (cur.closed || e.g > cur.g) continue;  // stale entry
+    cur.closed = 1;
+    const CellKey ck = keyOf(e.id);
+    if (cur.goal) {
+      // Every goal in this cell is settled with an optimal g (consistent h).
+      std::vector<Vec3d> mid;
+      CellKey k = ck;
+      while (k != ks) {
+        const detail::NodeCell& n = node(chunkOf(k.x, k.y, k.z), detail::localIndexOfKey(k.x, k.y, k.z));
+        k = CellKey(k.x - mv.dx[n.dir], k.y - mv.dy[n.dir], k.z - mv.dz[n.dir]);
+        if (k != ks) mid.push_back(grid->keyToCoord(k));
+      }
+      auto range = goal_at.equal_range(ck);
+      for (auto it = range.first; it != range.second; ++it) {
+        const std::size_t gi = it->second;
+        // A goal that ran out of budget as a target and is reached later
+        // while searching for another one gets its (optimal) path after all.
+        if (settled[gi] && out[gi].status == PathStatus::Success) continue;
+        PathResult& r = out[gi];
+        r.status = PathStatus::Success;
+        r.path.clear();
+        r.path.reserve(mid.size() + 2);
+        r.path.push_back(start);
+        r.path.insert(r.path.end(), mid.rbegin(), mid.rend());
+        r.path.push_back(goals[gi]);
+        r.length_m = pathLength(r.path);
+        r.expansions = expansions;
+        if (!settled[gi]) --remaining;
+        settled[gi] = 1;
+      }
+      if (remaining == 0) break;
+      if (settled[pending[target_pos]]) nextTarget();
+    }
+    if (expansions - target_start >= p.max_expansions) {
+      // This target's budget is spent: it (and any goal in its cell) fails,
+      // the search goes on toward the next one with a fresh budget.
+      for (std::size_t i : pending)
+        if (!settled[i] && gkeys[i] == kt) {
+          out[i].status = PathStatus::BudgetExceeded;
+          out[i].expansions = expansions;
+          settled[i] = 1;
+          --remaining;
+        }
+      if (remaining == 0) break;
+      nextTarget();
+      heap.push_back(e);  // the popped node is still unexpanded
+      std::push_heap(heap.begin(), heap.end(), detail::WorseEntry());
+      cur.closed = 0;
+      continue;
+    }
+    ++expansions;
+    // Traversability of the 3x3x3 neighbourhood: 9 column reads.
+    const std::uint32_t nb = neighbourhood(ck);
+    const double cg = e.g;
+    const std::uint32_t cidx = e.id >> 12;
+    const int lx = ck.x & detail::kChunkMask, ly = ck.y & detail::kChunkMask, lz = ck.z & detail::kChunkMask;
+    for (int d = 0; d < 26; ++d) {
+      if ((nb & mv.box[d]) != mv.box[d]) continue;  // no corner cutting
+      const std::int32_t nx = ck.x + mv.dx[d], ny = ck.y + mv.dy[d], nz = ck.z + mv.dz[d];
+      const int nlx = lx + mv.dx[d], nly = ly + mv.dy[d], nlz = lz + mv.dz[d];
+      Chunk* nc;
+      std::uint32_t nidx;
+      if (((nlx | nly | nlz) & ~detail::kChunkMask) == 0) {
+        nc = cc;
+        nidx = cidx;
+      } else {
+        nc = chunkOf(nx, ny, nz);
+        nidx = nc->index;
+      }
+      const int nl = detail::localIndexOfKey(nx, ny, nz);
+      detail::NodeCell& n = node(nc, nl);
+      if (n.closed) continue;
+      const double ng = cg + step_cost[mv.len2[d]];
+      if (ng < n.g) {
+        n.g = ng;
+        n.dir = static_cast<std::uint8_t>(d);
+        heap.push_back(detail::OpenEntry{ng + hval(nx, ny, nz), ng, (nidx << 12) | static_cast<std::uint32_t>(nl)});
+        std::push_heap(heap.begin(), heap.end(), detail::WorseEntry());
+      }
+    }
+  }
+  for (std::size_t i : pending)
+    if (!settled[i]) {  // open list exhausted
+      out[i].status = PathStatus::Unreachable;
+      out[i].expansions = expansions;
+    }
+  return out;
+}
+
+PathPlanner::PathPlanner(const OccupancyGrid& grid, const AStarParams& params)
+    : impl_(std::make_unique<Impl>(grid, params)) {}
+PathPlanner::~PathPlanner() = default;
+PathPlanner::PathPlanner(PathPlanner&&) noexcept = default;
+PathPlanner& PathPlanner::operator=(PathPlanner&&) noexcept = default;
+const AStarParams& PathPlanner::params() const { return impl_->p; }
+
+PathResult PathPlanner::findPath(const Vec3d& start, const Vec3d& goal) {
+  return std::move(impl_->costsFrom(start, {goal})[0]);
+}
+PathResult PathPlanner::findPath(const Vec3d& start, const Vec3d& goal, std::size_t max_expansions) {
+  struct Restore {
+    std::size_t& field;
+    std::size_t value;
+    ~Restore() { field = value; }
+  } restore{impl_->p.max_expansions, impl_->p.max_expansions};
+  impl_->p.max_expansions = std::max<std::size_t>(1, max_expansions);
+  return std::move(impl_->costsFrom(start, {goal})[0]);
+}
+std::vector<PathResult> PathPlanner::pathCostsFrom(const Vec3d& start, const std::vector<Vec3d>& goals) {
+  return impl_->costsFrom(start, goals);
+}
+bool PathPlanner::segmentFree(const Vec3d& a, const Vec3d& b) { return impl_->segmentFree(a, b); }
+bool PathPlanner::traversable(const CellKey& k) {
+  if (!OccupancyGrid::keyInRange(k)) return false;
+  return impl_->trav(k.x, k.y, k.z);
+}
+
+std::vector<Vec3d> PathPlanner::shortenPath(const std::vector<Vec3d>& path) {
+  if (path.size() < 3) return path;
+  for (const Vec3d& v : path) {
+    CellKey k;
+    if (!impl_->grid->coordToKeyChecked(v, k)) return path;
+  }
+  std::vector<Vec3d> out;
+  out.push_back(path.front());
+  std::size_t i = 0;
+  while (i + 1 < path.size()) {
+    // Farthest j > i with a free segment; the next vertex always qualifies
+    // (the input path is trusted to be connected), so progress is guaranteed.
+    std::size_t j = path.size() - 1;
+    while (j > i + 1 && !impl_->segmentFree(path[i], path[j])) --j;
+    out.push_back(path[j]);
+    i = j;
+  }
+  return out;
+}
+
+void PathPlanner::invalidate(const Aabb& box) {
+  if (box.isEmpty()) return;
+  Impl& m = *impl_;
+  // A cell's traversability depends on cells within `pad` of it.
+  const double grow = (m.pad + 1) * m.res;
+  const auto ck = [&](double v) {
+    const double c = std::floor(v * m.inv_res) / detail::kChunkDim;
+    return static_cast<std::int64_t>(std::floor(std::max(-1e7, std::min(1e7, c))));
+  };
+  const std::int64_t x0 = ck(box.min.x() - grow), x1 = ck(box.max.x() + grow);
+  const std::int64_t y0 = ck(box.min.y() - grow), y1 = ck(box.max.y() + grow);
+  const std::int64_t z0 = ck(box.min.z() - grow), z1 = ck(box.max.z() + grow);
+  const double n = static_cast<double>(x1 - x0 + 1) * static_cast<double>(y1 - y0 + 1) * static_cast<double>(z1 - z0 + 1);
+  if (n > static_cast<double>(m.chunks.size())) {
+    for (auto& c : m.chunks)
+      if (c->cx >= x0 && c->cx <= x1 && c->cy >= y0 && c->cy <= y1 && c->cz >= z0 && c->cz <= z1) c->trav_valid = false;
+  } else {
+    for (std::int64_t x = x0; x <= x1; ++x)
+      for (std::int64_t y = y0; y <= y1; ++y)
+        for (std::int64_t z = z0; z <= z1; ++z) {
+          const std::uint32_t i = m.table.find(detail::packChunk(
+              static_cast<std::int32_t>(x), static_cast<std::int32_t>(y), static_cast<std::int32_t>(z)));
+          if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
+        }
+  }
+  m.dropDerivedCaches();
+}
+void PathPlanner::invalidate(const MapChange& change) {
+  if (change.empty()) return;
+  if (change.changed_chunks.empty()) {  // a hand-made change: use its box
+    invalidate(change.bbox);
+    return;
+  }
+  Impl& m = *impl_;
+  // Chunks within the inflation pad of a changed chunk (the pad is < a
+  // chunk for any practical radius, so usually the 27 neighbours).
+  const std::int32_t reach = (m.pad + 1 + detail::kChunkDim - 1) / detail::kChunkDim;
+  for (const std::uint64_t packed : change.changed_chunks) {
+    std::int32_t cx, cy, cz;
+    detail::unpackChunk(packed, cx, cy, cz);
+    for (std::int32_t x = cx - reach; x <= cx + reach; ++x)
+      for (std::int32_t y = cy - reach; y <= cy + reach; ++y)
+        for (std::int32_t z = cz - reach; z <= cz + reach; ++z) {
+          const std::uint32_t i = m.table.find(detail::packChunk(x, y, z));
+          if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
+        }
+  }
+  m.dropDerivedCaches();
+}
+void PathPlanner::invalidateAll() {
+  for (auto& c : impl_->chunks) c->trav_valid = false;
+  impl_->dropDerivedCaches();
+}
+std::size_t PathPlanner::cachedChunkCount() const {
+  std::size_t n = 0;
+  for (const auto& c : impl_->chunks) n += c->trav_valid ? 1 : 0;
+  return n;
+}
+std::size_t PathPlanner::memoryBytes() const {
+  std::size_t b = impl_->table.memoryBytes() + impl_->heap.capacity() * sizeof(detail::OpenEntry);
+  for (const auto& c : impl_->chunks)
+    b += sizeof(Impl::Chunk) + (c->nodes ? detail::kChunkCells * sizeof(detail::NodeCell) : 0);
+  return b;
+}
+
+}  // namespace map_s4
+}  // namespace bubble
