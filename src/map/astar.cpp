@@ -131,6 +131,13 @@ struct PathPlanner::Impl {
     bool trav_valid = false;
     std::uint16_t trav[256];  ///< column (lx << 4 | ly), bit lz: traversable
     std::unique_ptr<detail::NodeCell[]> nodes;
+    /// The 27 chunks around this one ((dx+1)*9 + (dy+1)*3 + (dz+1)), filled
+    /// on first use: a search crossing a chunk face skips the table probe.
+    /// Chunks are never deleted (invalidation only clears trav_valid), so
+    /// the pointers stay valid.
+    Chunk* nbr[27] = {};
+    /// pocketOf's visited stamps (flood_gen), allocated on first use.
+    std::unique_ptr<std::uint32_t[]> flood;
   };
 
   const OccupancyGrid* grid;
@@ -196,6 +203,19 @@ struct PathPlanner::Impl {
     return c;
   }
   static std::uint32_t chunkIndex(const Chunk* c) { return c->index; }
+
+  /// The chunk at offset (dcx, dcy, dcz) in {-1, 0, 1}^3 from c, created and
+  /// its mask (re)computed as chunkOf does.
+  Chunk* nbrChunk(Chunk* c, int dcx, int dcy, int dcz) {
+    Chunk*& s = c->nbr[(dcx + 1) * 9 + (dcy + 1) * 3 + (dcz + 1)];
+    if (s == nullptr) {
+      s = chunkOf((c->cx + dcx) * detail::kChunkDim, (c->cy + dcy) * detail::kChunkDim,
+                  (c->cz + dcz) * detail::kChunkDim);
+    } else if (!s->trav_valid) {
+      computeMask(*s);
+    }
+    return s;
+  }
 
   bool trav(std::int32_t x, std::int32_t y, std::int32_t z) {
     const Chunk* c = chunkOf(x, y, z);
@@ -353,18 +373,6 @@ struct PathPlanner::Impl {
     dropOccupiedColumns();
   }
 
-  /// Bits (z-1, z, z+1) of column (x, y).
-  std::uint32_t col3(std::int32_t x, std::int32_t y, std::int32_t z) {
-    const int lz = z & detail::kChunkMask;
-    if (lz >= 1 && lz <= 14) {
-      const Chunk* c = chunkOf(x, y, z);
-      return (static_cast<std::uint32_t>(
-                  c->trav[((x & detail::kChunkMask) << detail::kChunkBits) | (y & detail::kChunkMask)]) >>
-              (lz - 1)) & 7u;
-    }
-    return (trav(x, y, z - 1) ? 1u : 0u) | (trav(x, y, z) ? 2u : 0u) | (trav(x, y, z + 1) ? 4u : 0u);
-  }
-
   detail::NodeCell& node(Chunk* c, int local) {
     if (!c->nodes) {
       c->nodes.reset(new detail::NodeCell[detail::kChunkCells]);
@@ -387,24 +395,134 @@ struct PathPlanner::Impl {
                    c.cz * detail::kChunkDim + (l & 15));
   }
 
+  /// The cells of detail::Dda(a, b, inv_res) (the same set-up arithmetic and
+  /// axis choice, so the same cells in the same order, see
+  /// OccupancyGrid::castRay), read from the chunk masks with the local
+  /// column index stepped incrementally; the chunk is looked up only when
+  /// the walk crosses into another one.
   bool segmentFree(const Vec3d& a, const Vec3d& b) {
-    CellKey ka, kb;
-    if (!grid->coordToKeyChecked(a, ka) || !grid->coordToKeyChecked(b, kb)) return false;
-    detail::Dda dda(a, b, inv_res);
-    while (true) {
-      if (!trav(dda.key[0], dda.key[1], dda.key[2])) return false;
-      if (dda.done()) return true;
-      dda.advance();
+    // coordToKeyChecked on both ends (v >= 1 - lim and v < lim is floor(v)
+    // in (-lim, lim); false for NaN and inf).
+    const double lim = static_cast<double>(detail::kKeyLimit - 1);
+    double A[3], B[3];
+    for (int i = 0; i < 3; ++i) {
+      A[i] = a[i] * inv_res;
+      B[i] = b[i] * inv_res;
+      if (!(A[i] >= 1.0 - lim && A[i] < lim && B[i] >= 1.0 - lim && B[i] < lim)) return false;
+    }
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    std::int32_t key[3];
+    int step[3];
+    double t_max[3], t_delta[3];
+    std::int64_t rem[3];
+    for (int i = 0; i < 3; ++i) {
+      const double D = B[i] - A[i];
+      const std::int64_t ka = detail::floorToInt(A[i]);
+      const std::int64_t kb = detail::floorToInt(B[i]);
+      key[i] = static_cast<std::int32_t>(ka);
+      if (kb > ka) {
+        step[i] = 1;
+        t_delta[i] = 1.0 / D;
+        t_max[i] = (static_cast<double>(ka + 1) - A[i]) / D;
+        rem[i] = kb - ka;
+      } else if (kb < ka) {
+        step[i] = -1;
+        t_delta[i] = -1.0 / D;
+        t_max[i] = (A[i] - static_cast<double>(ka)) / -D;
+        rem[i] = ka - kb;
+      } else {
+        step[i] = 0;
+        t_delta[i] = kInf;
+        t_max[i] = kInf;
+        rem[i] = 0;
+      }
+    }
+    // Exhausted axes get t = inf (see OccupancyGrid::castRay for why the
+    // axis choice stays that of Dda::advance).
+    double tx = t_max[0], ty = t_max[1], tz = t_max[2];
+    const double dx = t_delta[0], dy = t_delta[1], dz = t_delta[2];
+    std::int64_t rx = rem[0], ry = rem[1], rz = rem[2];
+    std::int64_t total = rx + ry + rz;
+    std::int32_t kx = key[0], ky = key[1], kz = key[2];
+    const int sx = step[0], sy = step[1], sz = step[2];
+    int lx = kx & detail::kChunkMask, ly = ky & detail::kChunkMask, lz = kz & detail::kChunkMask;
+    const Chunk* c = chunkOf(kx, ky, kz);
+    for (;;) {
+      if (!((c->trav[(lx << detail::kChunkBits) | ly] >> lz) & 1u)) return false;
+      if (total == 0) return true;
+      --total;
+      if (tx <= ty && tx <= tz) {
+        tx = --rx == 0 ? kInf : tx + dx;
+        kx += sx;
+        lx += sx;
+        if (lx & ~detail::kChunkMask) {
+          lx &= detail::kChunkMask;
+          c = chunkOf(kx, ky, kz);
+        }
+      } else if (ty <= tz) {
+        ty = --ry == 0 ? kInf : ty + dy;
+        ky += sy;
+        ly += sy;
+        if (ly & ~detail::kChunkMask) {
+          ly &= detail::kChunkMask;
+          c = chunkOf(kx, ky, kz);
+        }
+      } else {
+        tz = --rz == 0 ? kInf : tz + dz;
+        kz += sz;
+        lz += sz;
+        if (lz & ~detail::kChunkMask) {
+          lz &= detail::kChunkMask;
+          c = chunkOf(kx, ky, kz);
+        }
+      }
     }
   }
 
-  /// 27-bit traversability of the 3x3x3 neighbourhood of k.
-  std::uint32_t neighbourhood(const CellKey& k) {
+  /// 27-bit traversability of the 3x3x3 neighbourhood of k (bit
+  /// (dx+1)*9 + (dy+1)*3 + (dz+1)); cc = the chunk of k. Inside the chunk
+  /// (about 2/3 of the cells) 9 column reads from cc; at its faces the
+  /// neighbour chunks come from cc's neighbour cache. Same bits as reading
+  /// trav() cell by cell.
+  std::uint32_t neighbourhood(const CellKey& k, Chunk* cc) {
+    const int lx = k.x & detail::kChunkMask, ly = k.y & detail::kChunkMask, lz = k.z & detail::kChunkMask;
     std::uint32_t nb = 0;
-    for (int dx = -1; dx <= 1; ++dx)
-      for (int dy = -1; dy <= 1; ++dy) nb |= col3(k.x + dx, k.y + dy, k.z) << ((dx + 1) * 9 + (dy + 1) * 3);
+    if (lx >= 1 && lx <= 14 && ly >= 1 && ly <= 14 && lz >= 1 && lz <= 14) {
+      const std::uint16_t* t = cc->trav;
+      const int sh = lz - 1;
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int row = (lx + dx) << detail::kChunkBits;
+        for (int dy = -1; dy <= 1; ++dy)
+          nb |= ((static_cast<std::uint32_t>(t[row | (ly + dy)]) >> sh) & 7u) << ((dx + 1) * 9 + (dy + 1) * 3);
+      }
+      return nb;
+    }
+    for (int dx = -1; dx <= 1; ++dx) {
+      int ax = lx + dx;
+      const int dcx = ax < 0 ? -1 : (ax > detail::kChunkMask ? 1 : 0);
+      ax &= detail::kChunkMask;
+      for (int dy = -1; dy <= 1; ++dy) {
+        int ay = ly + dy;
+        const int dcy = ay < 0 ? -1 : (ay > detail::kChunkMask ? 1 : 0);
+        ay &= detail::kChunkMask;
+        const int col = (ax << detail::kChunkBits) | ay;
+        const std::uint32_t c0 = nbrChunk(cc, dcx, dcy, 0)->trav[col];
+        std::uint32_t bits;
+        if (lz >= 1 && lz <= 14) {
+          bits = (c0 >> (lz - 1)) & 7u;
+        } else if (lz == 0) {
+          const std::uint32_t below = nbrChunk(cc, dcx, dcy, -1)->trav[col];
+          bits = ((below >> 15) & 1u) | ((c0 & 3u) << 1);
+        } else {
+          const std::uint32_t above = nbrChunk(cc, dcx, dcy, 1)->trav[col];
+          bits = ((c0 >> 14) & 3u) | ((above & 1u) << 2);
+        }
+        nb |= bits << ((dx + 1) * 9 + (dy + 1) * 3);
+      }
+    }
     return nb;
   }
+  std::uint32_t neighbourhood(const CellKey& k) { return neighbourhood(k, chunkOf(k.x, k.y, k.z)); }
 
   // Small closed components ("pockets"): a goal in a pocket the start is not
   // in is unreachable, which A* alone only finds after flooding everything
@@ -415,24 +533,49 @@ struct PathPlanner::Impl {
   std::unordered_map<CellKey, std::uint32_t, CellKeyHash> pocket_of;
   std::unordered_map<CellKey, char, CellKeyHash> large_component;
   std::uint32_t pockets = 0;
+  std::uint32_t flood_gen = 0;
+  std::vector<CellKey> stack_scratch;
   /// Pocket id of k's component, or -1 when it has more than kPocketCells.
   std::int64_t pocketOf(const CellKey& k) {
     const auto it = pocket_of.find(k);
     if (it != pocket_of.end()) return it->second;
     if (large_component.count(k)) return -1;
     const detail::Moves& mv = detail::moves();
-    std::vector<CellKey> stack{k}, seen{k};
-    std::unordered_map<CellKey, char, CellKeyHash> in;
-    in.reserve(2 * kPocketCells);
-    in.emplace(k, 1);
+    // Visited cells: stamps in per-chunk arrays (no hash set per flood; the
+    // flood order, and so the answer, is the same).
+    if (++flood_gen == 0) {
+      for (auto& ch : chunks)
+        if (ch->flood) std::fill(ch->flood.get(), ch->flood.get() + detail::kChunkCells, 0u);
+      flood_gen = 1;
+    }
+    const auto visit = [&](Chunk* ch, int local) {  // true when newly visited
+      if (!ch->flood) ch->flood.reset(new std::uint32_t[detail::kChunkCells]());
+      std::uint32_t& f = ch->flood[local];
+      if (f == flood_gen) return false;
+      f = flood_gen;
+      return true;
+    };
+    stack_scratch.clear();
+    stack_scratch.push_back(k);
+    std::vector<CellKey>& stack = stack_scratch;
+    std::vector<CellKey> seen{k};
+    visit(chunkOf(k.x, k.y, k.z), detail::localIndexOfKey(k.x, k.y, k.z));
     while (!stack.empty()) {
       const CellKey c = stack.back();
       stack.pop_back();
-      const std::uint32_t nb = neighbourhood(c);
+      Chunk* cc = chunkOf(c.x, c.y, c.z);
+      const std::uint32_t nb = neighbourhood(c, cc);
+      const int lx = c.x & detail::kChunkMask, ly = c.y & detail::kChunkMask, lz = c.z & detail::kChunkMask;
       for (int d = 0; d < 26; ++d) {
         if ((nb & mv.box[d]) != mv.box[d]) continue;
         const CellKey n(c.x + mv.dx[d], c.y + mv.dy[d], c.z + mv.dz[d]);
-        if (!in.emplace(n, 1).second) continue;
+        const int nlx = lx + mv.dx[d], nly = ly + mv.dy[d], nlz = lz + mv.dz[d];
+        Chunk* nc = ((nlx | nly | nlz) & ~detail::kChunkMask) == 0
+                        ? cc
+                        : nbrChunk(cc, nlx < 0 ? -1 : (nlx > detail::kChunkMask ? 1 : 0),
+                                   nly < 0 ? -1 : (nly > detail::kChunkMask ? 1 : 0),
+                                   nlz < 0 ? -1 : (nlz > detail::kChunkMask ? 1 : 0));
+        if (!visit(nc, detail::localIndexOfKey(n.x, n.y, n.z))) continue;
         if (seen.size() >= kPocketCells) {
           large_component.emplace(k, 1);
           return -1;
@@ -603,7 +746,7 @@ std::vector<PathResult> PathPlanner::Impl::costsFrom(const Vec3d& start, const s
     }
     ++expansions;
     // Traversability of the 3x3x3 neighbourhood: 9 column reads.
-    const std::uint32_t nb = neighbourhood(ck);
+    const std::uint32_t nb = neighbourhood(ck, cc);
     const double cg = e.g;
     const std::uint32_t cidx = e.id >> 12;
     const int lx = ck.x & detail::kChunkMask, ly = ck.y & detail::kChunkMask, lz = ck.z & detail::kChunkMask;
@@ -617,7 +760,9 @@ std::vector<PathResult> PathPlanner::Impl::costsFrom(const Vec3d& start, const s
         nc = cc;
         nidx = cidx;
       } else {
-        nc = chunkOf(nx, ny, nz);
+        nc = nbrChunk(cc, nlx < 0 ? -1 : (nlx > detail::kChunkMask ? 1 : 0),
+                      nly < 0 ? -1 : (nly > detail::kChunkMask ? 1 : 0),
+                      nlz < 0 ? -1 : (nlz > detail::kChunkMask ? 1 : 0));
         nidx = nc->index;
       }
       const int nl = detail::localIndexOfKey(nx, ny, nz);
@@ -749,7 +894,8 @@ std::size_t PathPlanner::cachedChunkCount() const {
 std::size_t PathPlanner::memoryBytes() const {
   std::size_t b = impl_->table.memoryBytes() + impl_->heap.capacity() * sizeof(detail::OpenEntry);
   for (const auto& c : impl_->chunks)
-    b += sizeof(Impl::Chunk) + (c->nodes ? detail::kChunkCells * sizeof(detail::NodeCell) : 0);
+    b += sizeof(Impl::Chunk) + (c->nodes ? detail::kChunkCells * sizeof(detail::NodeCell) : 0) +
+         (c->flood ? detail::kChunkCells * sizeof(std::uint32_t) : 0);
   return b;
 }
 

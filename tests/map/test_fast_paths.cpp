@@ -217,3 +217,121 @@ TEST(FastCastRay, VisitsTheCellsTheSegmentCrosses) {
   EXPECT_GT(checked, 2500);
   EXPECT_GT(hits, 500);
 }
+
+namespace {
+
+::testing::AssertionResult samePath(const PathResult& a, const PathResult& b) {
+  if (a.status != b.status)
+    return ::testing::AssertionFailure() << "status " << toString(a.status) << " vs " << toString(b.status);
+  if (a.expansions != b.expansions)
+    return ::testing::AssertionFailure() << "expansions " << a.expansions << " vs " << b.expansions;
+  if (std::memcmp(&a.length_m, &b.length_m, sizeof(double)) != 0)
+    return ::testing::AssertionFailure() << "length " << a.length_m << " vs " << b.length_m;
+  if (a.path.size() != b.path.size())
+    return ::testing::AssertionFailure() << "path size " << a.path.size() << " vs " << b.path.size();
+  for (std::size_t i = 0; i < a.path.size(); ++i)
+    if (!sameBits(a.path[i], b.path[i])) return ::testing::AssertionFailure() << "path vertex " << i;
+  return ::testing::AssertionSuccess();
+}
+
+struct PlannerCase {
+  double radius_m;
+  bool unknown_free;
+  bool shortcut;
+  double weight;
+  bool bounded;
+};
+
+}  // namespace
+
+// The session-5 PathPlanner and the frozen session-4 one, side by side on
+// the same grid through the same sequence of queries and grid changes.
+TEST(FastPathPlanner, SameAsSession4) {
+  const PlannerCase cases[] = {{0.3, false, true, 1.0, false}, {0.3, true, false, 1.0, true},
+                               {0.15, false, true, 1.5, true}, {0.0, true, true, 1.0, false},
+                               {0.45, true, false, 2.0, false}};
+  std::size_t searched = 0, successes = 0;
+  for (unsigned ci = 0; ci < sizeof(cases) / sizeof(cases[0]); ++ci) {
+    const PlannerCase& pc = cases[ci];
+    // Keys [-40, 24) x [-22, 18) x [-17, 14): chunk faces at -32, -16, 0, 16.
+    const CellKey lo(-40, -22, -17), hi(24, 18, 14);
+    OccupancyGrid g = randomGrid(20 + ci, lo, hi, 0.035, 0.12);
+    // Walls with gaps so that searches go round.
+    for (int y = lo.y; y < hi.y; ++y)
+      for (int z = lo.z; z < hi.z; ++z)
+        if (std::abs(y - 3) > 2 || std::abs(z) > 2) g.setCellState(CellKey(-9, y, z), CellState::Occupied);
+    AStarParams p;
+    p.vehicle_radius_m = pc.radius_m;
+    p.unknown_is_free = pc.unknown_free;
+    p.shortcut_straight_line = pc.shortcut;
+    p.heuristic_weight = pc.weight;
+    p.max_expansions = 6000;
+    if (pc.bounded) p.bounds = Aabb(Vec3d(-3.7, -2.0, -1.5), Vec3d(2.2, 1.6, 1.2));
+    bubble::map::PathPlanner now(g, p);
+    bubble::map_s4::PathPlanner old(g, p);
+    std::mt19937 rng(300 + ci);
+    std::uniform_real_distribution<double> ux(lo.x * 0.1, hi.x * 0.1), uy(lo.y * 0.1, hi.y * 0.1),
+        uz(lo.z * 0.1, hi.z * 0.1), u01(0, 1);
+    const auto randomPoint = [&] { return Vec3d(ux(rng), uy(rng), uz(rng)); };
+    for (int round = 0; round < 6; ++round) {
+      // A batch: start -> 30 goals, then per-pair findPath, segmentFree and
+      // shortenPath between the same points.
+      Vec3d start = randomPoint();
+      for (int t = 0; t < 50 && !now.traversable(g.coordToKey(start)); ++t) start = randomPoint();
+      std::vector<Vec3d> goals;
+      while (goals.size() < 30) {
+        const Vec3d q = randomPoint();
+        if (goals.size() < 25 && !now.traversable(g.coordToKey(q))) continue;  // a few blocked ones too
+        goals.push_back(q);
+      }
+      goals.push_back(goals[3]);  // a duplicate goal
+      const auto rn = now.pathCostsFrom(start, goals), ro = old.pathCostsFrom(start, goals);
+      ASSERT_EQ(rn.size(), ro.size());
+      for (std::size_t i = 0; i < rn.size(); ++i) {
+        ASSERT_TRUE(samePath(rn[i], ro[i])) << "case " << ci << " round " << round << " goal " << i;
+        searched += rn[i].expansions > 0 ? 1 : 0;
+        successes += rn[i] ? 1 : 0;
+      }
+      for (std::size_t i = 0; i < 12; ++i) {
+        const std::size_t budget = i % 3 == 0 ? 50 : 6000;
+        const auto a = now.findPath(goals[i], goals[i + 12], budget), b = old.findPath(goals[i], goals[i + 12], budget);
+        ASSERT_TRUE(samePath(a, b)) << "case " << ci << " round " << round << " pair " << i;
+        EXPECT_EQ(now.segmentFree(goals[i], goals[i + 12]), old.segmentFree(goals[i], goals[i + 12]));
+        EXPECT_EQ(now.segmentFree(start, goals[i]), old.segmentFree(start, goals[i]));
+        if (a) {
+          const auto sa = now.shortenPath(a.path), sb = old.shortenPath(b.path);
+          ASSERT_EQ(sa.size(), sb.size());
+          for (std::size_t j = 0; j < sa.size(); ++j) EXPECT_TRUE(sameBits(sa[j], sb[j]));
+        }
+      }
+      for (int i = 0; i < 400; ++i) {
+        const CellKey k(lo.x + static_cast<int>(u01(rng) * (hi.x - lo.x)),
+                        lo.y + static_cast<int>(u01(rng) * (hi.y - lo.y)),
+                        lo.z + static_cast<int>(u01(rng) * (hi.z - lo.z)));
+        ASSERT_EQ(now.traversable(k), old.traversable(k));
+      }
+      // Change the grid: a blob of new obstacles and some freed cells, then
+      // the two invalidation paths in turn.
+      const CellKey c = g.coordToKey(randomPoint());
+      bubble::map::MapChange ch;
+      for (int x = -3; x <= 3; ++x)
+        for (int y = -3; y <= 3; ++y)
+          for (int z = -2; z <= 2; ++z) {
+            const CellKey k(c.x + x, c.y + y, c.z + z);
+            const CellState s = u01(rng) < 0.3 ? CellState::Occupied : CellState::Free;
+            g.setCellState(k, s);
+            ch.changed_cells.push_back(k);
+            ch.bbox.expand(g.cellBox(k));
+          }
+      if (round % 2 == 0) {
+        now.invalidate(ch.bbox);
+        old.invalidate(ch.bbox);
+      } else {
+        now.invalidate(ch);
+        old.invalidate(ch);
+      }
+    }
+  }
+  EXPECT_GT(searched, 200u);
+  EXPECT_GT(successes, 200u);
+}
