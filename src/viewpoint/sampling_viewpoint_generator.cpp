@@ -44,6 +44,91 @@ SamplingViewpointGenerator::SamplingViewpointGenerator(const SamplingViewpointPa
 }
 
 namespace {
+
+/// grid.castRay(a, b, /*unknown_blocks=*/false).blocked, the same answer for
+/// every segment, with an exact early-out: the cells the DDA walk visits lie
+/// in the key box [min(ka, kb), max(ka, kb)] (each axis steps monotonically
+/// from the key of a to the key of b), so when no occupied cell is in that
+/// box the ray is clear. The box is tested on 4^3-cell bricks: per grid
+/// chunk a 64-bit mask of the bricks holding an occupied cell, built from the
+/// chunk's occupied bitset on first use (the grid does not change during a
+/// generate() call) and kept in a small direct-mapped cache. Only a box
+/// touching an occupied brick walks the ray. (Session 5: the walks were about
+/// half of a FUEL-style plan's CPU time; on the benchmark's scanned scene
+/// ~3/4 of such rays skip the walk.) Not thread-safe; one per call.
+class ClearRayTest {
+ public:
+  explicit ClearRayTest(const map::OccupancyGrid& grid) : grid_(&grid) {
+    for (Slot& s : cache_) s.key = ~0ull;
+  }
+
+  bool blocked(const Vec3d& a, const Vec3d& b) {
+    map::CellKey ka, kb;
+    // Out of the key range or not finite: castRay's answer (blocked).
+    if (!grid_->coordToKeyChecked(a, ka) || !grid_->coordToKeyChecked(b, kb)) return grid_->castRay(a, b, false).blocked;
+    if (boxClear(ka, kb)) return false;
+    return grid_->castRay(a, b, false).blocked;
+  }
+
+ private:
+  static constexpr int kBits = map::detail::kChunkBits;
+  static constexpr int kMask = map::detail::kChunkMask;
+
+  bool boxClear(const map::CellKey& ka, const map::CellKey& kb) {
+    const std::int32_t lo[3] = {std::min(ka.x, kb.x), std::min(ka.y, kb.y), std::min(ka.z, kb.z)};
+    const std::int32_t hi[3] = {std::max(ka.x, kb.x), std::max(ka.y, kb.y), std::max(ka.z, kb.z)};
+    const std::int32_t c0x = lo[0] >> kBits, c1x = hi[0] >> kBits, c0y = lo[1] >> kBits, c1y = hi[1] >> kBits,
+                       c0z = lo[2] >> kBits, c1z = hi[2] >> kBits;
+    for (std::int32_t cx = c0x; cx <= c1x; ++cx) {
+      const std::uint64_t mx = axisMask(0, cx == c0x ? (lo[0] & kMask) >> 2 : 0, cx == c1x ? (hi[0] & kMask) >> 2 : 3);
+      for (std::int32_t cy = c0y; cy <= c1y; ++cy) {
+        const std::uint64_t mxy =
+            mx & axisMask(1, cy == c0y ? (lo[1] & kMask) >> 2 : 0, cy == c1y ? (hi[1] & kMask) >> 2 : 3);
+        for (std::int32_t cz = c0z; cz <= c1z; ++cz) {
+          const std::uint64_t m =
+              mxy & axisMask(2, cz == c0z ? (lo[2] & kMask) >> 2 : 0, cz == c1z ? (hi[2] & kMask) >> 2 : 3);
+          if (brickMask(map::detail::packChunk(cx, cy, cz)) & m) return false;
+        }
+      }
+    }
+    return true;
+  }
+
+  /// Bricks (bit bx * 16 + by * 4 + bz) with b in [b0, b1] on `axis`.
+  static std::uint64_t axisMask(int axis, int b0, int b1) {
+    std::uint64_t m = 0;
+    for (int b = b0; b <= b1; ++b)
+      m |= axis == 0 ? 0xFFFFull << (16 * b) : axis == 1 ? 0x000F000F000F000Full << (4 * b) : 0x1111111111111111ull << b;
+    return m;
+  }
+
+  std::uint64_t brickMask(std::uint64_t packed) {
+    Slot& s = cache_[(packed ^ (packed >> 21) ^ (packed >> 42)) & (kSlots - 1)];
+    if (s.key == packed) return s.mask;
+    s.key = packed;
+    s.mask = 0;
+    if (const map::detail::GridChunk* c = grid_->findChunkPacked(packed)) {
+      // Word w of the bitset holds lx = w >> 2, ly = 4 (w & 3) .. + 3, all
+      // lz (bit (ly & 3) * 16 + lz): brick (w >> 4, w & 3, lz >> 2).
+      for (int w = 0; w < map::detail::kChunkWords; ++w) {
+        const std::uint64_t o = c->occ_bits[w];
+        if (o == 0) continue;
+        for (int bz = 0; bz < 4; ++bz)
+          if (o & (0x000F000F000F000Full << (4 * bz))) s.mask |= 1ull << ((w >> 4) * 16 + (w & 3) * 4 + bz);
+      }
+    }
+    return s.mask;
+  }
+
+  struct Slot {
+    std::uint64_t key;
+    std::uint64_t mask;
+  };
+  static constexpr std::size_t kSlots = 512;
+  const map::OccupancyGrid* grid_;
+  Slot cache_[kSlots];
+};
+
 struct Scored {
   Vec3d p;
   double yaw;
@@ -69,6 +154,7 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
   std::vector<Vec3d> cells;
   std::vector<Scored> scored;
   std::vector<std::uint32_t> visible;
+  ClearRayTest rays(grid);
   double t_sample = 0.0, t_score = 0.0, t_yaw = 0.0;
 
   for (std::size_t ci = 0; ci < clusters.size(); ++ci) {
@@ -125,7 +211,7 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
           for (const Vec3d& q : cells) {
             if (!detail::inViewExact(sensor_, fov, p, yaw, q)) continue;
             ++st.rays_cast;
-            if (!grid.castRay(p, q, /*unknown_blocks=*/false).blocked) ++count;
+            if (!rays.blocked(p, q)) ++count;  // castRay(p, q, unknown_blocks = false)
           }
           t_score += w.elapsedSeconds() - t0;
           scored.push_back({p, yaw, count, order});
@@ -151,7 +237,7 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
         const double d2 = d.squaredNorm();
         if (d2 < min_r2 || d2 > max_r2 || d2 <= 0.0) continue;
         ++st.rays_cast;
-        if (!grid.castRay(p, cells[i], false).blocked) visible.push_back(i);
+        if (!rays.blocked(p, cells[i])) visible.push_back(i);
       }
       bins.reset();
       for (const std::uint32_t i : visible) {
