@@ -8,8 +8,10 @@
 //   built from 16 AVIA scans of the cluttered 60 m scene (unknown space
 //   included). S4 = the session-4 walk (detail::Dda + Accessor, copied below).
 // - CostsFrom30*: PathPlanner::pathCostsFrom, one start to 30 goals within
-//   12 m, 8 starts, on the fully known cluttered scene (vehicle 0.3 m), warm
-//   masks, pocket caches dropped before each row as after a scan.
+//   12 m, 8 starts, warm masks, connectivity caches dropped before each row
+//   as after a scan: on the scanned map with the explorer's cost-matrix
+//   params (below; Bubble's cost matrix), and (Known) on the fully known
+//   scene with the defaults (vehicle 0.3 m, exact, 2e5 expansions).
 // - FuelMatrix20*: the explorer's FUEL cost matrix: all pairs of 20
 //   viewpoints, segmentFree then (if blocked) findPath with the matrix
 //   planner's params (radius 0.4 m, unknown free, no straight-line shortcut,
@@ -96,7 +98,8 @@ struct Worlds {
   bm::OccupancyGrid scanned;  ///< 16 AVIA scans integrated
   bm::OccupancyGrid known;    ///< ground truth, [-30, 30]^2 x [0, 5] m
   std::vector<std::pair<Vec3d, Vec3d>> rays;
-  std::vector<Vec3d> starts, goals;  ///< CostsFrom30: 8 starts, 30 goals each
+  std::vector<Vec3d> starts, goals;  ///< CostsFrom30Known: 8 starts, 30 goals each
+  std::vector<Vec3d> mstarts, mgoals;  ///< CostsFrom30: the same on the scanned map
   std::vector<Vec3d> viewpoints;     ///< FuelMatrix20
 };
 
@@ -159,6 +162,17 @@ const Worlds& worlds() {
     }
     bm::AStarParams mp = matrixParams();
     bm::PathPlanner mcheck(w.scanned, mp);
+    while (w.mstarts.size() < 8) {
+      const Vec3d s(ux(rng), uy(rng), uz(rng));
+      if (!w.scanned.isFree(s) || !mcheck.traversable(w.scanned.coordToKey(s))) continue;
+      w.mstarts.push_back(s);
+      for (int n = 0; n < 30;) {
+        const Vec3d q(s.x() + ul(rng), std::max(-9.0, std::min(9.0, s.y() + ul(rng))), uz(rng));
+        if (!w.scanned.isFree(q) || !mcheck.traversable(w.scanned.coordToKey(q))) continue;
+        w.mgoals.push_back(q);
+        ++n;
+      }
+    }
     while (w.viewpoints.size() < 20) {
       const Vec3d v(ux(rng), uy(rng), uz(rng));
       if (w.scanned.isFree(v) && mcheck.traversable(w.scanned.coordToKey(v))) w.viewpoints.push_back(v);
@@ -199,23 +213,25 @@ void BM_CastRayUnknownBlocks_S5(benchmark::State& st) { castRays<true>(st, true)
 // ---- PathPlanner ---------------------------------------------------------------
 
 template <class Planner>
-void costsFrom30(benchmark::State& st) {
+void costsFrom30(benchmark::State& st, bool known) {
   const Worlds& w = worlds();
-  bm::AStarParams p;
-  Planner planner(w.known, p);
+  const bm::AStarParams p = known ? bm::AStarParams{} : matrixParams();
+  Planner planner(known ? w.known : w.scanned, p);
+  const std::vector<Vec3d>& starts = known ? w.starts : w.mstarts;
+  const std::vector<Vec3d>& all_goals = known ? w.goals : w.mgoals;
   const std::size_t kGoals = 30;
   const auto row = [&](std::size_t s) {
-    const std::vector<Vec3d> goals(w.goals.begin() + static_cast<std::ptrdiff_t>(s * kGoals),
-                                   w.goals.begin() + static_cast<std::ptrdiff_t>((s + 1) * kGoals));
-    return planner.pathCostsFrom(w.starts[s], goals);
+    const std::vector<Vec3d> goals(all_goals.begin() + static_cast<std::ptrdiff_t>(s * kGoals),
+                                   all_goals.begin() + static_cast<std::ptrdiff_t>((s + 1) * kGoals));
+    return planner.pathCostsFrom(starts[s], goals);
   };
-  for (std::size_t s = 0; s < w.starts.size(); ++s) row(s);  // warm masks
+  for (std::size_t s = 0; s < starts.size(); ++s) row(s);  // warm masks
   std::vector<double> ms;
   double len = 0.0, exp = 0.0;
   std::size_t ok = 0, n = 0;
   for (auto _ : st) {
     const double t0 = threadCpuMs();
-    for (std::size_t s = 0; s < w.starts.size(); ++s) {
+    for (std::size_t s = 0; s < starts.size(); ++s) {
       // After a scan the planner drops its connectivity caches (a tiny box
       // far away: no mask is recomputed).
       planner.invalidate(bubble::Aabb(Vec3d(500, 500, 500), Vec3d(500.01, 500.01, 500.01)));
@@ -233,8 +249,10 @@ void costsFrom30(benchmark::State& st) {
   st.counters["sum_len_m"] = len / static_cast<double>(st.iterations());
   st.counters["max_expansions"] = exp;
 }
-void BM_CostsFrom30_S4(benchmark::State& st) { costsFrom30<bubble::map_s4::PathPlanner>(st); }
-void BM_CostsFrom30_S5(benchmark::State& st) { costsFrom30<bm::PathPlanner>(st); }
+void BM_CostsFrom30_S4(benchmark::State& st) { costsFrom30<bubble::map_s4::PathPlanner>(st, false); }
+void BM_CostsFrom30_S5(benchmark::State& st) { costsFrom30<bm::PathPlanner>(st, false); }
+void BM_CostsFrom30Known_S4(benchmark::State& st) { costsFrom30<bubble::map_s4::PathPlanner>(st, true); }
+void BM_CostsFrom30Known_S5(benchmark::State& st) { costsFrom30<bm::PathPlanner>(st, true); }
 
 template <class Planner>
 void fuelMatrix(benchmark::State& st) {
@@ -279,8 +297,10 @@ BENCHMARK(BM_CastRay_S4)->Unit(benchmark::kMillisecond)->Iterations(5);
 BENCHMARK(BM_CastRay_S5)->Unit(benchmark::kMillisecond)->Iterations(5);
 BENCHMARK(BM_CastRayUnknownBlocks_S4)->Unit(benchmark::kMillisecond)->Iterations(5);
 BENCHMARK(BM_CastRayUnknownBlocks_S5)->Unit(benchmark::kMillisecond)->Iterations(5);
-BENCHMARK(BM_CostsFrom30_S4)->Unit(benchmark::kMillisecond)->Iterations(3);
-BENCHMARK(BM_CostsFrom30_S5)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_CostsFrom30_S4)->Unit(benchmark::kMillisecond)->Iterations(5);
+BENCHMARK(BM_CostsFrom30_S5)->Unit(benchmark::kMillisecond)->Iterations(5);
+BENCHMARK(BM_CostsFrom30Known_S4)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_CostsFrom30Known_S5)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK(BM_FuelMatrix20_S4)->Unit(benchmark::kMillisecond)->Iterations(5);
 BENCHMARK(BM_FuelMatrix20_S5)->Unit(benchmark::kMillisecond)->Iterations(5);
 
