@@ -103,7 +103,9 @@ class ClearRayTest {
   }
 
   std::uint64_t brickMask(std::uint64_t packed) {
-    Slot& s = cache_[(packed ^ (packed >> 21) ^ (packed >> 42)) & (kSlots - 1)];
+    // Multiplicative hash (top bits): chunk coordinates XOR-folded collide
+    // for diagonal neighbours, which a ray's box visits together.
+    Slot& s = cache_[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kSlotBits)];
     if (s.key == packed) return s.mask;
     s.key = packed;
     s.mask = 0;
@@ -124,7 +126,8 @@ class ClearRayTest {
     std::uint64_t key;
     std::uint64_t mask;
   };
-  static constexpr std::size_t kSlots = 512;
+  static constexpr int kSlotBits = 10;
+  static constexpr std::size_t kSlots = std::size_t{1} << kSlotBits;
   const map::OccupancyGrid* grid_;
   Slot cache_[kSlots];
 };
