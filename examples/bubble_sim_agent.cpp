@@ -29,6 +29,7 @@ const std::map<std::string, Setter>& setters() {
          p.bubble_gain = static_cast<bubble::explorer::BubbleGain>(static_cast<int>(v));
        }},
       {"bubble_time_cost", [](P& p, double v) { p.bubble_time_cost = v != 0.0; }},
+      {"tsp_time_limit_s", [](P& p, double v) { p.tsp_time_limit_s = v; }},
       {"lambda_per_m", [](P& p, double v) { p.lambda_per_m = v; }},
       {"n_q", [](P& p, double v) { p.n_q = static_cast<std::size_t>(v); }},
       {"horizon_m", [](P& p, double v) { p.horizon_m = v; }},
