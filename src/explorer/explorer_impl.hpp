@@ -76,9 +76,15 @@ struct Explorer::Impl {
   bool planTrajectory(const VehicleState& s, const std::vector<Vec3d>& path, double target_yaw,
                       bool target_is_viewpoint, PlanResult& r);
   bool brakeTrajectory(const VehicleState& s, PlanResult& r);
+  /// A slow vehicle turns in place to face `path` (a hold trajectory with a
+  /// yaw turn); false when it already faces it or moves.
+  bool turnToLook(const VehicleState& s, const std::vector<Vec3d>& path, PlanResult& r);
   /// No unknown cell touched by the vehicle sphere at q (cells with
   /// offset . look > 0.3 |offset| excepted; look zero: none excepted).
-  bool shellKnown(const Vec3d& q, const Vec3d& look) const;
+  /// near_start: also excepted are the cells more than 45 deg above or
+  /// below q and those within a cell of the vehicle sphere at *near_start
+  /// (the start waiver of trajectoryKnownFree).
+  bool shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* near_start = nullptr) const;
   /// Cell offsets a vehicle sphere centred anywhere in the centre cell can
   /// touch (a superset; shellKnown tests the exact distance).
   std::vector<map::CellKey> sphere_offsets;

@@ -125,7 +125,9 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // space, or the corridor cannot be built) is skipped and the strategy asked
   // again, a few times per plan (the cost matrix entries are cached).
   bool ok = false;
+  std::vector<Vec3d> first_path;  // the first target's path (turnToLook)
   for (int attempt = 0; attempt < 3 && !ok; ++attempt) {
+    if (attempt == 1) first_path = r.path;
     if (attempt > 0) {
       r.queue.clear();
       r.queue_gains.clear();
@@ -161,7 +163,11 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   if (!ok) {
     ScopedStageTimer t(r.timings, "trajectory");
     pass_yaws.clear();
-    brakeTrajectory(state, r);
+    if (first_path.empty()) first_path = r.path;
+    if (!brakeTrajectory(state, r) && turnToLook(state, first_path, r)) {
+      r.message = "turning in place to look along the path to the target (" + r.message + ")";
+      return finish(PlanStatus::Exploring, r.message);
+    }
   }
   if (!ok) return finish(PlanStatus::Failed, "no safe trajectory to the target (" + r.message + ")");
   return finish(PlanStatus::Exploring, "");
@@ -683,7 +689,13 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // the vehicle arrives slowly, seeing them). Never beside or behind it: a
     // Building run collided with an unseen wall beside a vehicle climbing
     // to a viewpoint.
-    if (from_start > 1.2 && !shellKnown(q, (q - end).norm() < 1.5 ? look : Vec3d::Zero())) return false;
+    // Within 1.2 m of the start only the cells above and below and those the
+    // start sphere (nearly) touches are excepted: a flat waiver there let a
+    // short trajectory (a known prefix 0.8 m long, all inside it) hit an
+    // unseen pillar beside the vehicle in the Pillars demo (each replan
+    // restarts the waiver).
+    if (!shellKnown(q, (q - end).norm() < 1.5 ? look : Vec3d::Zero(), from_start <= 1.2 ? &start : nullptr))
+      return false;
     // A sensor that sees little below the horizon (MID360: nothing below
     // -7 deg) never observes the space under the next metres of a
     // descent, and each replan restarts the waiver above: such a vehicle
@@ -955,7 +967,7 @@ bool Explorer::Impl::belowKnown(const Vec3d& q) const {
   return true;
 }
 
-bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look) const {
+bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* near_start) const {
   // Every cell the vehicle sphere touches (the cell's box within
   // vehicle_radius_m of q), not 26 points on its shell: a sphere of 0.3 m
   // touches cells between those points (a Building/AVIA run with the
@@ -976,7 +988,18 @@ bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look) const {
       const double dot = ox * look.x() + oy * look.y() + oz * look.z();
       if (dot > 0.0 && dot * dot > 0.09 * (ox * ox + oy * oy + oz * oz)) continue;
     }
-    if (grid.isUnknown(map::CellKey(c.x + o.x, c.y + o.y, c.z + o.z))) return false;
+    const map::CellKey k(c.x + o.x, c.y + o.y, c.z + o.z);
+    if (!grid.isUnknown(k)) continue;
+    if (near_start) {
+      // Excepted: cells straight above or below (more than 45 deg: the
+      // blind cones of a forward-looking sensor over and under a hovering
+      // vehicle), and cells the vehicle sphere at the start touches, or
+      // nearly (within a cell): the vehicle is already there.
+      if (oz * oz >= ox * ox + oy * oy) continue;
+      const Vec3d g = ((*near_start - grid.keyToCoord(k)).cwiseAbs().array() - h).cwiseMax(0.0);
+      if (g.squaredNorm() <= (p.vehicle_radius_m + res) * (p.vehicle_radius_m + res)) continue;
+    }
+    return false;
   }
   return true;
 }
@@ -994,8 +1017,10 @@ std::vector<Vec3d> Explorer::Impl::knownPrefix(const std::vector<Vec3d>& path) c
     const double len = (b - a).norm();
     for (double t = 0.0; t < len; t += step) {
       const Vec3d q = a + (b - a) * (t / len);
-      if ((q - start).norm() <= 1.2) continue;
-      if (!grid.isFree(q) || !shellKnown(q, Vec3d::Zero()) || (sensor_sees_little_below && !belowKnown(q))) {
+      const bool near = (q - start).norm() <= 1.2;
+      if (near && (q - start).norm() <= 0.6) continue;  // trajectoryKnownFree's start cell tolerance
+      if (!grid.isFree(q) || !shellKnown(q, Vec3d::Zero(), near ? &start : nullptr) ||
+          (sensor_sees_little_below && !near && !belowKnown(q))) {
         cut_at = walked + t - back;
         break;
       }
@@ -1063,6 +1088,33 @@ std::vector<Vec3d> Explorer::Impl::brakingSeed(const Vec3d& pos, const Vec3d& v0
   }
   seed.insert(seed.end(), path.begin() + static_cast<std::ptrdiff_t>(k), path.end());
   return seed;
+}
+
+bool Explorer::Impl::turnToLook(const VehicleState& s, const std::vector<Vec3d>& path, PlanResult& r) {
+  // A hovering vehicle whose path leads sideways or backwards cannot fly
+  // it: the sphere would enter cells its forward-looking sensor has not
+  // seen (the known-space test rejects it). It turns in place to face the
+  // path first (without this, a vehicle in the small-room test that had
+  // only looked ahead never moved). Only when slow, and for a turn > 0.3 rad.
+  if (s.velocity.norm() > 0.2 || path.size() < 2) return false;
+  Vec3d dir = Vec3d::Zero();
+  for (std::size_t i = 1; i < path.size(); ++i) {
+    dir = path[i] - s.position;
+    dir.z() = 0.0;
+    if (dir.norm() > 0.3) break;
+  }
+  if (dir.norm() < 1e-6) return false;
+  const double yaw = std::atan2(dir.y(), dir.x());
+  const double turn = std::abs(wrapAngle(yaw - s.yaw_rad));
+  if (turn < 0.3) return false;
+  trajectory::Trajectory::Coefficients c = trajectory::Trajectory::Coefficients::Zero();
+  c.col(0) = s.position;
+  r.trajectory = trajectory::Trajectory({turn / p.yaw_rate_max_rps + 0.3}, {c});
+  r.corridor = trajectory::Corridor();
+  r.goal = s.position;
+  r.stats.turn_in_place = true;
+  buildYaw(s, yaw, true, r);
+  return true;
 }
 
 bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {

@@ -290,9 +290,18 @@ TEST_P(PlanInvariants, QueueTourPathAndTrajectory) {
   EXPECT_LT((r.trajectory.position(0.0) - w.state.position).norm(), 1e-6);
   EXPECT_DOUBLE_EQ(r.start_time_s, w.state.stamp_s);
   expectSafe(*w.ex, r);
-  // Ends at the target or at the horizon point of the path.
-  if (!r.stats.horizon_cut) {
-    EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - r.path.back()).norm(), 0.05);
+  // Ends at the target or at the horizon point of the path; or short of it
+  // (a known prefix: within the path's length), or where it starts (a turn
+  // in place toward the path).
+  if (r.stats.turn_in_place) {
+    EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - w.state.position).norm(), 1e-9);
+  } else if (r.stats.known_prefix) {
+    EXPECT_GT((r.trajectory.position(r.trajectory.duration()) - r.path.back()).norm(), 0.45);
+  } else if (!r.stats.horizon_cut) {
+    // (backOffArrival may stop it up to arrival_backoff_max_m before the
+    // end, where the vehicle sphere is in known space.)
+    EXPECT_LT((r.trajectory.position(r.trajectory.duration()) - r.path.back()).norm(),
+              p.arrival_backoff_max_m + 0.05);
     // It goes to the target (a path through further viewpoints must not
     // be shortened past it).
     double closest = 1e9;
@@ -533,7 +542,7 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     Explorer ex(params);
     VehicleState state = scene.startState();
     double t = 0.0;
-    int checked = 0, trajectories = 0, prefixes = 0;
+    int checked = 0, trajectories = 0, prefixes = 0, turns = 0;
     for (int step = 0; step < 25; ++step) {
       for (int i = 0; i < 3; ++i, t += 0.1) {
         PointCloud pc;
@@ -546,6 +555,13 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
       ++trajectories;
       const double T = r.trajectory.duration();
       const Vec3d end = r.trajectory.position(T);
+      if (r.stats.turn_in_place) {
+        // Holds the position and turns (by more than 0.3 rad, toward the
+        // first target's path).
+        ++turns;
+        for (double tt = 0.0; tt <= T; tt += 0.05) EXPECT_LT((r.trajectory.position(tt) - state.position).norm(), 1e-9);
+        EXPECT_GT(std::abs(std::remainder(r.yaw_rad.back() - state.yaw_rad, 2 * M_PI)), 0.29);
+      }
       if (r.stats.known_prefix) {
         ++prefixes;
         ASSERT_FALSE(r.tour.empty());
@@ -582,8 +598,8 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     EXPECT_GT(trajectories, 5);
     EXPECT_GT(checked, 5) << "too few samples away from the trajectories' ends";
     total += checked;
-    std::printf("[sphere known] %s: %d trajectories (%d known prefixes), %d samples checked\n",
-                room ? "room" : "pillars", trajectories, prefixes, checked);
+    std::printf("[sphere known] %s: %d trajectories (%d known prefixes, %d turns in place), %d samples checked\n",
+                room ? "room" : "pillars", trajectories, prefixes, turns, checked);
   }
   EXPECT_GT(total, 50);
 }

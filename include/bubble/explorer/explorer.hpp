@@ -276,6 +276,10 @@ struct PlanStats {
   /// The path to the target reaches space the vehicle may not enter yet:
   /// the trajectory ends before it, on the known part of the path.
   bool known_prefix = false;
+  /// No trajectory to any target passed the checks; the vehicle (slow)
+  /// turns in place to face the first target's path (the trajectory holds
+  /// the position, the yaw turns). Status Exploring.
+  bool turn_in_place = false;
 };
 
 struct PlanResult {
