@@ -212,6 +212,10 @@ Explorer::Impl::Impl(const ExplorerParams& params)
                                                                  : -0.5 * p.sensor.vertical_fov_rad) +
                           p.sensor.mount_pitch_rad;
     sensor_sees_little_below = lowest > -20.0 * M_PI / 180.0;
+    sensor_lowest_rad = lowest;
+    sensor_highest_rad = (p.sensor.type == SensorFovType::Ring ? p.sensor.max_elevation_rad
+                                                                : 0.5 * p.sensor.vertical_fov_rad) +
+                         p.sensor.mount_pitch_rad;
     for (const map::CellKey& o : map::detail::inflationOffsets(p.vehicle_radius_m + 0.87 * p.map_resolution_m,
                                                                p.map_resolution_m))
       if (o.z < 0) below_offsets.push_back(o);

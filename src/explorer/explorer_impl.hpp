@@ -81,8 +81,8 @@ struct Explorer::Impl {
   bool turnToLook(const VehicleState& s, const std::vector<Vec3d>& path, PlanResult& r);
   /// No unknown cell touched by the vehicle sphere at q (cells with
   /// offset . look > 0.3 |offset| excepted; look zero: none excepted).
-  /// near_start: also excepted are the cells more than 45 deg above or
-  /// below q and those within a cell of the vehicle sphere at *near_start
+  /// near_start: also excepted are the cells outside the sensor's vertical
+  /// field of view as seen from q and those within a cell of the sphere at *near_start
   /// (the start waiver of trajectoryKnownFree).
   bool shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* near_start = nullptr) const;
   /// Cell offsets a vehicle sphere centred anywhere in the centre cell can
@@ -97,6 +97,9 @@ struct Explorer::Impl {
   /// The sensor's lowest viewing elevation is above -20 deg (Ring sensors
   /// like the MID360); see trajectoryKnownFree.
   bool sensor_sees_little_below = false;
+  /// Lowest and highest viewing elevation of the sensor [rad] (mount pitch
+  /// included): cells outside are its blind cones (shellKnown's start waiver).
+  double sensor_lowest_rad = -M_PI / 2, sensor_highest_rad = M_PI / 2;
   /// Shortens `seed` at its end to the last point (within
   /// arrival_backoff_max_m) that is free with shellKnown; unchanged if none.
   void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;

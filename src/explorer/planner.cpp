@@ -689,8 +689,8 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // the vehicle arrives slowly, seeing them). Never beside or behind it: a
     // Building run collided with an unseen wall beside a vehicle climbing
     // to a viewpoint.
-    // Within 1.2 m of the start only the cells above and below and those the
-    // start sphere (nearly) touches are excepted: a flat waiver there let a
+    // Within 1.2 m of the start only the cells outside the sensor's vertical
+    // field of view and those the start sphere (nearly) touches are excepted: a flat waiver there let a
     // short trajectory (a known prefix 0.8 m long, all inside it) hit an
     // unseen pillar beside the vehicle in the Pillars demo (each replan
     // restarts the waiver).
@@ -991,11 +991,13 @@ bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* 
     const map::CellKey k(c.x + o.x, c.y + o.y, c.z + o.z);
     if (!grid.isUnknown(k)) continue;
     if (near_start) {
-      // Excepted: cells straight above or below (more than 45 deg: the
-      // blind cones of a forward-looking sensor over and under a hovering
-      // vehicle), and cells the vehicle sphere at the start touches, or
-      // nearly (within a cell): the vehicle is already there.
-      if (oz * oz >= ox * ox + oy * oy) continue;
+      // Excepted: cells above or below the sensor's vertical field of view
+      // (its blind cones over and under a hovering vehicle: AVIA beyond
+      // +-38.6 deg, MID360 below -7 deg), and cells the vehicle sphere at
+      // the start touches, or nearly (within a cell): the vehicle is already
+      // there.
+      const double elev = std::atan2(oz, std::hypot(ox, oy));
+      if (elev < sensor_lowest_rad || elev > sensor_highest_rad) continue;
       const Vec3d g = ((*near_start - grid.keyToCoord(k)).cwiseAbs().array() - h).cwiseMax(0.0);
       if (g.squaredNorm() <= (p.vehicle_radius_m + res) * (p.vehicle_radius_m + res)) continue;
     }
