@@ -681,45 +681,19 @@ OccupancyGrid::RayHit OccupancyGrid::castRay(const Vec3d& from, const Vec3d& to,
   // into another one (session 5: castRay from the sampling viewpoint
   // generator was half of a FUEL-style plan's CPU time).
   constexpr double kInf = std::numeric_limits<double>::infinity();
-  std::int32_t key[3];
-  int step[3], loc[3];
-  double t_max[3], t_delta[3];
-  std::int64_t rem[3];
-  for (int i = 0; i < 3; ++i) {
-    const double D = B[i] - A[i];
-    const std::int64_t ka = detail::floorToInt(A[i]);
-    const std::int64_t kb = detail::floorToInt(B[i]);
-    key[i] = static_cast<std::int32_t>(ka);
-    if (kb > ka) {
-      step[i] = 1;
-      t_delta[i] = 1.0 / D;
-      t_max[i] = (static_cast<double>(ka + 1) - A[i]) / D;
-      rem[i] = kb - ka;
-    } else if (kb < ka) {
-      step[i] = -1;
-      t_delta[i] = -1.0 / D;
-      t_max[i] = (A[i] - static_cast<double>(ka)) / -D;
-      rem[i] = ka - kb;
-    } else {
-      step[i] = 0;
-      t_delta[i] = kInf;
-      t_max[i] = kInf;
-      rem[i] = 0;
-    }
-    loc[i] = key[i] & detail::kChunkMask;
-  }
+  const detail::Dda d(from, to, inv_res_);
   // An exhausted axis gets t = inf: with steps left on another axis its t
   // is finite (a step on an axis needs |D| > 2^-52 or an endpoint within
   // 1e-300 of 0, where t_max stays finite and only t_delta may overflow,
   // which matters only once that axis is exhausted), so "lowest t, ties to
   // the lower axis" picks the axis Dda::advance picks.
-  double tx = t_max[0], ty = t_max[1], tz = t_max[2];
-  const double dx = t_delta[0], dy = t_delta[1], dz = t_delta[2];
-  std::int64_t rx = rem[0], ry = rem[1], rz = rem[2];
+  double tx = d.t_max[0], ty = d.t_max[1], tz = d.t_max[2];
+  const double dx = d.t_delta[0], dy = d.t_delta[1], dz = d.t_delta[2];
+  std::int64_t rx = d.remaining[0], ry = d.remaining[1], rz = d.remaining[2];
   std::int64_t total = rx + ry + rz;
-  int lx = loc[0], ly = loc[1], lz = loc[2];
-  const int sx = step[0], sy = step[1], sz = step[2];
-  std::int32_t kx = key[0], ky = key[1], kz = key[2];
+  int lx = d.key[0] & detail::kChunkMask, ly = d.key[1] & detail::kChunkMask, lz = d.key[2] & detail::kChunkMask;
+  const int sx = d.step[0], sy = d.step[1], sz = d.step[2];
+  std::int32_t kx = d.key[0], ky = d.key[1], kz = d.key[2];
   double t_entry = 0.0;
   // A missing chunk is all Unknown: zero bitsets.
   static const std::uint64_t kNoBits[detail::kChunkWords] = {};

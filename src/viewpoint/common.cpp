@@ -253,47 +253,21 @@ bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
     // x < lim (false for NaN and inf, as there).
     if (!(A[i] >= 1.0 - lim && A[i] < lim && B[i] >= 1.0 - lim && B[i] < lim)) return true;
   }
-  // map::detail::Dda's set-up, term by term.
+  // map::detail::Dda's set-up (the same cells in the same order as castRay).
   constexpr double kInf = std::numeric_limits<double>::infinity();
-  std::int32_t key[3];
-  int step[3], loc[3];
-  double t_max[3], t_delta[3];
-  std::int64_t rem[3];
-  for (int i = 0; i < 3; ++i) {
-    const double D = B[i] - A[i];
-    const std::int64_t ka = floorToInt(A[i]);
-    const std::int64_t kb = floorToInt(B[i]);
-    key[i] = static_cast<std::int32_t>(ka);
-    if (kb > ka) {
-      step[i] = 1;
-      t_delta[i] = 1.0 / D;
-      t_max[i] = (static_cast<double>(ka + 1) - A[i]) / D;
-      rem[i] = kb - ka;
-    } else if (kb < ka) {
-      step[i] = -1;
-      t_delta[i] = -1.0 / D;
-      t_max[i] = (A[i] - static_cast<double>(ka)) / -D;
-      rem[i] = ka - kb;
-    } else {
-      step[i] = 0;
-      t_delta[i] = kInf;
-      t_max[i] = kInf;
-      rem[i] = 0;
-    }
-    loc[i] = key[i] & md::kChunkMask;
-  }
+  const md::Dda d(a, b, inv_res_);
   // The walk, in scalars (registers): per axis the next boundary t, its
   // increment, the steps left and the local coordinate in the chunk. An
   // exhausted axis gets t = inf: Dda::advance skips axes without steps left,
   // and among the others picks the lowest t_max, ties to the lower axis;
   // with inf for the exhausted ones the same comparison picks the same axis.
-  double tx = t_max[0], ty = t_max[1], tz = t_max[2];
-  const double dx = t_delta[0], dy = t_delta[1], dz = t_delta[2];
-  std::int64_t rx = rem[0], ry = rem[1], rz = rem[2];
+  double tx = d.t_max[0], ty = d.t_max[1], tz = d.t_max[2];
+  const double dx = d.t_delta[0], dy = d.t_delta[1], dz = d.t_delta[2];
+  std::int64_t rx = d.remaining[0], ry = d.remaining[1], rz = d.remaining[2];
   std::int64_t total = rx + ry + rz;
-  int lx = loc[0], ly = loc[1], lz = loc[2];
-  const int sx = step[0], sy = step[1], sz = step[2];
-  std::int32_t kx = key[0], ky = key[1], kz = key[2];
+  int lx = d.key[0] & md::kChunkMask, ly = d.key[1] & md::kChunkMask, lz = d.key[2] & md::kChunkMask;
+  const int sx = d.step[0], sy = d.step[1], sz = d.step[2];
+  std::int32_t kx = d.key[0], ky = d.key[1], kz = d.key[2];
   // A missing chunk is all Unknown, which does not block: a zero bitset.
   static const std::uint64_t kNoBits[md::kChunkWords] = {};
   const auto bitsOf = [&]() {
