@@ -9,6 +9,7 @@
 // that plans on the ground truth (never a default, for trying the simulator).
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <csignal>
@@ -16,6 +17,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -46,17 +48,26 @@ struct Options {
   double free_range_m = -1.0;  ///< < 0: the explorer's default
   std::vector<std::pair<std::string, std::string>> params;  ///< --param NAME=VALUE
   bool quiet = false;
+  double no_return_range_m = 0.0;  ///< --no-return-range M (LidarParams::no_return_range_m)
+  std::size_t unknown_sample = 0;  ///< --unknown-sample N: write ~N unexplored cells (0 = off)
 };
 
 const char* kUsage =
     "usage: bubble_sim [--scene building|forest|pillars|FILE] [--sensor avia|mid360]\n"
     "                  [--planner bubble|fuel|greedy|oracle-test-double] [--seed N] --out DIR\n"
     "                  [--time-limit S] [--v-max MPS] [--free-range M] [--param NAME=VALUE]... [--quiet]\n"
+    "                  [--no-return-range M] [--unknown-sample N]\n"
     "  FILE: .pcd .ply .stl .bt (exploration box = the data's bounds, start searched)\n"
     "  --free-range M: the explorer clears free space to M metres along each ray\n"
     "                  (ExplorerParams::map_free_space_range_m, default 10; 0 = sensor range)\n"
     "  --param NAME=VALUE: set an ExplorerParams field (bubble/fuel/greedy), e.g.\n"
-    "                  --param fly_through=false --param lambda_per_m=0.3 (names: --param help)\n";
+    "                  --param fly_through=false --param lambda_per_m=0.3 (names: --param help)\n"
+    "  --no-return-range M: a ray without a hit returns a marker point at M metres (> the\n"
+    "                  sensor's 30 m range: the map clears free space along it, no hit);\n"
+    "                  0 = only hits are returned (default; the sky is never observed)\n"
+    "  --unknown-sample N: also write DIR/unknown_sample.csv, about N explorable cells the\n"
+    "                  agent never observed (x,y,z, ground-truth clearance to the nearest\n"
+    "                  obstacle cell, -1 if none within 0.5 m)\n";
 
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
@@ -109,6 +120,14 @@ Options parseArgs(int argc, char** argv) {
       if (v == "help") throw UsageError("--param names: " + bubble_sim::explorerParamNames());
       if (eq == std::string::npos || eq == 0) throw UsageError("--param expects NAME=VALUE, got '" + v + "'");
       o.params.emplace_back(v.substr(0, eq), v.substr(eq + 1));
+    } else if (a == "--no-return-range") {
+      o.no_return_range_m = parseNumber(a, v);
+      if (o.no_return_range_m != 0.0 && !(o.no_return_range_m > 30.0 && o.no_return_range_m <= 10000.0))
+        throw UsageError("--no-return-range must be 0 or in (30, 10000], got '" + v + "'");
+    } else if (a == "--unknown-sample") {
+      const double n = parseNumber(a, v);
+      if (n < 0 || n != std::floor(n) || n > 1e8) throw UsageError("--unknown-sample expects an integer in [0, 1e8], got '" + v + "'");
+      o.unknown_sample = static_cast<std::size_t>(n);
     } else if (a == "--free-range") {
       o.free_range_m = parseNumber(a, v);
       if (o.free_range_m < 0 || o.free_range_m > 1000)
@@ -240,6 +259,38 @@ void writeResults(const Options& o, const bubble::sim::Scene& scene, const bubbl
   }
 }
 
+// --unknown-sample: the explorable cells the agent never observed, about n of
+// them (every k-th in the set's order), with the ground-truth clearance (the
+// distance to the nearest occupied cell, searched up to 0.5 m): tells
+// unexplored regions from cells hidden next to obstacles.
+void writeUnknownSample(const Options& o, const bubble::sim::Scene& scene, const bubble::sim::ExplorationAgent& agent) {
+  const bubble::sim::ExplorableSet& e = scene.explorable;
+  std::size_t unknown = 0;
+  e.forEach([&](const bubble::Vec3i& k) { unknown += agent.isKnown(e.centre(k)) ? 0 : 1; });
+  const std::size_t stride = std::max<std::size_t>(1, unknown / std::max<std::size_t>(1, o.unknown_sample));
+  std::ofstream f = openOut(o.out + "/unknown_sample.csv");
+  f << "x,y,z,clearance_m\n";
+  const bubble::sim::VoxelGrid& g = scene.occupancy;
+  const int reach = static_cast<int>(std::ceil(0.5 / g.resolution() - 1e-9));
+  std::size_t i = 0;
+  e.forEach([&](const bubble::Vec3i& k) {
+    const bubble::Vec3d c = e.centre(k);
+    if (agent.isKnown(c) || (i++ % stride) != 0) return;
+    bubble::Vec3i gk;
+    double best2 = std::numeric_limits<double>::infinity();
+    if (g.keyOf(c, gk)) {
+      for (int dz = -reach; dz <= reach; ++dz)
+        for (int dy = -reach; dy <= reach; ++dy)
+          for (int dx = -reach; dx <= reach; ++dx) {
+            const double d2 = static_cast<double>(dx * dx + dy * dy + dz * dz);
+            if (d2 < best2 && g.isOccupied(bubble::Vec3i(gk.x() + dx, gk.y() + dy, gk.z() + dz))) best2 = d2;
+          }
+    }
+    const double clear = std::isfinite(best2) ? std::sqrt(best2) * g.resolution() : -1.0;
+    f << num(c.x()) << ',' << num(c.y()) << ',' << num(c.z()) << ',' << num(clear) << '\n';
+  });
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -263,6 +314,7 @@ int main(int argc, char** argv) {
     bubble::sim::LidarParams lp = o.sensor == "avia" ? bubble::sim::LidarParams::livoxAvia()
                                                      : bubble::sim::LidarParams::livoxMid360();
     lp.seed = o.seed;
+    lp.no_return_range_m = o.no_return_range_m;
     const bubble::sim::LidarModel lidar(lp);
     bubble::sim::RunParams rp;
     rp.time_limit_s = o.time_limit_s;
@@ -315,6 +367,7 @@ int main(int argc, char** argv) {
     const bubble::sim::RunResult r = bubble::sim::runClosedLoop(scene, lidar, *agent, rp);
     if (tty && !o.quiet) std::printf("\n");
     writeResults(o, scene, r);
+    if (o.unknown_sample > 0) writeUnknownSample(o, scene, *agent);
     if (!o.quiet) {
       std::printf("[bubble_sim] %s at t=%.1f s: coverage %.1f%%, explored %.0f of %.0f m^3, distance %.1f m, "
                   "planner mean %.1f ms / max %.1f ms (CPU mean %.1f ms), %zu replans, %.1fx real time (%.1fx per CPU "

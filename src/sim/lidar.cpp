@@ -95,6 +95,9 @@ void LidarParams::validate() const {
                      "LidarParams.scan_period_s", scan_period_s);
   BUBBLE_CHECK_PARAM(std::isfinite(range_noise_std_m) && range_noise_std_m >= 0.0 && range_noise_std_m <= 1.0,
                      "LidarParams.range_noise_std_m", range_noise_std_m);
+  BUBBLE_CHECK_PARAM(no_return_range_m == 0.0 || (std::isfinite(no_return_range_m) &&
+                                                  no_return_range_m > fov.max_range_m && no_return_range_m <= 10000.0),
+                     "LidarParams.no_return_range_m", no_return_range_m);
   if (pattern == LidarPattern::AviaRosette) {
     BUBBLE_CHECK_PARAM(fov.type == SensorFovType::Cone, "LidarParams.fov.type (rosette needs Cone)",
                        std::string(toString(fov.type)));
@@ -242,6 +245,7 @@ ScanStats LidarModel::scan(const VoxelGrid& world, const Pose& sensor_pose, doub
     const RayHit h = world.castRay(o, d, rmax);
     if (!h.hit) {
       ++st.no_return;
+      if (params_.no_return_range_m > 0.0) out.points.push_back((o + params_.no_return_range_m * d).cast<float>());
       continue;
     }
     if (h.distance_m < rmin) {

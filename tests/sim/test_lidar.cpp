@@ -97,6 +97,49 @@ TEST(Lidar, GenericGridAndValidation) {
   bad = LidarParams::livoxMid360();
   bad.range_noise_std_m = -0.1;
   EXPECT_THROW(LidarModel{bad}, bubble::InvalidArgument);
+  for (double r : {10.0, 30.0, -1.0, std::nan(""), 2e4}) {  // must be 0 or beyond max range (30 m)
+    bad = LidarParams::livoxAvia();
+    bad.no_return_range_m = r;
+    EXPECT_THROW(LidarModel{bad}, bubble::InvalidArgument) << r;
+  }
+}
+
+// No-return markers: the rays that hit nothing come back as points at
+// no_return_range_m along the ray, the hits are unchanged, and a map that
+// clears free space beyond its max range learns the empty space they crossed.
+TEST(Lidar, NoReturnMarkersLieBeyondRangeAlongFreeRays) {
+  Scene s;
+  s.occupancy = VoxelGrid(Aabb(Vec3d(-1, -5, -1), Vec3d(40, 5, 3)), 0.1);
+  s.occupancy.fillBox(Aabb(Vec3d(8.0, -5.0, -1.0), Vec3d(8.3, 0.0, 3.0)));  // a wall in the right half
+  LidarParams p = LidarParams::livoxAvia();
+  const LidarModel plain(p);
+  p.no_return_range_m = 45.0;
+  const LidarModel marking(p);
+  const Vec3d pos(0.0, 0.0, 1.0);
+  PointCloud a, b;
+  const ScanStats sa = plain.scan(s.occupancy, plain.sensorPose(pos, 0.0), 0.5, a);
+  const ScanStats sb = marking.scan(s.occupancy, marking.sensorPose(pos, 0.0), 0.5, b);
+  ASSERT_GT(sa.no_return, 1000u);  // the left half sees nothing within 30 m
+  ASSERT_GT(sa.returns, 1000u);
+  EXPECT_EQ(sb.no_return, sa.no_return);
+  EXPECT_EQ(sb.returns, sa.returns + sa.no_return);
+  ASSERT_EQ(b.size(), a.size() + sa.no_return);
+  std::size_t hits = 0, markers = 0;
+  for (const auto& q : b.points) {
+    const double r = (q.cast<double>() - pos).norm();
+    if (r > 30.0) {
+      EXPECT_NEAR(r, 45.0, 1e-3);
+      ++markers;
+      // Nothing within max range along a marker's ray.
+      const Vec3d d = (q.cast<double>() - pos) / r;
+      for (double t = 0.5; t < 30.0; t += 0.5) ASSERT_FALSE(s.occupancy.isOccupied(Vec3d(pos + t * d)));
+    } else {
+      ASSERT_EQ(a.points[hits], q);  // the hits, in the same order
+      ++hits;
+    }
+  }
+  EXPECT_EQ(hits, a.size());
+  EXPECT_EQ(markers, sa.no_return);
 }
 
 TEST(Lidar, HitsLieOnSurfacesAndNothingBeyondFirstHit) {

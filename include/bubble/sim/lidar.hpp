@@ -61,6 +61,15 @@ struct LidarParams {
   double range_noise_std_m = 0.0;
   /// Seed of the noise stream (combined with the scan time).
   std::uint64_t seed = 1;
+  /// Rays without a hit within max range: 0 = return nothing (default; a
+  /// LiDAR that reports only hits); > fov.max_range_m = return the point at
+  /// this range along the ray, a "no return" marker beyond max range (as a
+  /// driver that reports no-return directions, or a depth camera's
+  /// max-range pixels). A map that clears free space along rays beyond its
+  /// max range without marking a hit (OccupancyGrid does, up to its
+  /// free-space range) then learns that the sky is empty; with 0 the space
+  /// above obstacles is never observed. (0 or (max_range_m, 10000])
+  double no_return_range_m = 0.0;
 
   /// Livox AVIA: elliptical 70.4 x 77.2 deg, 24,000 points per 0.1 s, 30 m.
   static LidarParams livoxAvia(double max_range_m = 30.0);
@@ -76,8 +85,8 @@ struct LidarParams {
 /// Counters of one scan (NaN-free by construction: every ray is finite).
 struct ScanStats {
   std::size_t rays = 0;
-  std::size_t returns = 0;     ///< points written
-  std::size_t no_return = 0;   ///< no hit within max range
+  std::size_t returns = 0;     ///< points written (incl. no-return markers)
+  std::size_t no_return = 0;   ///< no hit within max range (a marker was written if no_return_range_m > 0)
   std::size_t too_close = 0;   ///< hit nearer than min range (dropped, as by the sensor)
 };
 
