@@ -331,7 +331,7 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
   for (const auto& c : fe.clusters()) {
     if (c.bbox.squaredDistance(o) > r2) continue;
     for (std::size_t i = 0; i < c.keys.size(); ++i) {
-      const Vec3d& q = c.cells[i];
+      const Vec3d q = c.cellCentre(i);
       const double d2 = (q - o).squaredNorm();
       if (d2 > r2 || d2 < min2 * min2) continue;
       auto it = seen_count.find(c.keys[i]);

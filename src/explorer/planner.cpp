@@ -186,11 +186,9 @@ void Explorer::Impl::refreshViewpoints() {
     // Only the cells that can still be observed.
     frontier::FrontierCluster f = c;
     f.keys.clear();
-    f.cells.clear();
     for (std::size_t i = 0; i < c.keys.size(); ++i) {
       if (isDead(c.keys[i])) continue;
       f.keys.push_back(c.keys[i]);
-      f.cells.push_back(c.cells[i]);
     }
     if (f.keys.size() * 2 < c.keys.size() || f.keys.empty()) {
       vp_by_cluster[c.id];  // mostly unobservable: no viewpoints

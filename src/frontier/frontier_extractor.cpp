@@ -770,7 +770,7 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
       // all on one side): a cluster, read from where it was.
       spec_pmin = pmin, spec_pmax = pmax, have_extent = true;
     }
-    // Output pass: keys, centres and the extent along the axis in one sweep,
+    // Output pass: keys and the extent along the axis in one sweep,
     // into storage recycled from retired clusters when there is some.
     FrontierCluster fc = takePooledCluster(n);
     fc.keys.clear();
@@ -780,13 +780,8 @@ void FrontierExtractor::emitClusters(std::vector<CellKey>& a, std::vector<std::u
     } else {
       fc.keys.assign(buf[part.buf] + part.begin, buf[part.buf] + part.end);
     }
-    fc.cells.resize(n);  // Vec3d's default constructor does not initialise
+    fc.resolution_m = r;
     const CellKey* kd = fc.keys.data();
-    Vec3d* cd = fc.cells.data();
-    for (std::size_t i = 0; i < n; ++i) {
-      const CellKey k = kd[i];
-      cd[i] = Vec3d((k.x + 0.5) * r, (k.y + 0.5) * r, (k.z + 0.5) * r);
-    }
     double pmin = spec_pmin, pmax = spec_pmax;
     if (!have_extent) {
       pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
@@ -817,10 +812,10 @@ inline int floorLog2(std::size_t v) { return v == 0 ? 0 : 63 - __builtin_clzll(s
 
 void FrontierExtractor::poolStorage(FrontierCluster& c) {
   // Contents are kept (no clear): see PooledStorage.
-  const std::size_t n = std::min(c.keys.size(), c.cells.size());
+  const std::size_t n = c.keys.size();
   if (n == 0 || pool_count_ >= 4096) return;
   const int cls = std::min(kPoolClasses - 1, floorLog2(n));
-  pool_[cls].push_back(PooledStorage{std::move(c.keys), std::move(c.cells)});
+  pool_[cls].push_back(PooledStorage{std::move(c.keys)});
   ++pool_count_;
 }
 
@@ -830,11 +825,10 @@ FrontierCluster FrontierExtractor::takePooledCluster(std::size_t n) {
   FrontierCluster fc;
   if (pool_count_ == 0) return fc;
   int cls = std::min(kPoolClasses - 1, floorLog2(n));
-  if (pool_[cls].empty() || pool_[cls].back().keys.size() < n || pool_[cls].back().cells.size() < n) ++cls;
+  if (pool_[cls].empty() || pool_[cls].back().keys.size() < n) ++cls;
   while (cls < kPoolClasses && pool_[cls].empty()) ++cls;
   if (cls >= kPoolClasses) return fc;
   fc.keys = std::move(pool_[cls].back().keys);
-  fc.cells = std::move(pool_[cls].back().cells);
   pool_[cls].pop_back();
   --pool_count_;
   return fc;
@@ -899,8 +893,6 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
   const std::uint8_t* colx = col_x_.data();
   const std::uint8_t* coly = col_y_.data();
   const int nbytes = (map::detail::kChunkDim << block_shift_) / 8;
-  double zc[64];  // cell-centre z of each bit, as (z + 0.5) * r
-  for (int b = 0; b < 64; ++b) zc[b] = (oz + b + 0.5) * r;
   // Each column record carries its x, y, lowest and highest z and its
   // cells' count, sum and sum of squares of z: a column wholly on one side
   // of a cut keeps them, only the columns the plane crosses are summed again.
@@ -1096,36 +1088,26 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     }
     if (!have_extent) extentPass();
-    // Output: keys and centres, columns ascending and z ascending (CellKey
-    // order), straight into the cluster's vectors.
+    // Output: the keys, columns ascending and z ascending (CellKey order),
+    // straight into the cluster's vector (centres are not stored: see
+    // FrontierCluster::cellCentre).
     const std::size_t n = static_cast<std::size_t>(part.m.n);
     FrontierCluster fc = takePooledCluster(n);
-    fc.cells.resize(n);  // Vec3d's default constructor does not initialise
-    Vec3d* cd = fc.cells.data();
+    fc.resolution_m = r;
     const ArenaCol* ac = arena.data();
     if (fc.keys.size() >= n) {  // pooled: shrinks, no allocation, no initialisation
       fc.keys.resize(n);
       CellKey* kd = fc.keys.data();
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) {
-          const int b = __builtin_ctzll(v);
-          *kd++ = CellKey(x, y, oz + b);
-          *cd++ = Vec3d(xr, yr, zc[b]);
-        }
+        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) *kd++ = CellKey(x, y, oz + __builtin_ctzll(v));
       }
     } else {  // fresh storage: appended (resize would zero the keys first)
       fc.keys.clear();
       fc.keys.reserve(n);
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        const double xr = (x + 0.5) * r, yr = (y + 0.5) * r;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) {
-          const int b = __builtin_ctzll(v);
-          fc.keys.emplace_back(x, y, oz + b);
-          *cd++ = Vec3d(xr, yr, zc[b]);
-        }
+        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) fc.keys.emplace_back(x, y, oz + __builtin_ctzll(v));
       }
     }
     const std::int32_t* lo = part.m.lo;
@@ -1182,6 +1164,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   const std::size_t PP = static_cast<std::size_t>(P) * static_cast<std::size_t>(P);
   const std::uint64_t zmask = W == 64 ? ~0ull : ((1ull << W) - 1);
   const std::uint64_t edge_z = 1ull | (1ull << (W - 1));
+  const std::size_t need = params_.min_cluster_size;
   cols_.assign(PP, 0);
   if (comp_bits_.size() != PP) comp_bits_.assign(PP, 0);
   const std::size_t nbw = (PP + 63) / 64;
@@ -1195,7 +1178,6 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       col_y_[c] = static_cast<std::uint8_t>(c % static_cast<std::size_t>(P));
     }
   }
-  std::size_t block_bits = 0;
   for (int ix = 0; ix < kb; ++ix)
     for (int iy = 0; iy < kb; ++iy)
       for (int iz = 0; iz < kb; ++iz) {
@@ -1204,7 +1186,6 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         for (int w = 0; w < kWords; ++w) {
           const std::uint64_t v = (*m)[w];
           if (!v) continue;
-          block_bits += static_cast<std::size_t>(popcount64(v));
           const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
           const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
           for (int j = 0; j < 4; ++j) {
@@ -1217,7 +1198,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           }
         }
       }
-  if (stack_.size() < block_bits + 9) stack_.resize(block_bits + 9);
+  if (stack_.size() < PP + 9) stack_.resize(PP + 9);
   if (pend_.size() != PP) pend_.assign(PP, 0);
   if (touched_.size() < PP) touched_.resize(PP);
   std::vector<BlockComp>& old = old_comps_;
@@ -1250,8 +1231,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       // pend_ until it is popped, so a column reached from several
       // neighbours is queued once. Branch-free pushes: a slot is always
       // written and the top advances only for a column not yet waiting
-      // (every push takes at least one bit out of cols, so block_bits + 9
-      // slots suffice).
+      // (a column is on the stack at most once, since it is pushed only
+      // while nothing waits for it, so PP + 9 slots suffice).
       std::uint32_t* q = stack_.data();
       std::uint64_t* pend = pend_.data();
       std::uint32_t* tch = touched_.data();
@@ -1272,7 +1253,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         tch[nt] = ci;
         nt += comp_bits_[ci] == 0;
         comp_bits_[ci] |= g;
-        count += static_cast<std::size_t>(popcount64(g));
+        if (count < need) count += static_cast<std::size_t>(popcount64(g));  // only "small?" is asked
         const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
         for (const std::ptrdiff_t o : off) {
           const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
@@ -1283,7 +1264,7 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           pend[nc] |= hit;
         }
       }
-      const bool small = count < params_.min_cluster_size;
+      const bool small = count < need;
       if (small) {
         // A piece below the minimum that does not touch the block's border
         // layer is a whole 26-component of the frontier: never a cluster,

@@ -317,7 +317,7 @@ bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
 void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
                         std::size_t& dropped_nonfinite) {
   std::size_t total = 0;
-  for (const auto& c : clusters) total += c.cells.size();
+  for (const auto& c : clusters) total += c.size();
   std::vector<Vec3d> pos;
   std::vector<std::uint64_t> cl;
   pos.reserve(total);
@@ -327,7 +327,8 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
   constexpr double kBig = std::numeric_limits<double>::infinity();
   double lo[3] = {kBig, kBig, kBig}, hi[3] = {-kBig, -kBig, -kBig};
   for (const auto& c : clusters)
-    for (const auto& q : c.cells) {
+    for (std::size_t k = 0; k < c.size(); ++k) {
+      const Vec3d q = c.cellCentre(k);
       if (!(std::abs(q.x()) <= 1e6 && std::abs(q.y()) <= 1e6 && std::abs(q.z()) <= 1e6)) {
         ++dropped_nonfinite;
         continue;

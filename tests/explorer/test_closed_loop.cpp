@@ -49,7 +49,7 @@ sim::RunResult runStrategy(const sim::Scene& scene, Strategy strategy, double ti
     for (const auto& c : agent.explorer().clusters()) {
       std::size_t unknown_explorable = 0;
       std::printf("  cluster %llu: %zu cells, centroid %.2f %.2f %.2f, extent %.2f\n", (unsigned long long)c.id,
-                  c.cells.size(), c.centroid.x(), c.centroid.y(), c.centroid.z(), c.extent_m);
+                  c.size(), c.centroid.x(), c.centroid.y(), c.centroid.z(), c.extent_m);
       (void)unknown_explorable;
     }
   }

@@ -55,7 +55,8 @@ std::vector<CellKey> bruteFrontier(const OccupancyGrid& g, const Aabb& box) {
 /// storage of retired clusters and emits split parts read backwards, so
 /// check what it wrote, not only the key sets).
 void expectConsistentCluster(const FrontierCluster& c, double res, double max_extent_m) {
-  ASSERT_EQ(c.keys.size(), c.cells.size());
+  ASSERT_EQ(c.size(), c.keys.size());
+  EXPECT_EQ(c.resolution_m, res);
   ASSERT_FALSE(c.keys.empty());
   EXPECT_TRUE(std::is_sorted(c.keys.begin(), c.keys.end()));
   EXPECT_TRUE(std::adjacent_find(c.keys.begin(), c.keys.end()) == c.keys.end());
@@ -63,7 +64,7 @@ void expectConsistentCluster(const FrontierCluster& c, double res, double max_ex
   for (std::size_t i = 0; i < c.keys.size(); ++i) {
     const CellKey& k = c.keys[i];
     const Vec3d centre((k.x + 0.5) * res, (k.y + 0.5) * res, (k.z + 0.5) * res);
-    EXPECT_LT((c.cells[i] - centre).norm(), 1e-9);
+    EXPECT_LT((c.cellCentre(i) - centre).norm(), 1e-9);
     mean += centre;
     lo = lo.cwiseMin(centre), hi = hi.cwiseMax(centre);
   }
@@ -72,7 +73,7 @@ void expectConsistentCluster(const FrontierCluster& c, double res, double max_ex
   EXPECT_LT((c.bbox.min - (lo - Vec3d::Constant(0.5 * res))).norm(), 1e-9);
   EXPECT_LT((c.bbox.max - (hi + Vec3d::Constant(0.5 * res))).norm(), 1e-9);
   double pmin = 1e300, pmax = -1e300;
-  for (const Vec3d& q : c.cells) {
+  for (const Vec3d& q : c.cellCentres()) {
     pmin = std::min(pmin, (q - mean).dot(c.principal_axis));
     pmax = std::max(pmax, (q - mean).dot(c.principal_axis));
   }
@@ -265,27 +266,28 @@ TEST(FrontierExtractor, ClustersPartitionLargeComponentsAndRespectPcaBound) {
     for (const FrontierCluster& c : fe.clusters()) {
       got.insert(got.end(), c.keys.begin(), c.keys.end());
       // Independent PCA: extent along the first principal axis within bound.
+      const std::vector<Vec3d> cells = c.cellCentres();
       Vec3d mean = Vec3d::Zero();
-      for (const Vec3d& p : c.cells) mean += p;
-      mean /= static_cast<double>(c.cells.size());
+      for (const Vec3d& p : cells) mean += p;
+      mean /= static_cast<double>(cells.size());
       Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-      for (const Vec3d& p : c.cells) cov += (p - mean) * (p - mean).transpose();
+      for (const Vec3d& p : cells) cov += (p - mean) * (p - mean).transpose();
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
       // The reported axis is a first principal axis (eigenvalues may tie).
       const Vec3d ax = c.principal_axis;
       EXPECT_NEAR(ax.norm(), 1.0, 1e-9);
       EXPECT_LT((cov * ax - es.eigenvalues()(2) * ax).norm(), 1e-6 * (1.0 + es.eigenvalues()(2)));
       double lo = 1e300, hi = -1e300;
-      for (const Vec3d& p : c.cells) {
+      for (const Vec3d& p : cells) {
         lo = std::min(lo, (p - mean).dot(ax));
         hi = std::max(hi, (p - mean).dot(ax));
       }
-      if (c.cells.size() > 1) {
+      if (cells.size() > 1) {
         EXPECT_LE(hi - lo, extent + 1e-6);
       }
       EXPECT_NEAR(c.extent_m, hi - lo, 1e-6);
       EXPECT_LT((c.centroid - mean).norm(), 1e-9);
-      for (const Vec3d& p : c.cells) EXPECT_TRUE(c.bbox.contains(p));
+      for (const Vec3d& p : cells) EXPECT_TRUE(c.bbox.contains(p));
       EXPECT_TRUE(std::is_sorted(c.keys.begin(), c.keys.end()));
     }
     std::sort(expect.begin(), expect.end());

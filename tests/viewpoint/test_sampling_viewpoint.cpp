@@ -30,7 +30,7 @@ void checkSamplingSet(const vptest::World& w, const ViewpointSet& set, const Sam
   std::map<std::uint64_t, std::set<vptest::KeyT>> cells_of;
   std::map<std::uint64_t, std::size_t> per_cluster;
   for (const auto& c : w.clusters)
-    for (const auto& q : c.cells) cells_of[c.id].insert(vptest::keyOf(w.grid, q));
+    for (const auto& q : c.cellCentres()) cells_of[c.id].insert(vptest::keyOf(w.grid, q));
   for (const auto& vp : set.viewpoints) {
     vptest::checkViewpoint(vp, w.grid, sensor, p.min_clearance_m, p.min_coverage);
     EXPECT_EQ(vp.sphere_radius_m, 0.0);
@@ -81,7 +81,8 @@ TEST(SamplingViewpoint, EmptyAndNonFinite) {
   const SamplingViewpointGenerator gen(testParams());
   EXPECT_EQ(gen.generate({}, grid).status, viewpoint::GeneratorStatus::NoFrontier);
   frontier::FrontierCluster c;
-  c.cells.push_back(Vec3d(std::numeric_limits<double>::quiet_NaN(), 0, 0));
+  c.keys.emplace_back(0, 0, 0);
+  c.resolution_m = std::numeric_limits<double>::quiet_NaN();  // non-finite centre
   const auto s = gen.generate({c}, grid);
   EXPECT_EQ(s.stats.dropped_nonfinite, 1u);
   EXPECT_EQ(s.status, viewpoint::GeneratorStatus::NoFrontier);

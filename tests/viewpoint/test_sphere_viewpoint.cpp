@@ -79,7 +79,7 @@ void checkSphereSet(const World& w, const ViewpointSet& set, const SphereViewpoi
   // Frontier cells of the input.
   std::set<vptest::KeyT> frontier;
   for (const auto& c : w.clusters)
-    for (const auto& q : c.cells) frontier.insert(vptest::keyOf(w.grid, q));
+    for (const auto& q : c.cellCentres()) frontier.insert(vptest::keyOf(w.grid, q));
 
   std::set<vptest::KeyT> removed;
   std::size_t fallback_spheres = 0, covered_total = 0;
@@ -257,7 +257,8 @@ TEST(SphereViewpoint, SphereSurfaceSeesEveryInsideCellUnoccluded) {
   SphereViewpointParams p = testParams();
   const auto set = SphereViewpointGenerator(p).generate(w->clusters, w->tree, w->grid);
   std::vector<Vec3d> cells;
-  for (const auto& c : w->clusters) cells.insert(cells.end(), c.cells.begin(), c.cells.end());
+  for (const auto& c : w->clusters)
+    for (const Vec3d& q : c.cellCentres()) cells.push_back(q);
   std::mt19937 rng(3);
   std::normal_distribution<double> n(0.0, 1.0);
   std::size_t rays = 0;
@@ -328,7 +329,8 @@ TEST(SphereViewpoint, YawSearchNearOptimal) {
   frontier::FrontierCluster cl;
   cl.id = 7;
   for (int y = -10; y < 10; ++y)
-    for (int z = 5; z < 25; ++z) cl.cells.push_back(grid.keyToCoord(map::CellKey(29, y, z)));
+    for (int z = 5; z < 25; ++z) cl.keys.emplace_back(29, y, z);
+  cl.resolution_m = grid.resolution();
   kdtree::IkdTree<Vec3f> tree;  // no obstacles: radius = cap
   SphereViewpointParams p = testParams();
   p.max_sphere_radius_m = 1.5;
@@ -340,7 +342,7 @@ TEST(SphereViewpoint, YawSearchNearOptimal) {
   for (int k = 0; k < 3600; ++k) {
     const double yaw = 2.0 * kPi * k / 3600;
     std::size_t n = 0;
-    for (const Vec3d& q : cl.cells)
+    for (const Vec3d& q : cl.cellCentres())
       if ((q - vp.sphere_center).norm() <= vp.sphere_radius_m && sensor.inView(vp.position, yaw, q)) ++n;
     best = std::max(best, n);
   }
@@ -358,8 +360,13 @@ TEST(SphereViewpoint, EmptyAndNonFiniteInput) {
 
   auto clusters = w->clusters;
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  clusters.front().cells.push_back(Vec3d(nan, 1.0, 1.0));
-  clusters.front().cells.push_back(Vec3d(1.0, std::numeric_limits<double>::infinity(), 1.0));
+  // Cell centres come from keys * resolution_m: a hand-made cluster with a
+  // non-finite resolution has non-finite centres (dropped and counted).
+  frontier::FrontierCluster bad = clusters.front();
+  bad.id = clusters.back().id + 1;
+  bad.keys.resize(2);
+  bad.resolution_m = nan;
+  clusters.push_back(bad);
   const auto a = gen.generate(clusters, w->tree, w->grid);
   const auto b = gen.generate(w->clusters, w->tree, w->grid);
   EXPECT_EQ(a.stats.dropped_nonfinite, 2u);

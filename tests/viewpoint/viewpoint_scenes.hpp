@@ -190,7 +190,7 @@ inline std::unique_ptr<World> makeWorld(const Scene& scene, const std::vector<Ve
   fe.recomputeAll();
   w->clusters = fe.clusters();
   w->frontier_cells = 0;
-  for (const auto& c : w->clusters) w->frontier_cells += c.cells.size();
+  for (const auto& c : w->clusters) w->frontier_cells += c.size();
   return w;
 }
 

@@ -97,13 +97,30 @@ struct FrontierParams {
 
 struct FrontierCluster {
   std::uint64_t id = 0;             ///< stable while the cluster is unchanged; never reused
-  std::vector<map::CellKey> keys;   ///< sorted
-  std::vector<Vec3d> cells;         ///< cell centres, same order as keys
+  std::vector<map::CellKey> keys;   ///< the cells, sorted
+  /// Cell edge of the grid the keys belong to [m] (the extractor sets the
+  /// grid's; set it when building a cluster by hand). Cell centres are not
+  /// stored (since session 6): cellCentre(i) computes them from the keys.
+  double resolution_m = 0.1;
   Vec3d centroid = Vec3d::Zero();
   Aabb bbox;                        ///< box of the cells' boxes
   Vec3d principal_axis = Vec3d::UnitX();  ///< unit first principal axis
   double extent_m = 0.0;            ///< extent of the cell centres along principal_axis
   bool changed = true;              ///< created since the last clearChangedFlags()
+
+  std::size_t size() const { return keys.size(); }
+  /// Centre of cell keys[i], as OccupancyGrid::keyToCoord: (key + 0.5) * resolution_m.
+  Vec3d cellCentre(std::size_t i) const {
+    const map::CellKey& k = keys[i];
+    return Vec3d((k.x + 0.5) * resolution_m, (k.y + 0.5) * resolution_m, (k.z + 0.5) * resolution_m);
+  }
+  /// All cell centres, in key order (a convenience; allocates).
+  std::vector<Vec3d> cellCentres() const {
+    std::vector<Vec3d> out;
+    out.reserve(keys.size());
+    for (std::size_t i = 0; i < keys.size(); ++i) out.push_back(cellCentre(i));
+    return out;
+  }
 };
 
 class FrontierExtractor {
@@ -261,7 +278,6 @@ class FrontierExtractor {
   /// equal to its size, so a copy of the extractor keeps the pooled capacity.
   struct PooledStorage {
     std::vector<map::CellKey> keys;
-    std::vector<Vec3d> cells;
   };
   static constexpr int kPoolClasses = 40;
   std::vector<PooledStorage> pool_[kPoolClasses];
