@@ -39,13 +39,15 @@ MARK_BEGIN = "<!-- scenarios:begin -->"
 MARK_END = "<!-- scenarios:end -->"
 
 
-def run_one(exe, scene, sensor, planner, seed, out, time_limit, v_max):
+def run_one(exe, scene, sensor, planner, seed, out, time_limit, v_max, no_return_range):
     folder = os.path.join(out, f"{scene}_{sensor}_{planner}_s{seed}")
     if os.path.exists(os.path.join(folder, "summary.json")):
         return folder, "cached", 0.0
     os.makedirs(folder, exist_ok=True)
     cmd = [exe, "--scene", scene, "--sensor", sensor, "--planner", planner, "--seed", str(seed),
            "--out", folder, "--time-limit", str(time_limit), "--v-max", str(v_max)]
+    if no_return_range > 0:
+        cmd += ["--no-return-range", str(no_return_range)]
     t0 = time.time()
     with open(os.path.join(folder, "log.txt"), "w") as log:
         rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT)
@@ -247,6 +249,9 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--time-limit", type=float, default=1200.0)
     ap.add_argument("--v-max", type=float, default=2.5)
+    ap.add_argument("--no-return-range", type=float, default=0.0,
+                    help="bubble_sim --no-return-range: LiDAR rays without a hit return a marker at this range "
+                         "(> 30 m), so the planners' maps learn the empty sky; 0 = hits only")
     ap.add_argument("--build-dir", default=os.path.join(ROOT, "build"))
     ap.add_argument("--out", default=None)
     ap.add_argument("--aggregate-only", action="store_true")
@@ -261,14 +266,16 @@ def main():
     if not a.aggregate_only:
         if not os.access(exe, os.X_OK):
             sys.exit(f"scenarios: {exe} not found; build first (cmake --build build -j2)")
-        jobs = [(exe, sc, se, p, s, out, a.time_limit, a.v_max) for sc, se in combos for s in seeds for p in PLANNERS]
+        jobs = [(exe, sc, se, p, s, out, a.time_limit, a.v_max, a.no_return_range)
+                for sc, se in combos for s in seeds for p in PLANNERS]
         t0 = time.time()
         with cf.ThreadPoolExecutor(max_workers=a.jobs) as ex:
             for folder, st, dt in ex.map(lambda j: run_one(*j), jobs):
                 print(f"[{time.time() - t0:7.1f}s] {os.path.basename(folder)}: {st} ({dt:.1f}s)", flush=True)
     cmdline = ("benchmarks/scenarios" + (" --quick" if a.quick else "") + (f" --seeds {a.seeds}" if a.seeds else "")
                + (f" --time-limit {a.time_limit:g}" if a.time_limit != 1200.0 else "")
-               + (f" --v-max {a.v_max:g}" if a.v_max != 2.5 else ""))
+               + (f" --v-max {a.v_max:g}" if a.v_max != 2.5 else "")
+               + (f" --no-return-range {a.no_return_range:g}" if a.no_return_range > 0 else ""))
     report, pngs = aggregate(out, combos, seeds, cmdline)
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write(report + "\n")
