@@ -20,6 +20,10 @@ namespace explorer {
 struct CachedViewpoint {
   viewpoint::Viewpoint vp;
   std::uint64_t uid = 0;
+  /// How many of vp.covered_cells are dead (Impl::isDead), kept current by
+  /// refreshViewpoints from Impl::newly_dead instead of re-testing every
+  /// covered cell of every cached viewpoint in every plan.
+  std::size_t dead = 0;
 };
 
 struct PairHash {
@@ -177,6 +181,12 @@ struct Explorer::Impl {
   SensorModel sensor_model;
   std::unordered_map<map::CellKey, std::uint16_t, map::CellKeyHash> seen_count;
   std::size_t dead_cells = 0;
+  /// Cells that became dead since the last refreshViewpoints (a cell becomes
+  /// dead once and stays dead), and the cached viewpoints (in vp_by_cluster,
+  /// whose vectors are never modified after they are filled) covering each
+  /// covered cell: refreshViewpoints updates CachedViewpoint::dead from them.
+  std::vector<map::CellKey> newly_dead;
+  std::unordered_multimap<map::CellKey, CachedViewpoint*, map::CellKeyHash> vp_of_cell;
   bool isDead(const map::CellKey& k) const {
     auto it = seen_count.find(k);
     return it != seen_count.end() && it->second >= p.frontier_dead_after_scans;

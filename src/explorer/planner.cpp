@@ -202,12 +202,30 @@ void Explorer::Impl::refreshViewpoints() {
   std::unordered_set<std::uint64_t> dead_uids;
   for (auto it = vp_by_cluster.begin(); it != vp_by_cluster.end();) {
     if (!alive.count(it->first)) {
-      for (const auto& cv : it->second) dead_uids.insert(cv.uid);
+      for (auto& cv : it->second) {
+        dead_uids.insert(cv.uid);
+        for (const Vec3d& cc : cv.vp.covered_cells) {
+          auto range = vp_of_cell.equal_range(grid.coordToKey(cc));
+          for (auto e = range.first; e != range.second; ++e)
+            if (e->second == &cv) {
+              vp_of_cell.erase(e);
+              break;
+            }
+        }
+      }
       it = vp_by_cluster.erase(it);
     } else {
       ++it;
     }
   }
+  // The cells that became dead since the last plan, counted against the
+  // cached viewpoints covering them (before the new viewpoints below, whose
+  // counts start from the current state).
+  for (const map::CellKey& k : newly_dead) {
+    auto range = vp_of_cell.equal_range(k);
+    for (auto e = range.first; e != range.second; ++e) ++e->second->dead;
+  }
+  newly_dead.clear();
   for (std::uint64_t u : dead_uids) skip.erase(u);
   if (plan_count % 16 == 0) {
     for (auto it = pair_cost.begin(); it != pair_cost.end();) {
@@ -227,21 +245,59 @@ void Explorer::Impl::refreshViewpoints() {
       if (!v.position.allFinite() || !p.box.contains(v.position)) continue;
       auto it = vp_by_cluster.find(v.cluster_id);
       if (it == vp_by_cluster.end()) continue;
-      it->second.push_back(CachedViewpoint{std::move(v), next_uid++});
+      it->second.push_back(CachedViewpoint{std::move(v), next_uid++, 0});
+    }
+    // The new clusters' vectors are complete: index their covered cells (the
+    // element addresses are stable from here on) and count the dead ones.
+    for (const auto& c : fresh) {
+      for (auto& cv : vp_by_cluster[c.id]) {
+        for (const Vec3d& cc : cv.vp.covered_cells) {
+          const map::CellKey k = grid.coordToKey(cc);
+          cv.dead += isDead(k) ? 1 : 0;
+          vp_of_cell.emplace(k, &cv);
+        }
+      }
     }
   }
-  cands.clear();
-  viewpoints.clear();
+  // The candidates: the cached viewpoints in cluster order, without those
+  // whose cells turned out to be unobservable. Most are the previous plan's:
+  // those copies are moved over instead of copied again (a cached viewpoint
+  // never changes, so the result is the same).
+  std::vector<const CachedViewpoint*> sel;
+  sel.reserve(cands.size() + 16);
   for (const auto& c : clusters) {
     for (const auto& cv : vp_by_cluster[c.id]) {
-      // Drop viewpoints whose cells turned out to be unobservable.
-      std::size_t dead = 0;
-      for (const Vec3d& cc : cv.vp.covered_cells) dead += isDead(grid.coordToKey(cc)) ? 1 : 0;
-      if (dead * 2 > cv.vp.covered_cells.size()) continue;
-      cands.push_back(cv);
-      viewpoints.push_back(cv.vp);
+      if (cv.dead * 2 > cv.vp.covered_cells.size()) continue;
+      sel.push_back(&cv);
     }
   }
+  bool same = sel.size() == cands.size();
+  for (std::size_t i = 0; same && i < sel.size(); ++i) same = sel[i]->uid == cands[i].uid;
+  if (same) {
+    // The dead counts may have moved without dropping anything.
+    for (std::size_t i = 0; i < sel.size(); ++i) cands[i].dead = sel[i]->dead;
+    return;
+  }
+  std::unordered_map<std::uint64_t, std::size_t> old_index;
+  old_index.reserve(cands.size() * 2);
+  for (std::size_t i = 0; i < cands.size(); ++i) old_index.emplace(cands[i].uid, i);
+  std::vector<CachedViewpoint> new_cands;
+  std::vector<viewpoint::Viewpoint> new_viewpoints;
+  new_cands.reserve(sel.size());
+  new_viewpoints.reserve(sel.size());
+  for (const CachedViewpoint* cv : sel) {
+    auto it = old_index.find(cv->uid);
+    if (it != old_index.end()) {
+      new_cands.push_back(std::move(cands[it->second]));
+      new_cands.back().dead = cv->dead;
+      new_viewpoints.push_back(std::move(viewpoints[it->second]));
+    } else {
+      new_cands.push_back(*cv);
+      new_viewpoints.push_back(cv->vp);
+    }
+  }
+  cands.swap(new_cands);
+  viewpoints.swap(new_viewpoints);
 }
 
 bool Explorer::Impl::skipped(std::uint64_t uid) const {
