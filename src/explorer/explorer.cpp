@@ -334,14 +334,16 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
       const Vec3d& q = c.cells[i];
       const double d2 = (q - o).squaredNorm();
       if (d2 > r2 || d2 < min2 * min2) continue;
-      auto it = seen_count.find(c.keys[i]);
-      if (it != seen_count.end() && it->second >= p.frontier_dead_after_scans) continue;
+      // The FoV test (arithmetic) before the dead test (a hash look-up, a
+      // cache miss or two: it was most of this loop's time); both are pure,
+      // so the order does not change the outcome.
       if (!sensor_model.inView(o, yaw, q)) continue;
+      if (isDead(c.keys[i])) continue;
       // A ray to a cell hugging a surface clips the surface cells next to it
       // at grazing angles; only an obstacle well before the cell occludes.
       const auto hit = grid.castRay(o, q, /*unknown_blocks=*/false);
       if (hit.blocked && (hit.point - q).norm() > 1.5 * p.map_resolution_m) continue;
-      std::uint16_t& n = seen_count[c.keys[i]];
+      std::uint16_t& n = seen_count.findOrInsert(c.keys[i]);
       if (++n >= p.frontier_dead_after_scans) {
         ++dead_cells;
         newly_dead.push_back(c.keys[i]);

@@ -204,14 +204,9 @@ void Explorer::Impl::refreshViewpoints() {
     if (!alive.count(it->first)) {
       for (auto& cv : it->second) {
         dead_uids.insert(cv.uid);
-        for (const Vec3d& cc : cv.vp.covered_cells) {
-          auto range = vp_of_cell.equal_range(grid.coordToKey(cc));
-          for (auto e = range.first; e != range.second; ++e)
-            if (e->second == &cv) {
-              vp_of_cell.erase(e);
-              break;
-            }
-        }
+        const CachedViewpoint* self = &cv;
+        for (const Vec3d& cc : cv.vp.covered_cells)
+          vp_of_cell.eraseIf(grid.coordToKey(cc), [self](CachedViewpoint* v) { return v == self; });
       }
       it = vp_by_cluster.erase(it);
     } else {
@@ -221,10 +216,7 @@ void Explorer::Impl::refreshViewpoints() {
   // The cells that became dead since the last plan, counted against the
   // cached viewpoints covering them (before the new viewpoints below, whose
   // counts start from the current state).
-  for (const map::CellKey& k : newly_dead) {
-    auto range = vp_of_cell.equal_range(k);
-    for (auto e = range.first; e != range.second; ++e) ++e->second->dead;
-  }
+  for (const map::CellKey& k : newly_dead) vp_of_cell.forEach(k, [](CachedViewpoint* v) { ++v->dead; });
   newly_dead.clear();
   for (std::uint64_t u : dead_uids) skip.erase(u);
   if (plan_count % 16 == 0) {
@@ -254,7 +246,7 @@ void Explorer::Impl::refreshViewpoints() {
         for (const Vec3d& cc : cv.vp.covered_cells) {
           const map::CellKey k = grid.coordToKey(cc);
           cv.dead += isDead(k) ? 1 : 0;
-          vp_of_cell.emplace(k, &cv);
+          vp_of_cell.insertMulti(k, &cv);
         }
       }
     }
