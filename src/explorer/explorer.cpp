@@ -343,7 +343,7 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
       // at grazing angles; only an obstacle well before the cell occludes.
       const auto hit = grid.castRay(o, q, /*unknown_blocks=*/false);
       if (hit.blocked && (hit.point - q).norm() > 1.5 * p.map_resolution_m) continue;
-      std::uint16_t& n = seen_count.findOrInsert(c.keys[i]);
+      std::uint16_t& n = seenCount(c.keys[i]);
       if (++n >= p.frontier_dead_after_scans) {
         ++dead_cells;
         newly_dead.push_back(c.keys[i]);

@@ -16,13 +16,12 @@
 namespace bubble {
 namespace explorer {
 
-/// Open-addressing (linear probing) hash table keyed by CellKey, for the
+/// Open-addressing (linear probing) hash map keyed by CellKey, for the
 /// per-cell bookkeeping that runs over every frontier cell of a scan or a
 /// plan: one probe into a flat array instead of std::unordered_map's bucket
 /// and node (two dependent cache misses and a division per look-up, which
-/// were most of observeFrontier's and refreshViewpoints' time). Keys may
-/// repeat (insertMulti / forEach / eraseIf); find / findOrInsert treat it as
-/// a map. Erased slots are tombstones until the next rehash.
+/// were most of observeFrontier's and refreshViewpoints' time). Insert-only
+/// (nothing is ever erased), kept at most half full.
 template <typename V>
 class CellTable {
  public:
@@ -31,92 +30,44 @@ class CellTable {
     if (slots_.empty()) return nullptr;
     for (std::size_t i = home(k);; i = (i + 1) & mask_) {
       const Slot& s = slots_[i];
-      if (s.state == kEmpty) return nullptr;
-      if (s.state == kFull && s.key == k) return &s.value;
+      if (!s.used) return nullptr;
+      if (s.key == k) return &s.value;
     }
   }
   /// The value of `k`, value-initialised when absent. Valid until the next insertion.
   V& findOrInsert(const map::CellKey& k) {
-    reserveOne();
-    std::size_t tomb = kNone;
+    if (2 * (full_ + 1) > slots_.size()) grow();
     for (std::size_t i = home(k);; i = (i + 1) & mask_) {
       Slot& s = slots_[i];
-      if (s.state == kEmpty) return place(tomb != kNone ? tomb : i, k, V{});
-      if (s.state == kTomb) {
-        if (tomb == kNone) tomb = i;
-      } else if (s.key == k) {
+      if (!s.used) {
+        s.used = true;
+        s.key = k;
+        ++full_;
         return s.value;
       }
-    }
-  }
-  /// Adds (k, v) even when k is present.
-  void insertMulti(const map::CellKey& k, const V& v) {
-    reserveOne();
-    for (std::size_t i = home(k);; i = (i + 1) & mask_)
-      if (slots_[i].state != kFull) {
-        place(i, k, v);
-        return;
-      }
-  }
-  /// f(value&) for every entry of k.
-  template <typename F>
-  void forEach(const map::CellKey& k, F&& f) {
-    if (slots_.empty()) return;
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (s.state == kEmpty) return;
-      if (s.state == kFull && s.key == k) f(s.value);
-    }
-  }
-  /// Erases the first entry of k whose value satisfies pred; false if none.
-  template <typename P>
-  bool eraseIf(const map::CellKey& k, P&& pred) {
-    if (slots_.empty()) return false;
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (s.state == kEmpty) return false;
-      if (s.state == kFull && s.key == k && pred(s.value)) {
-        s.state = kTomb;
-        --full_;
-        ++tombs_;
-        return true;
-      }
+      if (s.key == k) return s.value;
     }
   }
 
  private:
-  static constexpr std::uint8_t kEmpty = 0, kFull = 1, kTomb = 2;
-  static constexpr std::size_t kNone = std::numeric_limits<std::size_t>::max();
   struct Slot {
     map::CellKey key;
+    bool used = false;
     V value{};
-    std::uint8_t state = kEmpty;
   };
   std::size_t home(const map::CellKey& k) const { return map::CellKeyHash{}(k) & mask_; }
-  V& place(std::size_t i, const map::CellKey& k, const V& v) {
-    Slot& s = slots_[i];
-    if (s.state == kTomb) --tombs_;
-    s.key = k;
-    s.value = v;
-    s.state = kFull;
-    ++full_;
-    return s.value;
-  }
-  /// Keeps the table at most half used (tombstones included).
-  void reserveOne() {
-    if (2 * (full_ + tombs_ + 1) <= slots_.size()) return;
-    std::size_t cap = slots_.empty() ? 1024 : slots_.size();
-    while (4 * (full_ + 1) > cap) cap *= 2;  // after the rehash: at most a quarter full
+  void grow() {
     std::vector<Slot> old;
     old.swap(slots_);
+    const std::size_t cap = old.empty() ? 1024 : 2 * old.size();
     slots_.assign(cap, Slot{});
     mask_ = cap - 1;
-    full_ = tombs_ = 0;
-    for (const Slot& s : old)
-      if (s.state == kFull) insertMulti(s.key, s.value);
+    full_ = 0;
+    for (Slot& s : old)
+      if (s.used) findOrInsert(s.key) = s.value;
   }
   std::vector<Slot> slots_;
-  std::size_t mask_ = 0, full_ = 0, tombs_ = 0;
+  std::size_t mask_ = 0, full_ = 0;
 };
 
 /// A viewpoint plus the explorer's id for it (stable while its cluster is).
@@ -127,6 +78,10 @@ struct CachedViewpoint {
   /// refreshViewpoints from Impl::newly_dead instead of re-testing every
   /// covered cell of every cached viewpoint in every plan.
   std::size_t dead = 0;
+  /// The keys of vp.covered_cells, sorted, and their bounding box: which of
+  /// the newly dead cells it covers (a box test, then a binary search).
+  std::vector<map::CellKey> keys;
+  map::CellKey key_lo, key_hi;
 };
 
 struct PairHash {
@@ -282,17 +237,27 @@ struct Explorer::Impl {
   // gaps between obstacles): ignored from then on, or exploration would
   // never end.
   SensorModel sensor_model;
-  CellTable<std::uint16_t> seen_count;
+  /// Per-cell scan counts in blocks of 4 x 4 x 4 cells (one table slot per
+  /// block): a cluster's sorted keys and a scan's cells are mostly in the
+  /// same few blocks, so the look-ups hit the same cache lines.
+  struct SeenBlock {
+    std::uint16_t n[64];
+  };
+  CellTable<SeenBlock> seen_count;
+  static map::CellKey seenBlockKey(const map::CellKey& k) { return map::CellKey(k.x >> 2, k.y >> 2, k.z >> 2); }
+  static int seenBlockIndex(const map::CellKey& k) { return ((k.x & 3) << 4) | ((k.y & 3) << 2) | (k.z & 3); }
+  std::uint16_t& seenCount(const map::CellKey& k) {
+    return seen_count.findOrInsert(seenBlockKey(k)).n[seenBlockIndex(k)];
+  }
   std::size_t dead_cells = 0;
   /// Cells that became dead since the last refreshViewpoints (a cell becomes
   /// dead once and stays dead), and the cached viewpoints (in vp_by_cluster,
   /// whose vectors are never modified after they are filled) covering each
   /// covered cell: refreshViewpoints updates CachedViewpoint::dead from them.
   std::vector<map::CellKey> newly_dead;
-  CellTable<CachedViewpoint*> vp_of_cell;
   bool isDead(const map::CellKey& k) const {
-    const std::uint16_t* n = seen_count.find(k);
-    return n && *n >= p.frontier_dead_after_scans;
+    const SeenBlock* b = seen_count.find(seenBlockKey(k));
+    return b && b->n[seenBlockIndex(k)] >= p.frontier_dead_after_scans;
   }
   void observeFrontier(const PointCloud& scan);
   Vec3d search_start = Vec3d::Zero();

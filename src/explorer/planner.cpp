@@ -183,11 +183,18 @@ void Explorer::Impl::refreshViewpoints() {
   for (const auto& c : clusters) {
     alive.insert(c.id);
     if (vp_by_cluster.count(c.id)) continue;
-    // Only the cells that can still be observed.
+    // Only the cells that can still be observed. Mostly none is dead: then
+    // the cluster as it is (one copy, no filtering).
+    std::size_t first_dead = 0;
+    while (first_dead < c.keys.size() && !isDead(c.keys[first_dead])) ++first_dead;
+    if (first_dead == c.keys.size() && !c.keys.empty()) {
+      fresh.push_back(c);
+      continue;
+    }
     frontier::FrontierCluster f = c;
-    f.keys.clear();
-    f.cells.clear();
-    for (std::size_t i = 0; i < c.keys.size(); ++i) {
+    f.keys.resize(first_dead);
+    f.cells.resize(first_dead);
+    for (std::size_t i = first_dead + 1; i < c.keys.size(); ++i) {
       if (isDead(c.keys[i])) continue;
       f.keys.push_back(c.keys[i]);
       f.cells.push_back(c.cells[i]);
@@ -202,12 +209,7 @@ void Explorer::Impl::refreshViewpoints() {
   std::unordered_set<std::uint64_t> dead_uids;
   for (auto it = vp_by_cluster.begin(); it != vp_by_cluster.end();) {
     if (!alive.count(it->first)) {
-      for (auto& cv : it->second) {
-        dead_uids.insert(cv.uid);
-        const CachedViewpoint* self = &cv;
-        for (const Vec3d& cc : cv.vp.covered_cells)
-          vp_of_cell.eraseIf(grid.coordToKey(cc), [self](CachedViewpoint* v) { return v == self; });
-      }
+      for (const auto& cv : it->second) dead_uids.insert(cv.uid);
       it = vp_by_cluster.erase(it);
     } else {
       ++it;
@@ -216,8 +218,28 @@ void Explorer::Impl::refreshViewpoints() {
   // The cells that became dead since the last plan, counted against the
   // cached viewpoints covering them (before the new viewpoints below, whose
   // counts start from the current state).
-  for (const map::CellKey& k : newly_dead) vp_of_cell.forEach(k, [](CachedViewpoint* v) { ++v->dead; });
-  newly_dead.clear();
+  if (!newly_dead.empty()) {
+    map::CellKey lo = newly_dead.front(), hi = lo;
+    for (const map::CellKey& k : newly_dead) {
+      lo = map::CellKey(std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z));
+      hi = map::CellKey(std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z));
+    }
+    const auto inBox = [](const map::CellKey& k, const map::CellKey& a, const map::CellKey& b) {
+      return k.x >= a.x && k.x <= b.x && k.y >= a.y && k.y <= b.y && k.z >= a.z && k.z <= b.z;
+    };
+    for (auto& kv : vp_by_cluster)
+      for (auto& cv : kv.second) {
+        if (cv.keys.empty() || cv.key_lo.x > hi.x || cv.key_hi.x < lo.x || cv.key_lo.y > hi.y ||
+            cv.key_hi.y < lo.y || cv.key_lo.z > hi.z || cv.key_hi.z < lo.z)
+          continue;
+        for (const map::CellKey& k : newly_dead) {
+          if (!inBox(k, cv.key_lo, cv.key_hi)) continue;
+          const auto r = std::equal_range(cv.keys.begin(), cv.keys.end(), k);
+          cv.dead += static_cast<std::size_t>(r.second - r.first);
+        }
+      }
+    newly_dead.clear();
+  }
   for (std::uint64_t u : dead_uids) skip.erase(u);
   if (plan_count % 16 == 0) {
     for (auto it = pair_cost.begin(); it != pair_cost.end();) {
@@ -237,18 +259,24 @@ void Explorer::Impl::refreshViewpoints() {
       if (!v.position.allFinite() || !p.box.contains(v.position)) continue;
       auto it = vp_by_cluster.find(v.cluster_id);
       if (it == vp_by_cluster.end()) continue;
-      it->second.push_back(CachedViewpoint{std::move(v), next_uid++, 0});
-    }
-    // The new clusters' vectors are complete: index their covered cells (the
-    // element addresses are stable from here on) and count the dead ones.
-    for (const auto& c : fresh) {
-      for (auto& cv : vp_by_cluster[c.id]) {
-        for (const Vec3d& cc : cv.vp.covered_cells) {
-          const map::CellKey k = grid.coordToKey(cc);
-          cv.dead += isDead(k) ? 1 : 0;
-          vp_of_cell.insertMulti(k, &cv);
+      CachedViewpoint cv;
+      cv.vp = std::move(v);
+      cv.uid = next_uid++;
+      cv.keys.reserve(cv.vp.covered_cells.size());
+      for (const Vec3d& cc : cv.vp.covered_cells) {
+        const map::CellKey k = grid.coordToKey(cc);
+        cv.dead += isDead(k) ? 1 : 0;
+        cv.keys.push_back(k);
+      }
+      std::sort(cv.keys.begin(), cv.keys.end());
+      if (!cv.keys.empty()) {
+        cv.key_lo = cv.key_hi = cv.keys.front();
+        for (const map::CellKey& k : cv.keys) {
+          cv.key_lo = map::CellKey(std::min(cv.key_lo.x, k.x), std::min(cv.key_lo.y, k.y), std::min(cv.key_lo.z, k.z));
+          cv.key_hi = map::CellKey(std::max(cv.key_hi.x, k.x), std::max(cv.key_hi.y, k.y), std::max(cv.key_hi.z, k.z));
         }
       }
+      it->second.push_back(std::move(cv));
     }
   }
   // The candidates: the cached viewpoints in cluster order, without those
