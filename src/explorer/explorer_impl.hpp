@@ -251,9 +251,8 @@ struct Explorer::Impl {
   }
   std::size_t dead_cells = 0;
   /// Cells that became dead since the last refreshViewpoints (a cell becomes
-  /// dead once and stays dead), and the cached viewpoints (in vp_by_cluster,
-  /// whose vectors are never modified after they are filled) covering each
-  /// covered cell: refreshViewpoints updates CachedViewpoint::dead from them.
+  /// dead once and stays dead: the count never passes the threshold twice):
+  /// refreshViewpoints updates CachedViewpoint::dead from them.
   std::vector<map::CellKey> newly_dead;
   bool isDead(const map::CellKey& k) const {
     const SeenBlock* b = seen_count.find(seenBlockKey(k));

@@ -312,7 +312,12 @@ void Explorer::Impl::refreshViewpoints() {
       new_cands.back().dead = cv->dead;
       new_viewpoints.push_back(std::move(viewpoints[it->second]));
     } else {
-      new_cands.push_back(*cv);
+      // The sorted keys stay with the cache (only refreshViewpoints reads them).
+      CachedViewpoint copy;
+      copy.vp = cv->vp;
+      copy.uid = cv->uid;
+      copy.dead = cv->dead;
+      new_cands.push_back(std::move(copy));
       new_viewpoints.push_back(cv->vp);
     }
   }
