@@ -16,10 +16,72 @@
 namespace bubble {
 namespace explorer {
 
+/// Open-addressing (linear probing) hash map keyed by CellKey, for the
+/// per-cell bookkeeping that runs over every frontier cell of a scan or a
+/// plan: one probe into a flat array instead of std::unordered_map's bucket
+/// and node (two dependent cache misses and a division per look-up, which
+/// were most of observeFrontier's and refreshViewpoints' time). Insert-only
+/// (nothing is ever erased), kept at most half full.
+template <typename V>
+class CellTable {
+ public:
+  std::size_t size() const { return full_; }
+  const V* find(const map::CellKey& k) const {
+    if (slots_.empty()) return nullptr;
+    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
+      const Slot& s = slots_[i];
+      if (!s.used) return nullptr;
+      if (s.key == k) return &s.value;
+    }
+  }
+  /// The value of `k`, value-initialised when absent. Valid until the next insertion.
+  V& findOrInsert(const map::CellKey& k) {
+    if (2 * (full_ + 1) > slots_.size()) grow();
+    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
+      Slot& s = slots_[i];
+      if (!s.used) {
+        s.used = true;
+        s.key = k;
+        ++full_;
+        return s.value;
+      }
+      if (s.key == k) return s.value;
+    }
+  }
+
+ private:
+  struct Slot {
+    map::CellKey key;
+    bool used = false;
+    V value{};
+  };
+  std::size_t home(const map::CellKey& k) const { return map::CellKeyHash{}(k) & mask_; }
+  void grow() {
+    std::vector<Slot> old;
+    old.swap(slots_);
+    const std::size_t cap = old.empty() ? 1024 : 2 * old.size();
+    slots_.assign(cap, Slot{});
+    mask_ = cap - 1;
+    full_ = 0;
+    for (Slot& s : old)
+      if (s.used) findOrInsert(s.key) = s.value;
+  }
+  std::vector<Slot> slots_;
+  std::size_t mask_ = 0, full_ = 0;
+};
+
 /// A viewpoint plus the explorer's id for it (stable while its cluster is).
 struct CachedViewpoint {
   viewpoint::Viewpoint vp;
   std::uint64_t uid = 0;
+  /// How many of vp.covered_cells are dead (Impl::isDead), kept current by
+  /// refreshViewpoints from Impl::newly_dead instead of re-testing every
+  /// covered cell of every cached viewpoint in every plan.
+  std::size_t dead = 0;
+  /// The keys of vp.covered_cells, sorted, and their bounding box: which of
+  /// the newly dead cells it covers (a box test, then a binary search).
+  std::vector<map::CellKey> keys;
+  map::CellKey key_lo, key_hi;
 };
 
 struct PairHash {
@@ -175,11 +237,26 @@ struct Explorer::Impl {
   // gaps between obstacles): ignored from then on, or exploration would
   // never end.
   SensorModel sensor_model;
-  std::unordered_map<map::CellKey, std::uint16_t, map::CellKeyHash> seen_count;
+  /// Per-cell scan counts in blocks of 4 x 4 x 4 cells (one table slot per
+  /// block): a cluster's sorted keys and a scan's cells are mostly in the
+  /// same few blocks, so the look-ups hit the same cache lines.
+  struct SeenBlock {
+    std::uint16_t n[64];
+  };
+  CellTable<SeenBlock> seen_count;
+  static map::CellKey seenBlockKey(const map::CellKey& k) { return map::CellKey(k.x >> 2, k.y >> 2, k.z >> 2); }
+  static int seenBlockIndex(const map::CellKey& k) { return ((k.x & 3) << 4) | ((k.y & 3) << 2) | (k.z & 3); }
+  std::uint16_t& seenCount(const map::CellKey& k) {
+    return seen_count.findOrInsert(seenBlockKey(k)).n[seenBlockIndex(k)];
+  }
   std::size_t dead_cells = 0;
+  /// Cells that became dead since the last refreshViewpoints (a cell becomes
+  /// dead once and stays dead: the count never passes the threshold twice):
+  /// refreshViewpoints updates CachedViewpoint::dead from them.
+  std::vector<map::CellKey> newly_dead;
   bool isDead(const map::CellKey& k) const {
-    auto it = seen_count.find(k);
-    return it != seen_count.end() && it->second >= p.frontier_dead_after_scans;
+    const SeenBlock* b = seen_count.find(seenBlockKey(k));
+    return b && b->n[seenBlockIndex(k)] >= p.frontier_dead_after_scans;
   }
   void observeFrontier(const PointCloud& scan);
   Vec3d search_start = Vec3d::Zero();

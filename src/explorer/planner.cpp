@@ -183,10 +183,17 @@ void Explorer::Impl::refreshViewpoints() {
   for (const auto& c : clusters) {
     alive.insert(c.id);
     if (vp_by_cluster.count(c.id)) continue;
-    // Only the cells that can still be observed.
+    // Only the cells that can still be observed. Mostly none is dead: then
+    // the cluster as it is (one copy, no filtering).
+    std::size_t first_dead = 0;
+    while (first_dead < c.keys.size() && !isDead(c.keys[first_dead])) ++first_dead;
+    if (first_dead == c.keys.size() && !c.keys.empty()) {
+      fresh.push_back(c);
+      continue;
+    }
     frontier::FrontierCluster f = c;
-    f.keys.clear();
-    for (std::size_t i = 0; i < c.keys.size(); ++i) {
+    f.keys.resize(first_dead);
+    for (std::size_t i = first_dead + 1; i < c.keys.size(); ++i) {
       if (isDead(c.keys[i])) continue;
       f.keys.push_back(c.keys[i]);
     }
@@ -205,6 +212,31 @@ void Explorer::Impl::refreshViewpoints() {
     } else {
       ++it;
     }
+  }
+  // The cells that became dead since the last plan, counted against the
+  // cached viewpoints covering them (before the new viewpoints below, whose
+  // counts start from the current state).
+  if (!newly_dead.empty()) {
+    map::CellKey lo = newly_dead.front(), hi = lo;
+    for (const map::CellKey& k : newly_dead) {
+      lo = map::CellKey(std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z));
+      hi = map::CellKey(std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z));
+    }
+    const auto inBox = [](const map::CellKey& k, const map::CellKey& a, const map::CellKey& b) {
+      return k.x >= a.x && k.x <= b.x && k.y >= a.y && k.y <= b.y && k.z >= a.z && k.z <= b.z;
+    };
+    for (auto& kv : vp_by_cluster)
+      for (auto& cv : kv.second) {
+        if (cv.keys.empty() || cv.key_lo.x > hi.x || cv.key_hi.x < lo.x || cv.key_lo.y > hi.y ||
+            cv.key_hi.y < lo.y || cv.key_lo.z > hi.z || cv.key_hi.z < lo.z)
+          continue;
+        for (const map::CellKey& k : newly_dead) {
+          if (!inBox(k, cv.key_lo, cv.key_hi)) continue;
+          const auto r = std::equal_range(cv.keys.begin(), cv.keys.end(), k);
+          cv.dead += static_cast<std::size_t>(r.second - r.first);
+        }
+      }
+    newly_dead.clear();
   }
   for (std::uint64_t u : dead_uids) skip.erase(u);
   if (plan_count % 16 == 0) {
@@ -225,21 +257,70 @@ void Explorer::Impl::refreshViewpoints() {
       if (!v.position.allFinite() || !p.box.contains(v.position)) continue;
       auto it = vp_by_cluster.find(v.cluster_id);
       if (it == vp_by_cluster.end()) continue;
-      it->second.push_back(CachedViewpoint{std::move(v), next_uid++});
+      CachedViewpoint cv;
+      cv.vp = std::move(v);
+      cv.uid = next_uid++;
+      cv.keys.reserve(cv.vp.covered_cells.size());
+      for (const Vec3d& cc : cv.vp.covered_cells) {
+        const map::CellKey k = grid.coordToKey(cc);
+        cv.dead += isDead(k) ? 1 : 0;
+        cv.keys.push_back(k);
+      }
+      std::sort(cv.keys.begin(), cv.keys.end());
+      if (!cv.keys.empty()) {
+        cv.key_lo = cv.key_hi = cv.keys.front();
+        for (const map::CellKey& k : cv.keys) {
+          cv.key_lo = map::CellKey(std::min(cv.key_lo.x, k.x), std::min(cv.key_lo.y, k.y), std::min(cv.key_lo.z, k.z));
+          cv.key_hi = map::CellKey(std::max(cv.key_hi.x, k.x), std::max(cv.key_hi.y, k.y), std::max(cv.key_hi.z, k.z));
+        }
+      }
+      it->second.push_back(std::move(cv));
     }
   }
-  cands.clear();
-  viewpoints.clear();
+  // The candidates: the cached viewpoints in cluster order, without those
+  // whose cells turned out to be unobservable. Most are the previous plan's:
+  // those copies are moved over instead of copied again (a cached viewpoint
+  // never changes, so the result is the same).
+  std::vector<const CachedViewpoint*> sel;
+  sel.reserve(cands.size() + 16);
   for (const auto& c : clusters) {
     for (const auto& cv : vp_by_cluster[c.id]) {
-      // Drop viewpoints whose cells turned out to be unobservable.
-      std::size_t dead = 0;
-      for (const Vec3d& cc : cv.vp.covered_cells) dead += isDead(grid.coordToKey(cc)) ? 1 : 0;
-      if (dead * 2 > cv.vp.covered_cells.size()) continue;
-      cands.push_back(cv);
-      viewpoints.push_back(cv.vp);
+      if (cv.dead * 2 > cv.vp.covered_cells.size()) continue;
+      sel.push_back(&cv);
     }
   }
+  bool same = sel.size() == cands.size();
+  for (std::size_t i = 0; same && i < sel.size(); ++i) same = sel[i]->uid == cands[i].uid;
+  if (same) {
+    // The dead counts may have moved without dropping anything.
+    for (std::size_t i = 0; i < sel.size(); ++i) cands[i].dead = sel[i]->dead;
+    return;
+  }
+  std::unordered_map<std::uint64_t, std::size_t> old_index;
+  old_index.reserve(cands.size() * 2);
+  for (std::size_t i = 0; i < cands.size(); ++i) old_index.emplace(cands[i].uid, i);
+  std::vector<CachedViewpoint> new_cands;
+  std::vector<viewpoint::Viewpoint> new_viewpoints;
+  new_cands.reserve(sel.size());
+  new_viewpoints.reserve(sel.size());
+  for (const CachedViewpoint* cv : sel) {
+    auto it = old_index.find(cv->uid);
+    if (it != old_index.end()) {
+      new_cands.push_back(std::move(cands[it->second]));
+      new_cands.back().dead = cv->dead;
+      new_viewpoints.push_back(std::move(viewpoints[it->second]));
+    } else {
+      // The sorted keys stay with the cache (only refreshViewpoints reads them).
+      CachedViewpoint copy;
+      copy.vp = cv->vp;
+      copy.uid = cv->uid;
+      copy.dead = cv->dead;
+      new_cands.push_back(std::move(copy));
+      new_viewpoints.push_back(cv->vp);
+    }
+  }
+  cands.swap(new_cands);
+  viewpoints.swap(new_viewpoints);
 }
 
 bool Explorer::Impl::skipped(std::uint64_t uid) const {
