@@ -1,2 +1,5 @@
 bubble_add_benchmark(bench_viewpoint SOURCES bench_viewpoint.cpp LINK bubble::viewpoint)
 target_include_directories(bench_viewpoint PRIVATE ${PROJECT_SOURCE_DIR}/tests/viewpoint)
+# The sampling generator vs its frozen session-6 baseline (same run, same output checked).
+bubble_add_benchmark(bench_sampling_viewpoint SOURCES bench_sampling_viewpoint.cpp sampling_baseline.cpp LINK bubble::viewpoint)
+target_include_directories(bench_sampling_viewpoint PRIVATE ${PROJECT_SOURCE_DIR}/tests/viewpoint)

@@ -41,6 +41,8 @@ SamplingViewpointGenerator::SamplingViewpointGenerator(const SamplingViewpointPa
   const detail::FovTable t = detail::buildFovTable(sensor_);
   yaw_inner_ = t.inner;
   yaw_outer_ = t.outer;
+  yaw_sure_ = t.sure;
+  yaw_sure_valid_ = t.sure_valid;
 }
 
 namespace {
@@ -58,16 +60,35 @@ namespace {
 /// ~3/4 of such rays skip the walk.) Not thread-safe; one per call.
 class ClearRayTest {
  public:
-  explicit ClearRayTest(const map::OccupancyGrid& grid) : grid_(&grid) {
+  explicit ClearRayTest(const map::OccupancyGrid& grid)
+      : grid_(&grid), walk_(grid), inv_res_(1.0 / grid.resolution()) {
     for (Slot& s : cache_) s.key = ~0ull;
   }
 
   bool blocked(const Vec3d& a, const Vec3d& b) {
-    map::CellKey ka, kb;
-    // Out of the key range or not finite: castRay's answer (blocked).
-    if (!grid_->coordToKeyChecked(a, ka) || !grid_->coordToKeyChecked(b, kb)) return grid_->castRay(a, b, false).blocked;
+    // coordToKeyChecked + coordToKey on both end points, inline (the same
+    // arithmetic: floor(v) > -lim and floor(v) < lim, lim an integer, is
+    // v >= 1 - lim and v < lim, false for NaN and inf; the key is
+    // floorToInt(v), v = coordinate * (1 / resolution)).
+    const double lim = static_cast<double>(map::detail::kKeyLimit - 1);
+    double A[3], B[3];
+    for (int i = 0; i < 3; ++i) {
+      A[i] = a[i] * inv_res_;
+      B[i] = b[i] * inv_res_;
+      // Out of the key range or not finite: castRay's answer (blocked).
+      if (!(A[i] >= 1.0 - lim && A[i] < lim && B[i] >= 1.0 - lim && B[i] < lim))
+        return grid_->castRay(a, b, false).blocked;
+    }
+    const map::CellKey ka(static_cast<std::int32_t>(map::detail::floorToInt(A[0])),
+                          static_cast<std::int32_t>(map::detail::floorToInt(A[1])),
+                          static_cast<std::int32_t>(map::detail::floorToInt(A[2])));
+    const map::CellKey kb(static_cast<std::int32_t>(map::detail::floorToInt(B[0])),
+                          static_cast<std::int32_t>(map::detail::floorToInt(B[1])),
+                          static_cast<std::int32_t>(map::detail::floorToInt(B[2])));
     if (boxClear(ka, kb)) return false;
-    return grid_->castRay(a, b, false).blocked;
+    // detail::RayTester visits the cells of castRay's DDA walk on the
+    // occupied bitsets (test_view_test: the same answer on every segment).
+    return walk_.blocked(a, b);
   }
 
  private:
@@ -129,6 +150,8 @@ class ClearRayTest {
   static constexpr int kSlotBits = 10;
   static constexpr std::size_t kSlots = std::size_t{1} << kSlotBits;
   const map::OccupancyGrid* grid_;
+  detail::RayTester walk_;
+  double inv_res_;
   Slot cache_[kSlots];
 };
 
@@ -137,6 +160,42 @@ struct Scored {
   double yaw;
   std::size_t score;
   std::size_t order;
+  /// Offset of its ray results in the call's ray buffer (one byte per cell
+  /// of the cluster: kNotCast / kClear / kBlocked), or npos when pruned.
+  std::size_t rays;
+};
+constexpr std::uint8_t kNotCast = 0, kClear = 1, kBlocked = 2;
+constexpr std::size_t kNoRays = static_cast<std::size_t>(-1);
+
+/// The scores of the best `k` candidates seen so far (k =
+/// max_viewpoints_per_cluster), to prune the others exactly: candidates are
+/// scored in `order` and the final ranking is (score desc, order asc), so a
+/// later candidate enters the kept set only with a score strictly above the
+/// current k-th best. One that cannot (its in-view cells not yet ray-cast,
+/// plus its clear ones so far, are at most that) is never kept, whatever its
+/// exact score; its remaining rays are skipped and it is ranked with score 0
+/// (below every kept one: it is only pruned when k candidates scored at
+/// least the bar, and a bar of 0 is only reached by a true 0).
+class TopScores {
+ public:
+  explicit TopScores(std::size_t k) : k_(k) {}
+  void reset() { best_.clear(); }
+  /// Scores above bar() can enter the kept set; none below or at it can
+  /// (meaningful only when full()).
+  bool full() const { return best_.size() >= k_; }
+  std::size_t bar() const { return best_.front(); }
+  void add(std::size_t score) {
+    // best_ ascending: front() is the k-th best once full.
+    if (full()) {
+      if (score <= best_.front()) return;
+      best_.erase(best_.begin());
+    }
+    best_.insert(std::upper_bound(best_.begin(), best_.end(), score), score);
+  }
+
+ private:
+  std::size_t k_;
+  std::vector<std::size_t> best_;
 };
 }  // namespace
 
@@ -151,12 +210,16 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
   detail::FovTable fov;
   fov.inner = yaw_inner_;
   fov.outer = yaw_outer_;
+  fov.sure = yaw_sure_;
+  fov.sure_valid = yaw_sure_valid_;
   detail::YawBins bins(fov, P.yaw_resolution_rad);
   const int n_angles = std::max(1, static_cast<int>(std::floor(kTwoPi / P.angle_step_rad + 1e-9)));
 
   std::vector<Vec3d> cells;
   std::vector<Scored> scored;
-  std::vector<std::uint32_t> visible;
+  std::vector<std::uint32_t> visible, in_view;
+  std::vector<std::uint8_t> ray_buf;
+  TopScores top(P.max_viewpoints_per_cluster);
   ClearRayTest rays(grid);
   double t_sample = 0.0, t_score = 0.0, t_yaw = 0.0;
 
@@ -180,6 +243,8 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
     // at the average yaw towards the cells.
     Stopwatch w;
     scored.clear();
+    ray_buf.clear();
+    top.reset();
     const double phase = detail::uniform01(P.seed, cl.id) * P.angle_step_rad;
     std::size_t order = 0;
     for (int ri = 0; ri < P.radius_samples; ++ri) {
@@ -210,14 +275,35 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
           }
           double yaw = std::atan2(sy, sx);
           if (yaw < 0.0) yaw += kTwoPi;
+          // SensorModel::inView(p, yaw, q) for every cell (ViewTest: the same
+          // answer, the rotation computed once), then the rays of the cells
+          // in view, stopped as soon as the candidate cannot be kept.
+          const detail::ViewTest view(sensor_, fov, p, yaw);
+          in_view.clear();
+          for (std::uint32_t i = 0; i < cells.size(); ++i)
+            if (view(cells[i])) in_view.push_back(i);
           std::size_t count = 0;
-          for (const Vec3d& q : cells) {
-            if (!detail::inViewExact(sensor_, fov, p, yaw, q)) continue;
+          std::size_t off = ray_buf.size();
+          ray_buf.resize(off + cells.size(), kNotCast);
+          for (std::size_t k = 0; k < in_view.size(); ++k) {
+            if (top.full() && count + (in_view.size() - k) <= top.bar()) {
+              off = kNoRays;  // cannot be kept: rays skipped, ranked last
+              count = 0;
+              break;
+            }
             ++st.rays_cast;
-            if (!rays.blocked(p, q)) ++count;  // castRay(p, q, unknown_blocks = false)
+            const std::uint32_t i = in_view[k];
+            const bool b = rays.blocked(p, cells[i]);  // castRay(p, q, unknown_blocks = false)
+            ray_buf[off + i] = b ? kBlocked : kClear;
+            if (!b) ++count;
+          }
+          if (off == kNoRays) {
+            ray_buf.resize(ray_buf.size() - cells.size());
+          } else {
+            top.add(count);
           }
           t_score += w.elapsedSeconds() - t0;
-          scored.push_back({p, yaw, count, order});
+          scored.push_back({p, yaw, count, order, off});
         }
       }
     }
@@ -234,13 +320,23 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
     for (std::size_t k = 0; k < keep; ++k) {
       if (scored[k].score == 0) break;
       const Vec3d p = scored[k].p;
+      // A kept candidate was never pruned (score > 0 above every pruned
+      // one's 0), so its rays towards the cells in view at its scoring yaw
+      // are in the buffer: only the other cells in range are cast.
+      const std::uint8_t* known = ray_buf.data() + scored[k].rays;
       visible.clear();
       for (std::uint32_t i = 0; i < cells.size(); ++i) {
         const Vec3d d = cells[i] - p;
         const double d2 = d.squaredNorm();
         if (d2 < min_r2 || d2 > max_r2 || d2 <= 0.0) continue;
-        ++st.rays_cast;
-        if (!rays.blocked(p, cells[i])) visible.push_back(i);
+        bool clear;
+        if (known[i] != kNotCast) {
+          clear = known[i] == kClear;
+        } else {
+          ++st.rays_cast;
+          clear = !rays.blocked(p, cells[i]);
+        }
+        if (clear) visible.push_back(i);
       }
       bins.reset();
       for (const std::uint32_t i : visible) {
@@ -250,15 +346,19 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
       const auto b = bins.best();
       double yaw = bins.yawOf(b.first);
       Viewpoint vp;
-      for (const std::uint32_t i : visible)
-        if (detail::inViewExact(sensor_, fov, p, yaw, cells[i])) vp.covered_cells.push_back(cells[i]);
+      {
+        const detail::ViewTest view(sensor_, fov, p, yaw);
+        for (const std::uint32_t i : visible)
+          if (view(cells[i])) vp.covered_cells.push_back(cells[i]);
+      }
       // Keep FUEL's yaw when the binned search (a ranking on tabulated FoV
       // widths) ended up worse under the exact test.
       if (vp.covered_cells.size() < scored[k].score) {
         yaw = scored[k].yaw;
         vp.covered_cells.clear();
+        const detail::ViewTest view(sensor_, fov, p, yaw);
         for (const std::uint32_t i : visible)
-          if (detail::inViewExact(sensor_, fov, p, yaw, cells[i])) vp.covered_cells.push_back(cells[i]);
+          if (view(cells[i])) vp.covered_cells.push_back(cells[i]);
       }
       vp.coverage = vp.covered_cells.size();
       if (vp.coverage < P.min_coverage) continue;

@@ -72,7 +72,10 @@ class SamplingViewpointGenerator {
  private:
   SamplingViewpointParams params_;
   SensorModel sensor_;
-  std::vector<double> yaw_inner_, yaw_outer_;  // FoV yaw half-widths per sin(elevation) bin
+  // FoV yaw half-widths per sin(elevation) bin (detail::FovTable: inner,
+  // outer, sure and whether sure is valid).
+  std::vector<double> yaw_inner_, yaw_outer_, yaw_sure_;
+  bool yaw_sure_valid_ = false;
 };
 
 }  // namespace viewpoint
