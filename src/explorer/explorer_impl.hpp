@@ -160,6 +160,23 @@ struct Explorer::Impl {
     std::size_t used = 0;  ///< last read in
   };
   std::unordered_map<std::pair<std::uint64_t, std::uint64_t>, CachedCost, PairHash> pair_cost;
+  /// pathCost, also returning the pair_cost entry that holds the answer
+  /// (nullptr when the answer is an uncached estimate).
+  double pathCostEntry(const Vec3d& a, const Vec3d& b, PlanStats& stats, CachedCost*& entry);
+  /// Fuel's cost matrix cache (fuelCostMatrix): the pair_cost entries of the
+  /// last matrix, by the slots of its viewpoint uids, so that a plan reads
+  /// them without hashing. An entry pointer stays valid while its entry is
+  /// read at least every cost_cache_max_age_plans plans (only the age sweep
+  /// of refreshViewpoints erases entries). `fallback` holds an uncached
+  /// estimate of plan `fallback_plan` (the A* budget of that plan was spent).
+  struct FuelPair {
+    CachedCost* entry = nullptr;
+    double fallback = 0.0;
+    std::size_t fallback_plan = 0;
+  };
+  std::vector<std::uint64_t> fuel_uids;  ///< slot -> viewpoint uid
+  std::vector<FuelPair> fuel_pairs;      ///< fuel_uids.size()^2, row-major (i < j used)
+  std::size_t fuel_pairs_plan = 0;       ///< plan that last read every entry of fuel_pairs
   std::uint64_t quantKey(const Vec3d& x) const;
   struct Skip {
     std::size_t failures = 0;

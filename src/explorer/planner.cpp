@@ -320,6 +320,12 @@ double Explorer::Impl::pairLength(std::size_t a, std::size_t b, PlanStats& stats
 }
 
 double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& stats) {
+  CachedCost* entry = nullptr;
+  return pathCostEntry(pa, pb, stats, entry);
+}
+
+double Explorer::Impl::pathCostEntry(const Vec3d& pa, const Vec3d& pb, PlanStats& stats, CachedCost*& entry) {
+  entry = nullptr;
   // Keyed by the quantised end points, so that costs survive the
   // regeneration of a cluster's viewpoints at nearly the same places; an
   // entry is recomputed after cost_cache_max_age_plans plans (the map grew).
@@ -335,6 +341,7 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
       (p.strategy == Strategy::Fuel || plan_count - it->second.plan <= p.cost_cache_max_age_plans)) {
     ++stats.cached_costs;
     it->second.used = plan_count;
+    entry = &it->second;
     return it->second.cost;
   }
   const double euclid = (pa - pb).norm();
@@ -352,7 +359,9 @@ double Explorer::Impl::pathCost(const Vec3d& pa, const Vec3d& pb, PlanStats& sta
     // tour stays defined (the flight path is searched again from the vehicle).
     cost = pr ? pr.length_m : p.cost_fallback_factor * euclid;
   }
-  pair_cost[key] = CachedCost{cost, plan_count, plan_count};
+  CachedCost& e = pair_cost[key];
+  e = CachedCost{cost, plan_count, plan_count};
+  entry = &e;
   return cost;
 }
 
@@ -500,6 +509,7 @@ void Explorer::Impl::fuelCostMatrix(const VehicleState& s, const std::vector<std
   };
   const int n = static_cast<int>(q.size()) + 1;
   const double speed = s.velocity.norm();
+  const bool fuel = p.strategy == Strategy::Fuel;
   for (int i = 1; i < n; ++i) {
     const auto& vi = cands[q[static_cast<std::size_t>(i - 1)]].vp;
     double c0 = timeCost(row0[static_cast<std::size_t>(i - 1)], s.yaw_rad, vi.yaw_rad);
@@ -512,10 +522,93 @@ void Explorer::Impl::fuelCostMatrix(const VehicleState& s, const std::vector<std
     }
     c(0, i) = c0;
     c(i, 0) = 0.0;
+    if (fuel) continue;
     for (int j = i + 1; j < n; ++j) {
       const auto& vj = cands[q[static_cast<std::size_t>(j - 1)]].vp;
       const double l = pairLength(q[static_cast<std::size_t>(i - 1)], q[static_cast<std::size_t>(j - 1)], stats);
       c(i, j) = c(j, i) = timeCost(l, vi.yaw_rad, vj.yaw_rad);
+    }
+  }
+  if (!fuel) return;
+
+  // Fuel: every pair of the queue (all clusters, a few hundred) each plan,
+  // and again on each retry of the plan. FUEL keeps the connection costs of
+  // a cluster with the cluster and updates only those of new clusters
+  // (Zhou et al. 2021, Sec. IV-A); pathCost's cache has the same effect, but
+  // its hashed lookups of ~10^5 pairs per matrix were most of the stage.
+  // Here the entries of the previous matrix are kept by viewpoint slot and
+  // read directly, with exactly pathCost's answers and side effects:
+  //  - a pair_cost entry is returned for ever under Fuel (pathCost never
+  //    recomputes one it finds), so its pointer gives pathCost's answer while
+  //    the entry lives; it lives while read at least every
+  //    cost_cache_max_age_plans plans (the sweep in refreshViewpoints erases
+  //    only older ones; rehashing keeps element addresses), and every entry
+  //    of the matrix is read (used = plan_count) on every call;
+  //  - an uncached estimate (A* budget spent) is reused within its plan
+  //    only while no entry for the pair appeared: pathCost would find no
+  //    entry, test the same segment on the same map (not free, or it would
+  //    have been cached) and return the same estimate with no budget left.
+  const std::size_t m = q.size();
+  bool same = fuel_uids.size() == m;
+  for (std::size_t k = 0; same && k < m; ++k) same = fuel_uids[k] == cands[q[k]].uid;
+  if (!same) {
+    std::vector<FuelPair> fresh(m * m);
+    const bool carry = !fuel_uids.empty() && plan_count - fuel_pairs_plan <= p.cost_cache_max_age_plans;
+    if (carry) {
+      std::unordered_map<std::uint64_t, std::size_t> old_slot;
+      old_slot.reserve(fuel_uids.size() * 2);
+      for (std::size_t k = 0; k < fuel_uids.size(); ++k) old_slot.emplace(fuel_uids[k], k);
+      std::vector<std::size_t> from(m, static_cast<std::size_t>(-1));
+      for (std::size_t k = 0; k < m; ++k) {
+        const auto it = old_slot.find(cands[q[k]].uid);
+        if (it != old_slot.end()) from[k] = it->second;
+      }
+      const std::size_t om = fuel_uids.size();
+      for (std::size_t a = 0; a < m; ++a) {
+        if (from[a] == static_cast<std::size_t>(-1)) continue;
+        for (std::size_t b = a + 1; b < m; ++b) {
+          if (from[b] == static_cast<std::size_t>(-1)) continue;
+          const std::size_t x = std::min(from[a], from[b]), y = std::max(from[a], from[b]);
+          fresh[a * m + b] = fuel_pairs[x * om + y];
+        }
+      }
+    }
+    fuel_pairs.swap(fresh);
+    fuel_uids.resize(m);
+    for (std::size_t k = 0; k < m; ++k) fuel_uids[k] = cands[q[k]].uid;
+  } else if (plan_count - fuel_pairs_plan > p.cost_cache_max_age_plans) {
+    fuel_pairs.assign(m * m, FuelPair{});
+  }
+  fuel_pairs_plan = plan_count;
+  std::vector<std::uint64_t> qkey(m);
+  for (std::size_t k = 0; k < m; ++k) qkey[k] = quantKey(cands[q[k]].vp.position);
+  for (std::size_t a = 0; a < m; ++a) {
+    const auto& va = cands[q[a]].vp;
+    FuelPair* row = fuel_pairs.data() + a * m;
+    for (std::size_t b = a + 1; b < m; ++b) {
+      const auto& vb = cands[q[b]].vp;
+      FuelPair& e = row[b];
+      double l;
+      if (e.entry == nullptr && e.fallback_plan == plan_count) {
+        // pathCost's own first step: an entry for the pair may exist by now.
+        const auto it = pair_cost.find(std::make_pair(std::min(qkey[a], qkey[b]), std::max(qkey[a], qkey[b])));
+        if (it != pair_cost.end()) e.entry = &it->second;
+      }
+      if (e.entry != nullptr) {
+        ++stats.cached_costs;
+        e.entry->used = plan_count;
+        l = e.entry->cost;
+      } else if (e.fallback_plan == plan_count) {
+        l = e.fallback;
+      } else {
+        l = pathCostEntry(va.position, vb.position, stats, e.entry);
+        if (e.entry == nullptr) {
+          e.fallback = l;
+          e.fallback_plan = plan_count;
+        }
+      }
+      c(static_cast<int>(a) + 1, static_cast<int>(b) + 1) = c(static_cast<int>(b) + 1, static_cast<int>(a) + 1) =
+          timeCost(l, va.yaw_rad, vb.yaw_rad);
     }
   }
 }
