@@ -177,6 +177,10 @@ struct Explorer::Impl {
   std::vector<std::uint64_t> fuel_uids;  ///< slot -> viewpoint uid
   std::vector<FuelPair> fuel_pairs;      ///< fuel_uids.size()^2, row-major (i < j used)
   std::size_t fuel_pairs_plan = 0;       ///< plan that last read every entry of fuel_pairs
+  /// Fuel's row 0 (vehicle -> viewpoint, by cands index): an uncached
+  /// estimate and its plan, reused by the retries of that plan (planFuel).
+  std::vector<double> fuel_row0_fallback;
+  std::vector<std::size_t> fuel_row0_plan;
   std::uint64_t quantKey(const Vec3d& x) const;
   struct Skip {
     std::size_t failures = 0;

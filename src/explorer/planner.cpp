@@ -635,7 +635,30 @@ void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
   std::vector<double> row0;
   {
     ScopedStageTimer t(r.timings, "cost_matrix");
-    for (std::size_t i : q) row0.push_back(pathCost(search_start, cands[i].vp.position, r.stats));
+    // pathCost from the vehicle; an uncached estimate (A* budget spent) of
+    // this plan is reused by its retries while no entry for the pair
+    // appeared (what pathCost would return: same segment, same map, no
+    // budget left), skipping the segment test.
+    if (fuel_row0_plan.size() != cands.size()) {
+      fuel_row0_plan.assign(cands.size(), 0);
+      fuel_row0_fallback.assign(cands.size(), 0.0);
+    }
+    const std::uint64_t ks = quantKey(search_start);
+    for (std::size_t i : q) {
+      if (fuel_row0_plan[i] == plan_count) {
+        const std::uint64_t kv = quantKey(cands[i].vp.position);
+        if (pair_cost.find(std::make_pair(std::min(ks, kv), std::max(ks, kv))) == pair_cost.end()) {
+          row0.push_back(fuel_row0_fallback[i]);
+          continue;
+        }
+      }
+      CachedCost* entry = nullptr;
+      row0.push_back(pathCostEntry(search_start, cands[i].vp.position, r.stats, entry));
+      if (entry == nullptr) {
+        fuel_row0_plan[i] = plan_count;
+        fuel_row0_fallback[i] = row0.back();
+      }
+    }
   }
   r.stats.queue_size = q.size();
   for (std::size_t i : q) {

@@ -91,6 +91,17 @@ class ClearRayTest {
     return walk_.blocked(a, b);
   }
 
+  /// grid.isOccupiedInflated(p, radius_m), the same answer: that test
+  /// visits only cells of the key box [key(p - r), key(p + r)], so a box
+  /// without an occupied brick answers false without the cell loop.
+  bool occupiedInflated(const Vec3d& p, double radius_m) {
+    map::CellKey c;
+    if (!grid_->coordToKeyChecked(p, c)) return false;  // as isOccupiedInflated
+    const double r = std::max(0.0, radius_m);
+    if (boxClear(grid_->coordToKey(p - Vec3d::Constant(r)), grid_->coordToKey(p + Vec3d::Constant(r)))) return false;
+    return grid_->isOccupiedInflated(p, radius_m);
+  }
+
  private:
   static constexpr int kBits = map::detail::kChunkBits;
   static constexpr int kMask = map::detail::kChunkMask;
@@ -259,7 +270,7 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
                                : P.min_height_m + (P.max_height_m - P.min_height_m) * hi / (P.height_samples - 1);
           const Vec3d p = centroid + Vec3d(rho * std::cos(a), rho * std::sin(a), h);
           ++st.candidates_sampled;
-          if (!grid.isFree(p) || grid.isOccupiedInflated(p, P.min_clearance_m)) {
+          if (!grid.isFree(p) || rays.occupiedInflated(p, P.min_clearance_m)) {
             ++st.candidates_rejected;
             continue;
           }
