@@ -144,7 +144,8 @@ ViewpointSet SamplingViewpointGenerator::generate(const std::vector<frontier::Fr
     const frontier::FrontierCluster& cl = clusters[ci];
     cells.clear();
     Vec3d centroid = Vec3d::Zero();
-    for (const Vec3d& q : cl.cells) {
+    for (std::size_t k = 0; k < cl.size(); ++k) {  // (stored centres until session 6)
+      const Vec3d q = cl.cellCentre(k);
       if (!q.allFinite() || q.cwiseAbs().maxCoeff() > 1e6) {
         ++st.dropped_nonfinite;
         continue;

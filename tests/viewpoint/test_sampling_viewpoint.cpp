@@ -95,10 +95,10 @@ TEST(SamplingViewpoint, RankingMatchesBruteForce) {
     ASSERT_EQ(set.status, viewpoint::GeneratorStatus::Ok);
     std::size_t clusters_checked = 0;
     for (const auto& cl : f->clusters) {
-      if (cl.cells.size() < p.min_coverage) continue;
+      if (cl.size() < p.min_coverage) continue;
       Vec3d centroid = Vec3d::Zero();
-      for (const Vec3d& q : cl.cells) centroid += q;
-      centroid /= static_cast<double>(cl.cells.size());
+      for (const Vec3d& q : cl.cellCentres()) centroid += q;
+      centroid /= static_cast<double>(cl.size());
       struct Cand {
         Vec3d p;
         std::size_t score, order;
@@ -123,7 +123,7 @@ TEST(SamplingViewpoint, RankingMatchesBruteForce) {
             const Vec3d c = centroid + Vec3d(rho * std::cos(a), rho * std::sin(a), h);
             if (!f->grid.isFree(c) || f->grid.isOccupiedInflated(c, p.min_clearance_m)) continue;
             double sx = 0.0, sy = 0.0;
-            for (const Vec3d& q : cl.cells) {
+            for (const Vec3d& q : cl.cellCentres()) {
               const double dx = q.x() - c.x(), dy = q.y() - c.y(), n = std::hypot(dx, dy);
               if (n > 0.0) {
                 sx += dx / n;
@@ -133,7 +133,7 @@ TEST(SamplingViewpoint, RankingMatchesBruteForce) {
             double yaw = std::atan2(sy, sx);
             if (yaw < 0.0) yaw += 2.0 * 3.14159265358979323846;
             std::size_t score = 0;
-            for (const Vec3d& q : cl.cells)
+            for (const Vec3d& q : cl.cellCentres())
               if (sensor.inView(c, yaw, q) && !f->grid.castRay(c, q, false).blocked) ++score;
             cands.push_back({c, score, order});
           }
@@ -152,7 +152,7 @@ TEST(SamplingViewpoint, RankingMatchesBruteForce) {
         EXPECT_NE(std::find(best.begin(), best.end(), vp->position), best.end())
             << "cluster " << cl.id << ": emitted viewpoint is not among the brute-force best " << k;
         std::vector<Vec3d> covered;
-        for (const Vec3d& q : cl.cells)
+        for (const Vec3d& q : cl.cellCentres())
           if (sensor.inView(vp->position, vp->yaw_rad, q) && !f->grid.castRay(vp->position, q, false).blocked)
             covered.push_back(q);
         EXPECT_EQ(vp->covered_cells, covered) << "cluster " << cl.id;
