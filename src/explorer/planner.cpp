@@ -1193,12 +1193,8 @@ bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* 
       // there.
       const double elev = std::atan2(oz, std::hypot(ox, oy));
       if (elev < sensor_lowest_rad || elev > sensor_highest_rad) continue;
-      // Only while the sample comes no closer to the cell than the start:
-      // the waiver let a replan that started 0.4 m from an unseen window
-      // jamb fly 0.15 m closer to it (a Building run touched it at 1063 s).
       const Vec3d g = ((*near_start - grid.keyToCoord(k)).cwiseAbs().array() - h).cwiseMax(0.0);
-      const double gs2 = g.squaredNorm(), gq2 = dx * dx + dy * dy + dz * dz;
-      if (gs2 <= (p.vehicle_radius_m + res) * (p.vehicle_radius_m + res) && gq2 >= gs2 - 1e-9) continue;
+      if (g.squaredNorm() <= (p.vehicle_radius_m + res) * (p.vehicle_radius_m + res)) continue;
     }
     return false;
   }

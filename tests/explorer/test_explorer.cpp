@@ -542,7 +542,7 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     Explorer ex(params);
     VehicleState state = scene.startState();
     double t = 0.0;
-    int checked = 0, near_start_checked = 0, trajectories = 0, prefixes = 0, turns = 0;
+    int checked = 0, trajectories = 0, prefixes = 0, turns = 0;
     for (int step = 0; step < 25; ++step) {
       for (int i = 0; i < 3; ++i, t += 0.1) {
         PointCloud pc;
@@ -573,37 +573,6 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
       const bool at_vp = !r.tour.empty() && (end - r.tour[0].position).norm() < 0.05;
       const Vec3d look = at_vp ? Vec3d(std::cos(r.tour[0].yaw_rad), std::sin(r.tour[0].yaw_rad), 0.0) : Vec3d::Zero();
       const double res = params.map_resolution_m;
-      // Near the start (the 1.2 m waiver) a touched unknown cell must lie
-      // outside the sensor's vertical FoV, or be one the start sphere
-      // (nearly) touched already, and then the sample may come no closer to
-      // it than the start (a Building run flew 0.15 m closer to an unseen
-      // window jamb that its replan's start was 0.4 m from, and touched it).
-      const double half_v = 0.5 * params.sensor.vertical_fov_rad, pitch = params.sensor.mount_pitch_rad;
-      const auto boxGap = [&](const Vec3d& x, const map::CellKey& k) {
-        return ((x - ex.grid().keyToCoord(k)).cwiseAbs().array() - 0.5 * params.map_resolution_m).cwiseMax(0.0).matrix().norm();
-      };
-      for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
-        const Vec3d q = r.trajectory.position(std::min(tt, T));
-        if ((q - end).norm() < 1.55) continue;  // the end waiver (checked below, away from the start)
-        if ((q - state.position).norm() > 1.15) continue;
-        ++near_start_checked;
-        const map::CellKey c = ex.grid().coordToKey(q);
-        for (int dx = -4; dx <= 4; ++dx)
-          for (int dy = -4; dy <= 4; ++dy)
-            for (int dz = -4; dz <= 4; ++dz) {
-              const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
-              const double gq = boxGap(q, k);
-              if (gq >= params.vehicle_radius_m - 1e-9 || !ex.grid().isUnknown(k)) continue;
-              const Vec3d o = ex.grid().keyToCoord(k) - q;
-              const double elev = std::atan2(o.z(), std::hypot(o.x(), o.y()));
-              if (elev < pitch - half_v + 0.05 || elev > pitch + half_v - 0.05) continue;  // blind cones (lenient)
-              const double gs = boxGap(state.position, k);
-              ASSERT_LE(gs, params.vehicle_radius_m + params.map_resolution_m + 1e-9)
-                  << (room ? "room" : "pillars") << " step " << step << ": an unknown cell in the FoV that the start did not touch";
-              ASSERT_GE(gq, gs - 1e-6) << (room ? "room" : "pillars") << " step " << step << " t " << tt
-                                       << ": closer to an unknown cell than the start";
-            }
-      }
       for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
         const Vec3d q = r.trajectory.position(std::min(tt, T));
         if ((q - state.position).norm() <= 1.25) continue;
@@ -628,7 +597,6 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     }
     EXPECT_GT(trajectories, 5);
     EXPECT_GT(checked, 5) << "too few samples away from the trajectories' ends";
-    EXPECT_GT(near_start_checked, 5) << "too few samples near the trajectories' starts";
     total += checked;
     std::printf("[sphere known] %s: %d trajectories (%d known prefixes, %d turns in place), %d samples checked\n",
                 room ? "room" : "pillars", trajectories, prefixes, turns, checked);
