@@ -122,8 +122,7 @@ Options parseArgs(int argc, char** argv) {
       o.params.emplace_back(v.substr(0, eq), v.substr(eq + 1));
     } else if (a == "--no-return-range") {
       o.no_return_range_m = parseNumber(a, v);
-      if (o.no_return_range_m != 0.0 && !(o.no_return_range_m > 30.0 && o.no_return_range_m <= 10000.0))
-        throw UsageError("--no-return-range must be 0 or in (30, 10000], got '" + v + "'");
+      // The range itself is checked by LidarParams::validate() (names the field).
     } else if (a == "--unknown-sample") {
       const double n = parseNumber(a, v);
       if (n < 0 || n != std::floor(n) || n > 1e8) throw UsageError("--unknown-sample expects an integer in [0, 1e8], got '" + v + "'");

@@ -28,26 +28,7 @@ namespace {
 using bubble::Vec3d;
 using bubble::vptest::World;
 
-// About 20,000 frontier cells each (the size): a 40 x 20 x 3 m
-// building with 60 furniture boxes scanned from two rooms, and a 40 x 40 x 5 m
-// forest of 220 trunks scanned from one spot; 0.1 m cells, 7 / 6 m range.
-const World& buildingWorld() {
-  static const std::unique_ptr<World> w = [] {
-    const auto scene = bubble::vptest::makeBuilding(40.0, 20.0, 3.0, 60, 7);
-    return bubble::vptest::makeWorld(scene, {Vec3d(2.5, 3.0, 1.2), Vec3d(8.0, 10.0, 1.5)}, 7.0, 720, 180);
-  }();
-  return *w;
-}
-
-const World& forestWorld() {
-  static const std::unique_ptr<World> w = [] {
-    const auto scene = bubble::vptest::makeForest(40.0, 40.0, 5.0, 220, 9);
-    return bubble::vptest::makeWorld(scene, {Vec3d(5.0, 5.0, 1.5)}, 6.0, 720, 180);
-  }();
-  return *w;
-}
-
-const World& worldOf(int i) { return i == 0 ? buildingWorld() : forestWorld(); }
+const World& worldOf(int i) { return i == 0 ? bubble::vptest::benchBuildingWorld() : bubble::vptest::benchForestWorld(); }
 const char* nameOf(int i) { return i == 0 ? "building" : "forest"; }
 
 bubble::SensorModelParams sensor() { return bubble::SensorModelParams::livoxAvia(10.0); }

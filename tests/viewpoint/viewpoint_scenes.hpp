@@ -194,5 +194,20 @@ inline std::unique_ptr<World> makeWorld(const Scene& scene, const std::vector<Ve
   return w;
 }
 
+// The benchmarks' scenes, about 20,000 frontier cells each (the viewpoint
+// issue's size): a 40 x 20 x 3 m building with 60 furniture boxes scanned
+// from two rooms, and a 40 x 40 x 5 m forest of 220 trunks scanned from one
+// spot; 0.1 m cells, 7 / 6 m range. Built once per process.
+inline const World& benchBuildingWorld() {
+  static const std::unique_ptr<World> w =
+      makeWorld(makeBuilding(40.0, 20.0, 3.0, 60, 7), {Vec3d(2.5, 3.0, 1.2), Vec3d(8.0, 10.0, 1.5)}, 7.0, 720, 180);
+  return *w;
+}
+inline const World& benchForestWorld() {
+  static const std::unique_ptr<World> w =
+      makeWorld(makeForest(40.0, 40.0, 5.0, 220, 9), {Vec3d(5.0, 5.0, 1.5)}, 6.0, 720, 180);
+  return *w;
+}
+
 }  // namespace vptest
 }  // namespace bubble
