@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <limits>
 #include <unordered_map>
 #include <utility>
@@ -141,12 +142,20 @@ struct Explorer::Impl {
   /// A slow vehicle turns in place to face `path` (a hold trajectory with a
   /// yaw turn); false when it already faces it or moves.
   bool turnToLook(const VehicleState& s, const std::vector<Vec3d>& path, PlanResult& r);
-  /// No unknown cell touched by the vehicle sphere at q (cells with
-  /// offset . look > 0.3 |offset| excepted; look zero: none excepted).
+  /// Which unknown cells the vehicle sphere may touch near the end of a
+  /// trajectory: true for a cell the sensor will have looked at in time
+  /// (see trajectoryKnownFree); null: none.
+  using LookWaiver = std::function<bool(const map::CellKey&)>;
+  /// No unknown cell touched by the vehicle sphere at q (cells for which
+  /// *look returns true excepted; look null: none excepted).
   /// near_start: also excepted are the cells outside the sensor's vertical
   /// field of view as seen from q and those within a cell of the sphere at *near_start
   /// (the start waiver of trajectoryKnownFree).
-  bool shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* near_start = nullptr) const;
+  bool shellKnown(const Vec3d& q, const LookWaiver* look, const Vec3d* near_start = nullptr) const;
+  /// The first time [s] (0.1 s steps from 0) at which cell centre c lies in
+  /// the sensor's view along `traj` with the yaw reference of `yaw_ref`;
+  /// infinity when never.
+  double firstInView(const trajectory::Trajectory& traj, const PlanResult& yaw_ref, const Vec3d& c) const;
   /// Cell offsets a vehicle sphere centred anywhere in the centre cell can
   /// touch (a superset; shellKnown tests the exact distance).
   std::vector<map::CellKey> sphere_offsets;
@@ -163,8 +172,10 @@ struct Explorer::Impl {
   /// included): cells outside are its blind cones (shellKnown's start waiver).
   double sensor_lowest_rad = -M_PI / 2, sensor_highest_rad = M_PI / 2;
   /// Shortens `seed` at its end to the last point (within
-  /// arrival_backoff_max_m) that is free with shellKnown; unchanged if none.
-  void backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const;
+  /// arrival_backoff_max_m) that is free with shellKnown, excepting the
+  /// unknown cells in the sensor's view from that point at `arrive_yaw`
+  /// (none when null); unchanged if none.
+  void backOffArrival(std::vector<Vec3d>& seed, const double* arrive_yaw) const;
   /// The start of `path` up to 0.5 m before its first point (beyond the
   /// 1.2 m start waiver) where the vehicle sphere would reach unknown
   /// space; empty when there is no such point.
@@ -172,9 +183,10 @@ struct Explorer::Impl {
   /// Seed polyline that runs out to the stopping point along v0 and rejoins
   /// `path`; empty when v0 is slow or along the path, or the run-out is blocked.
   std::vector<Vec3d> brakingSeed(const Vec3d& pos, const Vec3d& v0, const std::vector<Vec3d>& path);
-  /// Known-free test of a trajectory; `look` (unit, horizontal, or zero) is
-  /// where the vehicle faces when arriving (see the .cpp).
-  bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const Vec3d& look) const;
+  /// Known-free test of a trajectory; `yaw_ref` (or null) holds the planned
+  /// yaw reference along it (buildYaw), which decides the unknown cells the
+  /// vehicle may touch near the end (see the .cpp).
+  bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const PlanResult* yaw_ref) const;
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
   /// fly_through: appends to r.path known-free legs (straight, or a small
   /// A*) along r.tour while the path is shorter than horizon_m; fills

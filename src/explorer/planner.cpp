@@ -19,6 +19,11 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // Node budget of the A* legs of fly_through (a 26-connected search of a few
 // metres round a trunk settles in a few thousand).
 constexpr std::size_t kLegExpansions = 20000;
+// How long before its sphere touches an unknown cell near the end the
+// sensor must have had that cell in view (trajectoryKnownFree): a scan
+// (0.1 s) to see it, a plan to react, and the braking of a vehicle that is
+// slowing down to its viewpoint (1 m/s at 2 m/s^2 stops in 0.5 s).
+constexpr double kLookLead_s = 0.5;
 
 double wrapAngle(double a) { return std::remainder(a, 2.0 * M_PI); }
 
@@ -819,7 +824,7 @@ void Explorer::Impl::extendAlongTour(PlanResult& r) {
       const Vec3d a = leg[i], b = leg[i + 1];
       const double l = (b - a).norm();
       for (double t = 0.0; t < l && (t == 0.0 || to_end - t > 1.5); t += step)
-        if (!shellKnown(a + (b - a) * (t / std::max(l, 1e-9)), Vec3d::Zero())) return false;
+        if (!shellKnown(a + (b - a) * (t / std::max(l, 1e-9)), nullptr)) return false;
       to_end -= l;
     }
     return true;
@@ -857,14 +862,31 @@ void Explorer::Impl::extendAlongTour(PlanResult& r) {
   }
 }
 
+double Explorer::Impl::firstInView(const trajectory::Trajectory& traj, const PlanResult& yaw_ref,
+                                   const Vec3d& c) const {
+  const double T = traj.duration();
+  for (double t = 0.0; t <= T + 1e-9; t += 0.1)
+    if (sensor_model.inView(traj.position(std::min(t, T)), yaw_ref.yawAt(t), c)) return t;
+  return kInf;
+}
+
 bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start,
-                                         const Vec3d& look) const {
+                                         const PlanResult* yaw_ref) const {
   // The corridor only knows obstacles that were seen; the trajectory must
   // also stay in space known to be free (unknown may hide an obstacle).
   // Within a cell of the start the vehicle already is.
   const double T = traj.duration();
   const Vec3d end = traj.position(T);
   const double dt = std::max(0.01, 0.5 * p.map_resolution_m / p.v_max_mps);
+  // The look waiver below: the first time each unknown cell is in view
+  // (memoised: the samples near the end touch the same cells).
+  double t_sample = 0.0;
+  std::unordered_map<map::CellKey, double, map::CellKeyHash> first_seen;
+  const LookWaiver looked = [&](const map::CellKey& k) {
+    auto it = first_seen.find(k);
+    if (it == first_seen.end()) it = first_seen.emplace(k, firstInView(traj, *yaw_ref, grid.keyToCoord(k))).first;
+    return it->second <= 0.0 || it->second <= t_sample - kLookLead_s;
+  };
   for (double t = 0.0;; t += dt) {
     const double tt = std::min(t, T);
     const Vec3d q = traj.position(tt);
@@ -879,17 +901,25 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // vehicle) or a wall seen only at grazing angles is an obstacle the
     // corridor cannot know. Tolerated: the sensor's blind cone above and
     // below the start (1.2 m), and within the last metres before the end
-    // the unknown cells on the side the vehicle looks at when it arrives
-    // (a viewpoint sits next to the frontier it faces, by construction, and
-    // the vehicle arrives slowly, seeing them). Never beside or behind it: a
-    // Building run collided with an unseen wall beside a vehicle climbing
-    // to a viewpoint.
+    // the unknown cells the sensor will have looked at, along the planned
+    // yaw, at least kLookLead_s before the sphere touches them (or already
+    // now, from the start): a viewpoint sits next to the frontier it faces,
+    // by construction, and the vehicle arrives slowly, seeing them. A cell
+    // in view that stays unknown is one the rays crossed without a return
+    // (an obstacle there would have returned them); a cell that turns out
+    // occupied is seen early enough for needsReplan's gate to replan (or
+    // brake). Never beside or behind it: a Building run collided with an
+    // unseen wall beside a vehicle climbing to a viewpoint, and a look-side
+    // cone (offset . arrival look > 0.3 |offset|, the rule before session 7)
+    // excepted an unseen window jamb touched on the way, beside the path,
+    // before the yaw had turned (a Building run collided at 1,063 s).
     // Within 1.2 m of the start only the cells outside the sensor's vertical
     // field of view and those the start sphere (nearly) touches are excepted: a flat waiver there let a
     // short trajectory (a known prefix 0.8 m long, all inside it) hit an
     // unseen pillar beside the vehicle in the Pillars demo (each replan
     // restarts the waiver).
-    if (!shellKnown(q, (q - end).norm() < 1.5 ? look : Vec3d::Zero(), from_start <= 1.2 ? &start : nullptr))
+    t_sample = tt;
+    if (!shellKnown(q, yaw_ref && (q - end).norm() < 1.5 ? &looked : nullptr, from_start <= 1.2 ? &start : nullptr))
       return false;
     // A sensor that sees little below the horizon (MID360: nothing below
     // -7 deg) never observes the space under the next metres of a
@@ -1007,9 +1037,7 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
   // its rejections were in the last metre, moving toward unknown cells).
   // Stop short of it instead, where the vehicle's sphere is in known space:
   // it still sees the frontier, from up to `arrival_backoff_max_m` back.
-  const Vec3d arrive_look = target_is_viewpoint ? Vec3d(std::cos(target_yaw), std::sin(target_yaw), 0.0)
-                                                : Vec3d::Zero();
-  for (auto& seed : seeds) backOffArrival(seed, arrive_look);
+  for (auto& seed : seeds) backOffArrival(seed, target_is_viewpoint ? &target_yaw : nullptr);
   // The back-off may end the seed before viewpoints it was to pass: those
   // are no longer passed (the pass vertices are kept by the shortening).
   if (!pass_yaws.empty()) {
@@ -1093,16 +1121,14 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
       r.message = "collision gate";
       return Outcome::NextVariant;
     }
-    // Arriving at a viewpoint the vehicle faces its yaw; at a horizon cut
-    // (or an intermediate goal) it faces along the last leg.
-    Vec3d look = arrive_look;
-    if (cut || !is_vp) {
-      look = Vec3d::Zero();
-      const Vec3d leg = goal - opt.trajectory.position(std::max(0.0, opt.trajectory.duration() - 0.5));
-      const double h = std::hypot(leg.x(), leg.y());
-      if (h > 0.05) look = Vec3d(leg.x() / h, leg.y() / h, 0.0);
-    }
-    if (!trajectoryKnownFree(opt.trajectory, s.position, look)) {
+    // The yaw reference first: the known-space test asks where the sensor
+    // looks along the way. Arriving at a viewpoint the vehicle turns to its
+    // yaw; at a horizon cut (or an intermediate goal) it faces along the way.
+    PlanResult yaw_ref;
+    yaw_ref.yaw_dt_s = r.yaw_dt_s;
+    yaw_ref.trajectory = opt.trajectory;
+    buildYaw(s, target_yaw, is_vp && !cut, yaw_ref);
+    if (!trajectoryKnownFree(opt.trajectory, s.position, &yaw_ref)) {
       r.message = "leaves known free space";
       left_known = true;
       return Outcome::NextVariant;
@@ -1111,7 +1137,7 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
     r.corridor = std::move(cr.corridor);
     r.goal = goal;
     r.stats.horizon_cut = cut;
-    buildYaw(s, target_yaw, is_vp && !cut, r);
+    r.yaw_rad = std::move(yaw_ref.yaw_rad);
     return Outcome::Accepted;
   };
   for (int variant : {0, 3}) {
@@ -1162,29 +1188,25 @@ bool Explorer::Impl::belowKnown(const Vec3d& q) const {
   return true;
 }
 
-bool Explorer::Impl::shellKnown(const Vec3d& q, const Vec3d& look, const Vec3d* near_start) const {
+bool Explorer::Impl::shellKnown(const Vec3d& q, const LookWaiver* look, const Vec3d* near_start) const {
   // Every cell the vehicle sphere touches (the cell's box within
   // vehicle_radius_m of q), not 26 points on its shell: a sphere of 0.3 m
   // touches cells between those points (a Building/AVIA run with the
   // coverage-weighted gain hit an unseen wall cell 0.25 m beside the centre
-  // that no shell point fell in). Cells on the side the vehicle looks at
-  // (offset . look > 0.3 |offset|) are excepted when look is non-zero.
+  // that no shell point fell in). Unknown cells for which *look is true
+  // are excepted.
   const map::CellKey c = grid.coordToKey(q);
   const double res = p.map_resolution_m, h = 0.5 * res;
   const double r2 = p.vehicle_radius_m * p.vehicle_radius_m;
   const Vec3d rel = q - grid.keyToCoord(c);  // q within its cell, |rel_i| <= h
-  const bool waive = look.squaredNorm() > 0.0;
   for (const map::CellKey& o : sphere_offsets) {
     const double ox = o.x * res - rel.x(), oy = o.y * res - rel.y(), oz = o.z * res - rel.z();
     const double dx = std::max(0.0, std::abs(ox) - h), dy = std::max(0.0, std::abs(oy) - h),
                  dz = std::max(0.0, std::abs(oz) - h);
     if (dx * dx + dy * dy + dz * dz > r2) continue;  // the sphere does not reach this cell
-    if (waive) {
-      const double dot = ox * look.x() + oy * look.y() + oz * look.z();
-      if (dot > 0.0 && dot * dot > 0.09 * (ox * ox + oy * oy + oz * oz)) continue;
-    }
     const map::CellKey k(c.x + o.x, c.y + o.y, c.z + o.z);
     if (!grid.isUnknown(k)) continue;
+    if (look && (*look)(k)) continue;
     if (near_start) {
       // Excepted: cells above or below the sensor's vertical field of view
       // (its blind cones over and under a hovering vehicle: AVIA beyond
@@ -1216,7 +1238,7 @@ std::vector<Vec3d> Explorer::Impl::knownPrefix(const std::vector<Vec3d>& path) c
       const Vec3d q = a + (b - a) * (t / len);
       const bool near = (q - start).norm() <= 1.2;
       if (near && (q - start).norm() <= 0.6) continue;  // trajectoryKnownFree's start cell tolerance
-      if (!grid.isFree(q) || !shellKnown(q, Vec3d::Zero(), near ? &start : nullptr) ||
+      if (!grid.isFree(q) || !shellKnown(q, nullptr, near ? &start : nullptr) ||
           (sensor_sees_little_below && !near && !belowKnown(q))) {
         cut_at = walked + t - back;
         break;
@@ -1239,8 +1261,17 @@ std::vector<Vec3d> Explorer::Impl::knownPrefix(const std::vector<Vec3d>& path) c
   return out;
 }
 
-void Explorer::Impl::backOffArrival(std::vector<Vec3d>& seed, const Vec3d& look) const {
-  const auto known = [&](const Vec3d& q) { return grid.isFree(q) && shellKnown(q, look); };
+void Explorer::Impl::backOffArrival(std::vector<Vec3d>& seed, const double* arrive_yaw) const {
+  // At the end the vehicle faces arrive_yaw: the cells in view from there
+  // (trajectoryKnownFree asks the same of the yaw along the way).
+  Vec3d at = Vec3d::Zero();
+  const LookWaiver in_view = [&](const map::CellKey& k) {
+    return sensor_model.inView(at, *arrive_yaw, grid.keyToCoord(k));
+  };
+  const auto known = [&](const Vec3d& q) {
+    at = q;
+    return grid.isFree(q) && shellKnown(q, arrive_yaw ? &in_view : nullptr);
+  };
   if (seed.size() < 2 || known(seed.back())) return;
   // Walk back along the polyline in half-cell steps.
   const double step = 0.5 * p.map_resolution_m;
@@ -1333,7 +1364,7 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
     return false;
   }
   if (!opt.feasible || gate.firstCollisionTime(opt.trajectory) ||
-      !trajectoryKnownFree(opt.trajectory, s.position, Vec3d::Zero()))
+      !trajectoryKnownFree(opt.trajectory, s.position, nullptr))
     return false;
   r.trajectory = std::move(opt.trajectory);
   r.corridor = cr.corridor;

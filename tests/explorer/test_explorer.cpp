@@ -4,9 +4,11 @@
 
 #include <cmath>
 #include <limits>
+#include <random>
 #include <set>
 
 #include "bubble/core/error.hpp"
+#include "bubble/core/sensor_model.hpp"
 #include "bubble/explorer/explorer.hpp"
 #include "bubble/map/astar.hpp"
 #include "scenes.hpp"
@@ -528,12 +530,14 @@ TEST(Explorer, SensorBlindBelowNeverDescendsIntoUnknownAtTheStart) {
 
 TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
   // AVIA-like test sensor in the pillar scene, closed loop. Beyond the
-  // start waiver (1.2 m) and before the last 1.5 m (where cells on the side
-  // the vehicle faces are excepted), every cell the vehicle sphere touches
-  // (box distance < radius) must be known (near the end: but those on the
-  // side it faces): not only the cells under 26
-  // points of its shell (a Building run hit an unseen wall cell 0.25 m
-  // beside the centre that no shell point fell in).
+  // start waiver (1.2 m), every cell the vehicle sphere touches (box
+  // distance < radius) must be known: not only the cells under 26 points of
+  // its shell (a Building run hit an unseen wall cell 0.25 m beside the
+  // centre that no shell point fell in). Within the last 1.5 m an unknown
+  // cell may be touched only if the sensor, along the plan's own yaw
+  // reference, had it in view at the start or at least 0.5 s before (a
+  // look-side cone excepted an unseen window jamb touched beside the path
+  // before the yaw had turned: a Building collision at 1,063 s).
   int total = 0;
   for (const bool room : {false, true}) {
     sim::Scene scene = room ? test_scenes::smallRoom() : test_scenes::smallPillars();
@@ -542,7 +546,8 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     Explorer ex(params);
     VehicleState state = scene.startState();
     double t = 0.0;
-    int checked = 0, trajectories = 0, prefixes = 0, turns = 0;
+    const SensorModel sensor(params.sensor);
+    int checked = 0, trajectories = 0, prefixes = 0, turns = 0, waived = 0;
     for (int step = 0; step < 25; ++step) {
       for (int i = 0; i < 3; ++i, t += 0.1) {
         PointCloud pc;
@@ -567,17 +572,19 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
         ASSERT_FALSE(r.tour.empty());
         EXPECT_GT((end - r.tour[0].position).norm(), 0.45) << "a known prefix ends short of its target";
       }
-      // Near the end, cells on the side of the arrival yaw may be unknown
-      // (when the trajectory ends at its viewpoint; otherwise the look
-      // direction is not known here and those samples are not checked).
-      const bool at_vp = !r.tour.empty() && (end - r.tour[0].position).norm() < 0.05;
-      const Vec3d look = at_vp ? Vec3d(std::cos(r.tour[0].yaw_rad), std::sin(r.tour[0].yaw_rad), 0.0) : Vec3d::Zero();
+      // Near the end: the first time (0.1 s steps) a cell centre is in the
+      // sensor's view along the trajectory and the plan's yaw reference.
+      const auto firstSeen = [&](const Vec3d& c) {
+        for (double ts = 0.0; ts <= T + 1e-9; ts += 0.1)
+          if (sensor.inView(r.trajectory.position(std::min(ts, T)), r.yawAt(ts), c)) return ts;
+        return std::numeric_limits<double>::infinity();
+      };
       const double res = params.map_resolution_m;
       for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
         const Vec3d q = r.trajectory.position(std::min(tt, T));
         if ((q - state.position).norm() <= 1.25) continue;
+        // 1.55 m: the explorer samples every 0.02 s, these every 0.01 s.
         const bool near_end = (q - end).norm() < 1.55;
-        if (near_end && !at_vp) continue;
         ++checked;
         const map::CellKey c = ex.grid().coordToKey(q);
         for (int dx = -4; dx <= 4; ++dx)
@@ -586,10 +593,19 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
               const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
               const Vec3d gap = ((q - ex.grid().keyToCoord(k)).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0);
               if (gap.norm() >= params.vehicle_radius_m - 1e-9) continue;
-              const Vec3d o = ex.grid().keyToCoord(k) - q;
-              if (near_end && o.dot(look) > 0.29 * o.norm()) continue;
-              ASSERT_FALSE(ex.grid().isUnknown(k))
-                  << (room ? "room" : "pillars") << " step " << step << " t " << tt << " at " << q.transpose();
+              if (!ex.grid().isUnknown(k)) continue;
+              if (near_end) {
+                const double seen = firstSeen(ex.grid().keyToCoord(k));
+                // 0.45 s: the explorer's samples are 0.02 s apart.
+                if (seen == 0.0 || seen <= tt - 0.45) {
+                  ++waived;
+                  continue;
+                }
+              }
+              ADD_FAILURE() << (room ? "room" : "pillars") << " step " << step << " t " << tt << " at "
+                            << q.transpose() << ": unknown cell " << ex.grid().keyToCoord(k).transpose()
+                            << (near_end ? " not in view early enough" : "");
+              return;
             }
       }
       state.position = r.trajectory.position(std::min(1.0, T));
@@ -598,10 +614,91 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
     EXPECT_GT(trajectories, 5);
     EXPECT_GT(checked, 5) << "too few samples away from the trajectories' ends";
     total += checked;
-    std::printf("[sphere known] %s: %d trajectories (%d known prefixes, %d turns in place), %d samples checked\n",
-                room ? "room" : "pillars", trajectories, prefixes, turns, checked);
+    std::printf(
+        "[sphere known] %s: %d trajectories (%d known prefixes, %d turns in place), %d samples checked, %d "
+        "unknown cells touched near an end after the sensor had them in view\n",
+        room ? "room" : "pillars", trajectories, prefixes, turns, checked, waived);
   }
   EXPECT_GT(total, 50);
+}
+
+TEST(Explorer, UnknownCellsTouchedOnlyWhenSeenInTimeFromRandomStates) {
+  // Random states (position near the start, any yaw, flying in any
+  // direction) after a few scans: the vehicle often has to move sideways
+  // or backwards relative to where its forward-looking sensor faces, past
+  // cells it has never seen. Every unknown cell the vehicle sphere touches
+  // must be excepted by one of the two waivers: within 1.2 m of the start
+  // (outside the sensor's vertical field of view, or at the start sphere),
+  // or within the last 1.5 m with the cell in view along the plan's yaw
+  // reference at the start or at least 0.5 s before. (The rule before
+  // session 7 excepted every cell on the arrival side near the end, also
+  // cells passed beside the path before the yaw had turned.)
+  // (Measured: the pre-session-7 rule fails this in both scenes, at pillars
+  // trial 143 and room trial 12.)
+  for (const bool room : {false, true}) {
+    Warm w(room ? test_scenes::smallRoom() : test_scenes::smallPillars(), Strategy::Bubble, room ? 2 : 4);
+    const ExplorerParams& params = w.params;
+    const SensorModel sensor(params.sensor);
+    const double res = params.map_resolution_m, rad = params.vehicle_radius_m;
+    const double lowest = -0.5 * params.sensor.vertical_fov_rad + params.sensor.mount_pitch_rad;
+    const double highest = 0.5 * params.sensor.vertical_fov_rad + params.sensor.mount_pitch_rad;
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    int trajectories = 0, touched_unknown = 0;
+    for (int trial = 0; trial < (room ? 100 : 200); ++trial) {
+      VehicleState st = w.state;
+      st.position = w.state.position + Vec3d(1.5 * u(rng), 1.5 * u(rng), 0.3 * u(rng));
+      const auto clear = w.ex->obstacles().nearestDistance(st.position);
+      if (!w.ex->grid().isFree(st.position) || (clear && *clear < rad + 0.2)) continue;
+      st.yaw_rad = M_PI * u(rng);
+      const double speed = 0.6 * (1.0 + u(rng)), dir = M_PI * u(rng);
+      st.velocity = Vec3d(speed * std::cos(dir), speed * std::sin(dir), 0.0);
+      w.ex->resetTrajectory();
+      const auto r = w.ex->plan(st);
+      if (!r.hasTrajectory()) continue;
+      ++trajectories;
+      const double T = r.trajectory.duration();
+      const Vec3d end = r.trajectory.position(T);
+      const auto firstSeen = [&](const Vec3d& c) {
+        for (double ts = 0.0; ts <= T + 1e-9; ts += 0.1)
+          if (sensor.inView(r.trajectory.position(std::min(ts, T)), r.yawAt(ts), c)) return ts;
+        return std::numeric_limits<double>::infinity();
+      };
+      for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
+        const Vec3d q = r.trajectory.position(std::min(tt, T));
+        const bool near_end = (q - end).norm() < 1.55, near_start = (q - st.position).norm() <= 1.25;
+        const map::CellKey c = w.ex->grid().coordToKey(q);
+        for (int dx = -4; dx <= 4; ++dx)
+          for (int dy = -4; dy <= 4; ++dy)
+            for (int dz = -4; dz <= 4; ++dz) {
+              const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
+              const Vec3d cc = w.ex->grid().keyToCoord(k);
+              if ((((q - cc).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0)).matrix().norm() >= rad - 0.005) continue;
+              if (!w.ex->grid().isUnknown(k)) continue;
+              ++touched_unknown;
+              if (near_end) {
+                const double seen = firstSeen(cc);
+                if (seen == 0.0 || seen <= tt - 0.45) continue;
+              }
+              if (near_start) {
+                const Vec3d o = cc - q;
+                const double elev = std::atan2(o.z(), std::hypot(o.x(), o.y()));
+                if (elev < lowest + 0.05 || elev > highest - 0.05) continue;
+                const Vec3d g = ((st.position - cc).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0);
+                if (g.norm() <= rad + res + 0.01) continue;
+              }
+              ADD_FAILURE() << (room ? "room" : "pillars") << " trial " << trial << " t " << tt << " of " << T
+                            << " at " << q.transpose()
+                            << " (start " << st.position.transpose() << ", yaw " << st.yaw_rad << "): unknown cell "
+                            << cc.transpose() << " touched, not excepted";
+              return;
+            }
+      }
+    }
+    EXPECT_GT(trajectories, room ? 15 : 40);
+    std::printf("[seen in time] %s: %d trajectories from random states, %d touches of excepted unknown cells\n",
+                room ? "room" : "pillars", trajectories, touched_unknown);
+  }
 }
 
 TEST(Explorer, ReplanNearTheEndOfTheTrajectory) {
