@@ -6,7 +6,7 @@ Runs bubble_sim over scenes x sensors x planners x seeds, in parallel, then
 aggregates the run folders into Markdown tables and explored-volume plots.
 
   benchmarks/scenarios                 # full suite: Building/AVIA, Forest/AVIA, Forest/MID360 x bubble,fuel,greedy x 4 seeds
-  benchmarks/scenarios --quick         # one seed, pillars scene (AVIA, MID360): a few minutes
+  benchmarks/scenarios --quick         # one seed, pillars scene (AVIA, MID360), 300 s: a few minutes
   benchmarks/scenarios --aggregate-only --out results/scenarios   # re-aggregate existing runs
 
 Finished runs (a summary.json in their folder) are not run again, so an
@@ -247,7 +247,9 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--time-limit", type=float, default=1200.0)
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="simulated seconds per run (default 1200; --quick: 300, which the Pillars bubble run "
+                         "needs less than half of)")
     ap.add_argument("--v-max", type=float, default=2.5)
     ap.add_argument("--no-return-range", type=float, default=0.0,
                     help="bubble_sim --no-return-range: LiDAR rays without a hit return a marker at this range "
@@ -257,6 +259,8 @@ def main():
     ap.add_argument("--aggregate-only", action="store_true")
     ap.add_argument("--update-docs", action="store_true")
     a = ap.parse_args()
+    if a.time_limit is None:
+        a.time_limit = 300.0 if a.quick else 1200.0
     combos = QUICK if a.quick else FULL
     nseeds = a.seeds if a.seeds else (1 if a.quick else 4)
     seeds = list(range(1, nseeds + 1))
@@ -273,7 +277,7 @@ def main():
             for folder, st, dt in ex.map(lambda j: run_one(*j), jobs):
                 print(f"[{time.time() - t0:7.1f}s] {os.path.basename(folder)}: {st} ({dt:.1f}s)", flush=True)
     cmdline = ("benchmarks/scenarios" + (" --quick" if a.quick else "") + (f" --seeds {a.seeds}" if a.seeds else "")
-               + (f" --time-limit {a.time_limit:g}" if a.time_limit != 1200.0 else "")
+               + (f" --time-limit {a.time_limit:g}" if a.time_limit != (300.0 if a.quick else 1200.0) else "")
                + (f" --v-max {a.v_max:g}" if a.v_max != 2.5 else "")
                + (f" --no-return-range {a.no_return_range:g}" if a.no_return_range > 0 else ""))
     report, pngs = aggregate(out, combos, seeds, cmdline)
