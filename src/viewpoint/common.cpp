@@ -316,20 +316,21 @@ bool RayTester::blocked(const Vec3d& a, const Vec3d& b) const {
 
 void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, double bucket_m,
                         std::size_t& dropped_nonfinite) {
-  std::size_t total = 0;
-  for (const auto& c : clusters) total += c.size();
-  std::vector<Vec3d> pos;
-  std::vector<std::uint64_t> cl;
-  pos.reserve(total);
-  cl.reserve(total);
+  // Three passes over the clusters' keys (the centres are recomputed, which
+  // is cheaper than a temporary copy of every cell: on a 360-degree sensor
+  // ~70,000 cells per call, and the copy was most of this function): the
+  // bounding box, the bucket of every kept cell, the counting-sort scatter.
   // Kept: every coordinate finite and within 1e6 (NaN fails the compare).
-  // The bounding box is gathered in the same pass.
+  const auto kept = [](const Vec3d& q) {
+    return std::abs(q.x()) <= 1e6 && std::abs(q.y()) <= 1e6 && std::abs(q.z()) <= 1e6;
+  };
   constexpr double kBig = std::numeric_limits<double>::infinity();
   double lo[3] = {kBig, kBig, kBig}, hi[3] = {-kBig, -kBig, -kBig};
+  std::size_t n = 0;
   for (const auto& c : clusters)
     for (std::size_t k = 0; k < c.size(); ++k) {
       const Vec3d q = c.cellCentre(k);
-      if (!(std::abs(q.x()) <= 1e6 && std::abs(q.y()) <= 1e6 && std::abs(q.z()) <= 1e6)) {
+      if (!kept(q)) {
         ++dropped_nonfinite;
         continue;
       }
@@ -337,11 +338,10 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
         lo[a] = std::min(lo[a], q[a]);
         hi[a] = std::max(hi[a], q[a]);
       }
-      pos.push_back(q);
-      cl.push_back(c.id);
+      ++n;
     }
   lo_ = hi_ = Vec3d::Zero();
-  if (!pos.empty()) {
+  if (n > 0) {
     lo_ = Vec3d(lo[0], lo[1], lo[2]);
     hi_ = Vec3d(hi[0], hi[1], hi[2]);
   }
@@ -357,28 +357,45 @@ void FrontierSet::build(const std::vector<frontier::FrontierCluster>& clusters, 
   }
   for (int a = 0; a < 3; ++a) n_[a] = coord(hi_[a], a) + 1;
   const std::size_t nb = static_cast<std::size_t>(n_[0] * n_[1] * n_[2]);
-  // Counting sort by bucket (stable: input order within a bucket).
-  std::vector<std::uint32_t> bucket(pos.size());
-  start_.assign(nb + 1, 0);
-  for (std::size_t i = 0; i < pos.size(); ++i) {
+  const auto bucketOf = [&](const Vec3d& q) {
     std::int64_t c[3];
-    for (int a = 0; a < 3; ++a) c[a] = std::min(std::max<std::int64_t>(coord(pos[i][a], a), 0), n_[a] - 1);
-    bucket[i] = static_cast<std::uint32_t>((c[0] * n_[1] + c[1]) * n_[2] + c[2]);
-    ++start_[bucket[i] + 1];
-  }
+    for (int a = 0; a < 3; ++a) c[a] = std::min(std::max<std::int64_t>(coord(q[a], a), 0), n_[a] - 1);
+    return static_cast<std::uint32_t>((c[0] * n_[1] + c[1]) * n_[2] + c[2]);
+  };
+  // Counting sort by bucket (stable: input order within a bucket).
+  std::vector<std::uint32_t> bucket(n);
+  start_.assign(nb + 1, 0);
+  std::size_t i = 0;
+  for (const auto& c : clusters)
+    for (std::size_t k = 0; k < c.size(); ++k) {
+      const Vec3d q = c.cellCentre(k);
+      if (!kept(q)) continue;
+      bucket[i] = bucketOf(q);
+      ++start_[bucket[i] + 1];
+      ++i;
+    }
   for (std::size_t k = 0; k < nb; ++k) start_[k + 1] += start_[k];
   std::vector<std::uint32_t> fill(start_.begin(), start_.end() - 1);
-  pos_.resize(pos.size());
-  cluster_.resize(pos.size());
-  for (std::size_t i = 0; i < pos.size(); ++i) {
-    const std::uint32_t j = fill[bucket[i]]++;
-    pos_[j] = pos[i];
-    cluster_[j] = cl[i];
+  pos_.resize(n);
+  cluster_.resize(n);
+  cluster_ids_.clear();
+  cluster_ids_.reserve(clusters.size());
+  i = 0;
+  for (const auto& c : clusters) {
+    const auto ci = static_cast<std::uint32_t>(cluster_ids_.size());
+    cluster_ids_.push_back(c.id);
+    for (std::size_t k = 0; k < c.size(); ++k) {
+      const Vec3d q = c.cellCentre(k);
+      if (!kept(q)) continue;
+      const std::uint32_t j = fill[bucket[i++]]++;
+      pos_[j] = q;
+      cluster_[j] = ci;
+    }
   }
-  alive_.assign(pos.size(), 1);
-  alive_bits_.assign((pos.size() + 63) / 64, ~std::uint64_t{0});
-  if (pos.size() % 64 != 0) alive_bits_.back() = (std::uint64_t{1} << (pos.size() % 64)) - 1;
-  alive_count_ = pos.size();
+  alive_.assign(n, 1);
+  alive_bits_.assign((n + 63) / 64, ~std::uint64_t{0});
+  if (n % 64 != 0) alive_bits_.back() = (std::uint64_t{1} << (n % 64)) - 1;
+  alive_count_ = n;
 }
 
 bool FrontierSet::computeVoxelKeys(double voxel_m) {

@@ -324,7 +324,7 @@ class FrontierSet {
 
   std::size_t size() const { return pos_.size(); }
   const Vec3d& pos(std::size_t i) const { return pos_[i]; }
-  std::uint64_t cluster(std::size_t i) const { return cluster_[i]; }
+  std::uint64_t cluster(std::size_t i) const { return cluster_ids_[cluster_[i]]; }
   bool alive(std::size_t i) const { return alive_[i] != 0; }
   void kill(std::size_t i) {
     alive_count_ -= alive_[i];
@@ -356,7 +356,8 @@ class FrontierSet {
   std::int64_t coord(double v, int axis) const { return floorToInt((v - lo_[axis]) * inv_bucket_); }
 
   std::vector<Vec3d> pos_;
-  std::vector<std::uint64_t> cluster_;
+  std::vector<std::uint32_t> cluster_;       // index into cluster_ids_
+  std::vector<std::uint64_t> cluster_ids_;  // FrontierCluster::id per input cluster
   std::vector<std::uint8_t> alive_;
   /// alive_ as a bitset: the alive-only ball queries skip 64 dead cells per
   /// word (late in the loop most cells in a sphere are covered).

@@ -349,6 +349,43 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
       tests.emplace_back(sensor_, fov, out.viewpoints[v].position, out.viewpoints[v].yaw_rad);
     offered_stamp.assign(out.viewpoints.size(), 0);
     stamp = 0;
+    // The viewpoints bucketed by position (cubes a little larger than the
+    // reach, CSR): a cell's admissible viewpoints, all within the reach,
+    // lie in the 27 cubes around its own, so the "others" below scan those
+    // instead of every viewpoint (the same admissible set: the offers are
+    // sorted, so the enumeration order does not matter).
+    const double vb = reach * (1.0 + 1e-6) + 1e-9;
+    const double inv_vb = 1.0 / vb;
+    Vec3d vlo = out.viewpoints.front().position, vhi = vlo;
+    for (const Viewpoint& vp : out.viewpoints) {
+      vlo = vlo.cwiseMin(vp.position);
+      vhi = vhi.cwiseMax(vp.position);
+    }
+    std::int64_t vn[3];
+    double vcount = 1.0;
+    for (int a = 0; a < 3; ++a) {
+      vn[a] = detail::floorToInt((vhi[a] - vlo[a]) * inv_vb) + 1;
+      vcount *= static_cast<double>(vn[a]);
+    }
+    const bool use_vgrid = vcount <= std::max(4096.0, 8.0 * static_cast<double>(out.viewpoints.size()));
+    std::vector<std::uint32_t> vstart, vidx;
+    const auto vcoord = [&](double v, int a) { return detail::floorToInt((v - vlo[a]) * inv_vb); };
+    if (use_vgrid) {
+      const auto nb = static_cast<std::size_t>(vcount);
+      vstart.assign(nb + 1, 0);
+      std::vector<std::uint32_t> vbucket(out.viewpoints.size());
+      for (std::size_t v = 0; v < out.viewpoints.size(); ++v) {
+        const Vec3d& p = out.viewpoints[v].position;
+        std::int64_t c[3];
+        for (int a = 0; a < 3; ++a) c[a] = std::min(std::max<std::int64_t>(vcoord(p[a], a), 0), vn[a] - 1);
+        vbucket[v] = static_cast<std::uint32_t>((c[0] * vn[1] + c[1]) * vn[2] + c[2]);
+        ++vstart[vbucket[v] + 1];
+      }
+      for (std::size_t b = 0; b < nb; ++b) vstart[b + 1] += vstart[b];
+      vidx.resize(out.viewpoints.size());
+      std::vector<std::uint32_t> fill(vstart.begin(), vstart.end() - 1);
+      for (std::size_t v = 0; v < out.viewpoints.size(); ++v) vidx[fill[vbucket[v]]++] = static_cast<std::uint32_t>(v);
+    }
     for (std::uint32_t k = 0; k < F.size(); ++k) {
       if (!F.alive(k)) continue;
       const Vec3d& q = F.pos(k);
@@ -389,8 +426,29 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
       if (done || rays_left <= 0) continue;
       // The others, nearest first.
       offers.clear();
-      for (std::uint32_t v = 0; v < out.viewpoints.size(); ++v)
-        if (admissible(v)) offers.emplace_back((q - out.viewpoints[v].position).squaredNorm(), v);
+      if (use_vgrid) {
+        std::int64_t c0[3], c1[3];
+        bool none = false;
+        for (int a = 0; a < 3; ++a) {
+          const std::int64_t c = vcoord(q[a], a);
+          c0[a] = std::max<std::int64_t>(c - 1, 0);
+          c1[a] = std::min<std::int64_t>(c + 1, vn[a] - 1);
+          none = none || c0[a] > c1[a];
+        }
+        if (!none)
+          for (std::int64_t x = c0[0]; x <= c1[0]; ++x)
+            for (std::int64_t y = c0[1]; y <= c1[1]; ++y) {
+              const std::int64_t base = (x * vn[1] + y) * vn[2];
+              const std::uint32_t i1 = vstart[static_cast<std::size_t>(base + c1[2] + 1)];
+              for (std::uint32_t i = vstart[static_cast<std::size_t>(base + c0[2])]; i < i1; ++i) {
+                const std::uint32_t v = vidx[i];
+                if (admissible(v)) offers.emplace_back((q - out.viewpoints[v].position).squaredNorm(), v);
+              }
+            }
+      } else {
+        for (std::uint32_t v = 0; v < out.viewpoints.size(); ++v)
+          if (admissible(v)) offers.emplace_back((q - out.viewpoints[v].position).squaredNorm(), v);
+      }
       std::sort(offers.begin(), offers.end());
       for (const auto& o : offers) {
         if (rays_left <= 0 || tryOffer(o.second)) break;
