@@ -175,6 +175,42 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
 
 // ---------------------------------------------------------------- viewpoints
 
+namespace {
+/// Sorts `keys` (CellKey order: lexicographic x, y, z) and returns their
+/// bounding box. The keys of one viewpoint span a few metres, so they are
+/// sorted as 64-bit integers packed from their offsets to the box corner
+/// (21 bits per axis: the same order, one integer compare instead of
+/// CellKey::operator<'s three branches; on Forest/MID360 the sort of the
+/// new viewpoints' keys was 3.5 % of plan()); a wider set takes std::sort.
+void sortKeysWithBox(std::vector<map::CellKey>& keys, map::CellKey& lo, map::CellKey& hi) {
+  if (keys.empty()) return;
+  lo = hi = keys.front();
+  for (const map::CellKey& k : keys) {
+    lo = map::CellKey(std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z));
+    hi = map::CellKey(std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z));
+  }
+  constexpr std::int64_t kSpan = std::int64_t{1} << 21;
+  if (std::int64_t{hi.x} - lo.x >= kSpan || std::int64_t{hi.y} - lo.y >= kSpan || std::int64_t{hi.z} - lo.z >= kSpan) {
+    std::sort(keys.begin(), keys.end());
+    return;
+  }
+  std::vector<std::uint64_t> packed;
+  packed.reserve(keys.size());
+  for (const map::CellKey& k : keys)
+    packed.push_back((static_cast<std::uint64_t>(std::int64_t{k.x} - lo.x) << 42) |
+                     (static_cast<std::uint64_t>(std::int64_t{k.y} - lo.y) << 21) |
+                     static_cast<std::uint64_t>(std::int64_t{k.z} - lo.z));
+  std::sort(packed.begin(), packed.end());
+  constexpr std::uint64_t kMask = (std::uint64_t{1} << 21) - 1;
+  for (std::size_t i = 0; i < keys.size(); ++i) {
+    const std::uint64_t v = packed[i];
+    keys[i] = map::CellKey(static_cast<std::int32_t>(lo.x + static_cast<std::int64_t>(v >> 42)),
+                           static_cast<std::int32_t>(lo.y + static_cast<std::int64_t>((v >> 21) & kMask)),
+                           static_cast<std::int32_t>(lo.z + static_cast<std::int64_t>(v & kMask)));
+  }
+}
+}  // namespace
+
 void Explorer::Impl::refreshViewpoints() {
   const auto& clusters = fe.clusters();
   std::unordered_set<std::uint64_t> alive;
@@ -261,19 +297,16 @@ void Explorer::Impl::refreshViewpoints() {
       cv.vp = std::move(v);
       cv.uid = next_uid++;
       cv.keys.reserve(cv.vp.covered_cells.size());
+      // The sphere generator's covered cells are cells of `fresh`, which
+      // holds no dead cell (filtered above; nothing died since): its counts
+      // start at 0 without a look-up per cell.
+      const bool count_dead = p.strategy != Strategy::Bubble;
       for (const Vec3d& cc : cv.vp.covered_cells) {
         const map::CellKey k = grid.coordToKey(cc);
-        cv.dead += isDead(k) ? 1 : 0;
+        if (count_dead) cv.dead += isDead(k) ? 1 : 0;
         cv.keys.push_back(k);
       }
-      std::sort(cv.keys.begin(), cv.keys.end());
-      if (!cv.keys.empty()) {
-        cv.key_lo = cv.key_hi = cv.keys.front();
-        for (const map::CellKey& k : cv.keys) {
-          cv.key_lo = map::CellKey(std::min(cv.key_lo.x, k.x), std::min(cv.key_lo.y, k.y), std::min(cv.key_lo.z, k.z));
-          cv.key_hi = map::CellKey(std::max(cv.key_hi.x, k.x), std::max(cv.key_hi.y, k.y), std::max(cv.key_hi.z, k.z));
-        }
-      }
+      sortKeysWithBox(cv.keys, cv.key_lo, cv.key_hi);
       it->second.push_back(std::move(cv));
     }
   }
