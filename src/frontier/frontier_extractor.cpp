@@ -962,8 +962,29 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     // Popoviciu: a range is at least twice the standard deviation, so a part
     // with 2 sqrt(var) above the limit (margin for rounding) has an extent
     // above it and is cut without measuring it.
-    const bool must_cut = part.m.n > 1.5 && 2.0 * std::sqrt(std::max(0.0, var_axis)) * r >
-                                                params_.max_cluster_extent_m * (1.0 + 1e-6);
+    bool must_cut = part.m.n > 1.5 && 2.0 * std::sqrt(std::max(0.0, var_axis)) * r >
+                                          params_.max_cluster_extent_m * (1.0 + 1e-6);
+    if (!must_cut && part.m.n > 1.5 && box_proj >= safe_cells) {
+      // A lower bound first: the extent over the end cells of the part's
+      // first and last columns (lowest and highest x), projected exactly as
+      // the extent pass projects them. It is a min / max over a subset of
+      // the same values, so a bound above the limit means the extent pass
+      // would find the extent above it too: cut without the pass (most
+      // parts that get here are cut, the first and last columns lie near
+      // the ends of the long axis).
+      const ArenaCol* ac = arena.data();
+      double bmin = std::numeric_limits<double>::infinity(), bmax = -bmin;
+      const std::size_t nsamp = std::min<std::size_t>(len, 16);
+      for (std::size_t k = 0; k < nsamp; ++k) {
+        const std::size_t i = part.begin + (nsamp > 1 ? k * (len - 1) / (nsamp - 1) : 0);
+        const double A = ac[i].x * ax + ac[i].y * ay - c0;
+        const double p1 = A + az * static_cast<double>(ac[i].zl);
+        const double p2 = A + az * static_cast<double>(ac[i].zh);
+        bmin = std::min(bmin, std::min(p1, p2));
+        bmax = std::max(bmax, std::max(p1, p2));
+      }
+      must_cut = (bmax - bmin) * r > params_.max_cluster_extent_m;
+    }
     if (!must_cut && part.m.n > 1.5 && box_proj >= safe_cells) {
       // A lean pass for the extent first: most parts that get here are
       // within the limit (leaves), and the partition pass costs ~4x more.
@@ -1087,28 +1108,36 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       have_extent = false;
       pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     }
-    if (!have_extent) extentPass();
     // Output: the keys, columns ascending and z ascending (CellKey order),
     // straight into the cluster's vector (centres are not stored: see
-    // FrontierCluster::cellCentre).
+    // FrontierCluster::cellCentre). A part whose extent was not measured
+    // gets it in the same sweep (the extent pass's projections, per column).
     const std::size_t n = static_cast<std::size_t>(part.m.n);
     FrontierCluster fc = takePooledCluster(n);
     fc.resolution_m = r;
     const ArenaCol* ac = arena.data();
+    const bool measure = !have_extent;
+    const auto writeKeys = [&](auto&& put) {
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        if (measure) {
+          const double A = ac[i].x * ax + ac[i].y * ay - c0;
+          const double p1 = A + az * static_cast<double>(ac[i].zl);
+          const double p2 = A + az * static_cast<double>(ac[i].zh);
+          pmin = std::min(pmin, std::min(p1, p2));
+          pmax = std::max(pmax, std::max(p1, p2));
+        }
+        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
+        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) put(CellKey(x, y, oz + __builtin_ctzll(v)));
+      }
+    };
     if (fc.keys.size() >= n) {  // pooled: shrinks, no allocation, no initialisation
       fc.keys.resize(n);
       CellKey* kd = fc.keys.data();
-      for (std::size_t i = part.begin; i < part.end; ++i) {
-        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) *kd++ = CellKey(x, y, oz + __builtin_ctzll(v));
-      }
+      writeKeys([&](const CellKey& k) { *kd++ = k; });
     } else {  // fresh storage: appended (resize would zero the keys first)
       fc.keys.clear();
       fc.keys.reserve(n);
-      for (std::size_t i = part.begin; i < part.end; ++i) {
-        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) fc.keys.emplace_back(x, y, oz + __builtin_ctzll(v));
-      }
+      writeKeys([&](const CellKey& k) { fc.keys.push_back(k); });
     }
     const std::int32_t* lo = part.m.lo;
     const std::int32_t* hi = part.m.hi;
@@ -1198,7 +1227,11 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           }
         }
       }
-  if (stack_.size() < PP + 9) stack_.resize(PP + 9);
+  {  // the growing's ring buffer: a power of two above PP + 9 slots
+    std::size_t qs = 64;
+    while (qs < PP + 9) qs <<= 1;
+    if (stack_.size() != qs) stack_.resize(qs);
+  }
   if (pend_.size() != PP) pend_.assign(PP, 0);
   if (touched_.size() < PP) touched_.resize(PP);
   std::vector<BlockComp>& old = old_comps_;
@@ -1227,21 +1260,26 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     while (cols[c0]) {
       const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
       cols[c0] &= ~seed;
-      // Depth-first over columns. A column's newly reached cells wait in
-      // pend_ until it is popped, so a column reached from several
-      // neighbours is queued once. Branch-free pushes: a slot is always
-      // written and the top advances only for a column not yet waiting
-      // (a column is on the stack at most once, since it is pushed only
-      // while nothing waits for it, so PP + 9 slots suffice).
+      // Breadth-first over columns, from a ring buffer. A column's newly
+      // reached cells wait in pend_ until it is taken, so a column reached
+      // from several neighbours is queued once. Branch-free pushes: a slot
+      // is always written and the tail advances only for a column not yet
+      // waiting (a column is in the queue at most once, since it is pushed
+      // only while nothing waits for it, so a ring of more than PP + 9 slots
+      // never overruns). A queue, not a stack: the column taken next was
+      // written long before, so the loads of successive columns do not wait
+      // for the previous column's pushes (the grown set does not depend on
+      // the order: it is the closure of the seed).
       std::uint32_t* q = stack_.data();
+      const std::size_t qmask = stack_.size() - 1;
       std::uint64_t* pend = pend_.data();
       std::uint32_t* tch = touched_.data();
-      std::size_t top = 0, nt = 0;
-      q[top++] = static_cast<std::uint32_t>(c0);
+      std::size_t head = 0, tail = 0, nt = 0;
+      q[tail++] = static_cast<std::uint32_t>(c0);
       pend[c0] = seed;
       std::size_t count = 0;
-      while (top) {
-        const std::uint32_t ci = q[--top];
+      while (head != tail) {
+        const std::uint32_t ci = q[head++ & qmask];
         const std::uint64_t add = pend[ci];
         pend[ci] = 0;
         std::uint64_t g = add;
@@ -1259,8 +1297,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
           const std::uint64_t hit = cols[nc] & d;
           cols[nc] &= ~hit;
-          q[top] = static_cast<std::uint32_t>(nc);
-          top += (hit != 0) & (pend[nc] == 0);
+          q[tail & qmask] = static_cast<std::uint32_t>(nc);
+          tail += (hit != 0) & (pend[nc] == 0);
           pend[nc] |= hit;
         }
       }
