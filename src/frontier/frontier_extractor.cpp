@@ -812,7 +812,7 @@ inline int floorLog2(std::size_t v) { return v == 0 ? 0 : 63 - __builtin_clzll(s
 
 void FrontierExtractor::poolStorage(FrontierCluster& c) {
   // Contents are kept (no clear): see PooledStorage.
-  const std::size_t n = c.keys.size();
+  const std::size_t n = c.keys.capacity();
   if (n == 0 || pool_count_ >= 4096) return;
   const int cls = std::min(kPoolClasses - 1, floorLog2(n));
   pool_[cls].push_back(PooledStorage{std::move(c.keys)});
@@ -820,17 +820,27 @@ void FrontierExtractor::poolStorage(FrontierCluster& c) {
 }
 
 FrontierCluster FrontierExtractor::takePooledCluster(std::size_t n) {
-  // Smallest class whose vectors surely hold n elements (the top of class
-  // floor(log2 n) when it is large enough): no reallocation on output.
+  // Best fit: the smallest pooled vector that holds n elements, from class
+  // floor(log2 n) up (a scan of one class, ~10^2 vectors). Taking the
+  // smallest that fits keeps the large vectors for the large clusters: with
+  // "any vector of the next class" about half of the emitted cells went into
+  // fresh memory (cold, slow to write) while small vectors piled up unused.
   FrontierCluster fc;
   if (pool_count_ == 0) return fc;
-  int cls = std::min(kPoolClasses - 1, floorLog2(n));
-  if (pool_[cls].empty() || pool_[cls].back().keys.size() < n) ++cls;
-  while (cls < kPoolClasses && pool_[cls].empty()) ++cls;
-  if (cls >= kPoolClasses) return fc;
-  fc.keys = std::move(pool_[cls].back().keys);
-  pool_[cls].pop_back();
-  --pool_count_;
+  for (int cls = std::min(kPoolClasses - 1, floorLog2(n)); cls < kPoolClasses; ++cls) {
+    std::vector<PooledStorage>& v = pool_[cls];
+    std::size_t best = v.size(), best_cap = ~std::size_t{0};
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::size_t c = v[i].keys.capacity();
+      if (c >= n && c < best_cap) best = i, best_cap = c;
+    }
+    if (best == v.size()) continue;
+    fc.keys = std::move(v[best].keys);
+    v[best] = std::move(v.back());
+    v.pop_back();
+    --pool_count_;
+    return fc;
+  }
   return fc;
 }
 
@@ -1130,7 +1140,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         for (std::uint64_t v = ac[i].bits; v; v &= v - 1) put(CellKey(x, y, oz + __builtin_ctzll(v)));
       }
     };
-    if (fc.keys.size() >= n) {  // pooled: shrinks, no allocation, no initialisation
+    if (fc.keys.capacity() >= n) {  // pooled: no allocation (initialises only what the old size lacks)
       fc.keys.resize(n);
       CellKey* kd = fc.keys.data();
       writeKeys([&](const CellKey& k) { *kd++ = k; });
