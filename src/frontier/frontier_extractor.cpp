@@ -295,6 +295,11 @@ void FrontierExtractor::update(const map::MapChange& change) {
     }
   }
   dedupe(dirty);  // the detection result does not depend on the order
+  // ... but its speed does: in packed (x, y, z) order a chunk's z and y
+  // neighbours, whose state words the detection reads, were read for the
+  // chunks just before it (still in cache), instead of ~10 cold cache lines
+  // per face in the scan's first-change order.
+  std::sort(dirty.begin(), dirty.end());
 
   const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
                                  kmin_.z >> map::detail::kChunkBits};
@@ -845,30 +850,36 @@ FrontierCluster FrontierExtractor::takePooledCluster(std::size_t n) {
 }
 
 namespace {
-/// Count, sum and sum of squares of the bit positions of each byte value.
+/// Count, sum and sum of squares of the bit positions of each byte value at
+/// each byte position k of a word (bit positions 8k..8k+7), packed in one
+/// word per entry: count in bits 0-15, sum in 16-31, sum of squares in
+/// 32-63. A column word's totals are the packed sum of its bytes' entries:
+/// no field overflows (at most 64 bits: count <= 64, sum <= 2016, sum of
+/// squares <= 85344), so the three sums take one load and one add per byte.
 struct ByteSums {
-  std::uint16_t n[256], s[256], q[256];
+  std::uint64_t e[8][256];
   ByteSums() {
-    for (int v = 0; v < 256; ++v) {
-      n[v] = s[v] = q[v] = 0;
-      for (int b = 0; b < 8; ++b)
-        if (v >> b & 1) ++n[v], s[v] = static_cast<std::uint16_t>(s[v] + b), q[v] = static_cast<std::uint16_t>(q[v] + b * b);
-    }
+    for (int k = 0; k < 8; ++k)
+      for (int v = 0; v < 256; ++v) {
+        std::uint64_t n = 0, s = 0, q = 0;
+        for (int b = 0; b < 8; ++b)
+          if (v >> b & 1) {
+            const std::uint64_t z = static_cast<std::uint64_t>(8 * k + b);
+            ++n, s += z, q += z * z;
+          }
+        e[k][v] = n | (s << 16) | (q << 32);
+      }
   }
 };
 const ByteSums kByteSums;
 /// Count, sum and sum of squares of the bit positions of b (bits >= 8 *
 /// nbytes are zero), in exact integers, by byte table.
 inline void columnSums(std::uint64_t b, int nbytes, std::int64_t& n, std::int64_t& sz, std::int64_t& szz) {
-  std::int64_t cn = 0, cs = 0, cq = 0;
-  for (int k = 0; k < nbytes; ++k) {
-    const unsigned v = static_cast<unsigned>(b >> (8 * k)) & 0xFFu;
-    const std::int64_t c = kByteSums.n[v], t = kByteSums.s[v], o = 8 * k;
-    cn += c;
-    cs += t + o * c;
-    cq += kByteSums.q[v] + 2 * o * t + o * o * c;
-  }
-  n = cn, sz = cs, szz = cq;
+  std::uint64_t acc = 0;
+  for (int k = 0; k < nbytes; ++k) acc += kByteSums.e[k][(b >> (8 * k)) & 0xFFu];
+  n = static_cast<std::int64_t>(acc & 0xFFFFu);
+  sz = static_cast<std::int64_t>((acc >> 16) & 0xFFFFu);
+  szz = static_cast<std::int64_t>(acc >> 32);
 }
 /// Key value marking an empty slot of componentReaches' set (no key reaches it).
 constexpr std::int32_t kEmptyKey = std::numeric_limits<std::int32_t>::min();
