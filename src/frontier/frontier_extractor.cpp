@@ -1314,13 +1314,22 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         comp_bits_[ci] |= g;
         if (count < need) count += static_cast<std::size_t>(popcount64(g));  // only "small?" is asked
         const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
-        for (const std::ptrdiff_t o : off) {
-          const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
-          const std::uint64_t hit = cols[nc] & d;
-          cols[nc] &= ~hit;
+        // The 8 neighbour columns' hits first (independent loads); the
+        // queue and the words are updated only for the columns hit.
+        const std::uint64_t* cn = cols + ci;
+        std::uint64_t hits[8];
+        unsigned hm = 0;
+        for (int j = 0; j < 8; ++j) {
+          hits[j] = cn[off[j]] & d;
+          hm |= static_cast<unsigned>(hits[j] != 0) << j;
+        }
+        for (; hm; hm &= hm - 1) {
+          const int j = __builtin_ctz(hm);
+          const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + off[j]);
+          cols[nc] &= ~hits[j];
           q[tail & qmask] = static_cast<std::uint32_t>(nc);
-          tail += (hit != 0) & (pend[nc] == 0);
-          pend[nc] |= hit;
+          tail += pend[nc] == 0;
+          pend[nc] |= hits[j];
         }
       }
       const bool small = count < need;
