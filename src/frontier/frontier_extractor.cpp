@@ -1014,7 +1014,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     }
     if (must_cut || (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m)) {
       // Partition into the arena's end: side a at [E, E + na),
-      // side b at [E + len, E + len + nb), b then moved down behind a.
+      // side b at [E + len, E + len + nb) (parts need not be adjacent).
       const std::size_t E = top;
       if (arena.size() < E + 2 * len) arena.resize(2 * (E + 2 * len));
       ArenaCol* ac = arena.data();
@@ -1107,8 +1107,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         outb[nb++] = b;
       }
       if (na > 0 && nb > 0) {
-        std::memmove(outa + na, outb, nb * sizeof(ArenaCol));
-        top = E + na + nb;
+        top = E + len + nb;  // side b stays where it was written (no move)
         Moments ma_m;
         ma_m.n = static_cast<double>(sn);
         ma_m.s[0] = static_cast<double>(sx), ma_m.s[1] = static_cast<double>(sy), ma_m.s[2] = static_cast<double>(szs);
@@ -1117,10 +1116,10 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
         ma_m.lo[0] = ac[E].x, ma_m.hi[0] = ac[E + na - 1].x;
         ma_m.lo[1] = bnd[0], ma_m.hi[1] = bnd[1], ma_m.lo[2] = bnd[2], ma_m.hi[2] = bnd[3];
-        mb_m.lo[0] = ac[E + na].x, mb_m.hi[0] = ac[E + na + nb - 1].x;
+        mb_m.lo[0] = ac[E + len].x, mb_m.hi[0] = ac[E + len + nb - 1].x;
         mb_m.lo[1] = bnd[4], mb_m.hi[1] = bnd[5], mb_m.lo[2] = bnd[6], mb_m.hi[2] = bnd[7];
         // Push b first so a (lower side) is emitted first: deterministic order.
-        work.push_back(Part{E + na, E + na + nb, mb_m});
+        work.push_back(Part{E + len, E + len + nb, mb_m});
         work.push_back(Part{E, E + na, ma_m});
         continue;
       }
