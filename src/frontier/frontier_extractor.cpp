@@ -967,15 +967,24 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     const double c0 = mean.dot(axis);
     const double box_proj = std::abs(ax) * (part.m.hi[0] - part.m.lo[0]) + std::abs(ay) * (part.m.hi[1] - part.m.lo[1]) +
                             std::abs(az) * (part.m.hi[2] - part.m.lo[2]);
+    // The projections' products by coordinate, over the part's key bounds
+    // (padded x, y and z are < 66): px[x] = x * ax etc. are the very
+    // products the passes below formed per column (x * ax + y * ay - c0,
+    // then + az * z), so every projection is bit-identical, without two
+    // int-to-double conversions and multiplies per value.
+    double px[66], py[66], pz[66];
+    for (int v = part.m.lo[0]; v <= part.m.hi[0]; ++v) px[v] = static_cast<double>(v) * ax;
+    for (int v = part.m.lo[1]; v <= part.m.hi[1]; ++v) py[v] = static_cast<double>(v) * ay;
+    for (int v = part.m.lo[2]; v <= part.m.hi[2]; ++v) pz[v] = az * static_cast<double>(v);
     const std::size_t len = part.end - part.begin;
     double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     bool have_extent = false;
     const auto extentPass = [&]() {
       const ArenaCol* ac = arena.data();
       for (std::size_t i = part.begin; i < part.end; ++i) {
-        const double A = ac[i].x * ax + ac[i].y * ay - c0;
-        const double p1 = A + az * static_cast<double>(ac[i].zl);
-        const double p2 = A + az * static_cast<double>(ac[i].zh);
+        const double A = px[ac[i].x] + py[ac[i].y] - c0;
+        const double p1 = A + pz[ac[i].zl];
+        const double p2 = A + pz[ac[i].zh];
         pmin = std::min(pmin, std::min(p1, p2));
         pmax = std::max(pmax, std::max(p1, p2));
       }
@@ -998,9 +1007,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       const std::size_t nsamp = std::min<std::size_t>(len, 16);
       for (std::size_t k = 0; k < nsamp; ++k) {
         const std::size_t i = part.begin + (nsamp > 1 ? k * (len - 1) / (nsamp - 1) : 0);
-        const double A = ac[i].x * ax + ac[i].y * ay - c0;
-        const double p1 = A + az * static_cast<double>(ac[i].zl);
-        const double p2 = A + az * static_cast<double>(ac[i].zh);
+        const double A = px[ac[i].x] + py[ac[i].y] - c0;
+        const double p1 = A + pz[ac[i].zl];
+        const double p2 = A + pz[ac[i].zh];
         bmin = std::min(bmin, std::min(p1, p2));
         bmax = std::max(bmax, std::max(p1, p2));
       }
@@ -1031,9 +1040,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const ArenaCol c = ac[i];
         const std::int32_t cxi = c.x, cyi = c.y;
-        const double A = cxi * ax + cyi * ay - c0;
+        const double A = px[cxi] + py[cyi] - c0;
         const std::int64_t zl = c.zl, zh = c.zh;
-        const double p1 = A + az * static_cast<double>(zl), p2 = A + az * static_cast<double>(zh);
+        const double p1 = A + pz[zl], p2 = A + pz[zh];
         if (p1 < 0.0 && p2 < 0.0) {  // wholly on side a
           const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
           const std::int64_t x = cxi, y = cyi;
@@ -1140,9 +1149,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     const auto writeKeys = [&](auto&& put) {
       for (std::size_t i = part.begin; i < part.end; ++i) {
         if (measure) {
-          const double A = ac[i].x * ax + ac[i].y * ay - c0;
-          const double p1 = A + az * static_cast<double>(ac[i].zl);
-          const double p2 = A + az * static_cast<double>(ac[i].zh);
+          const double A = px[ac[i].x] + py[ac[i].y] - c0;
+          const double p1 = A + pz[ac[i].zl];
+          const double p2 = A + pz[ac[i].zh];
           pmin = std::min(pmin, std::min(p1, p2));
           pmax = std::max(pmax, std::max(p1, p2));
         }
