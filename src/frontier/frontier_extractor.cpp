@@ -1159,15 +1159,13 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         for (std::uint64_t v = ac[i].bits; v; v &= v - 1) put(CellKey(x, y, oz + __builtin_ctzll(v)));
       }
     };
-    if (fc.keys.capacity() >= n) {  // pooled: no allocation (initialises only what the old size lacks)
-      fc.keys.resize(n);
-      CellKey* kd = fc.keys.data();
-      writeKeys([&](const CellKey& k) { *kd++ = k; });
-    } else {  // fresh storage: appended (resize would zero the keys first)
-      fc.keys.clear();
-      fc.keys.reserve(n);
-      writeKeys([&](const CellKey& k) { fc.keys.push_back(k); });
-    }
+    // Pooled storage: no allocation (initialises only what the old size
+    // lacks). Fresh storage: allocated and zeroed in one block fill before
+    // the keys go in (cheaper than appending key by key to cold memory).
+    if (fc.keys.capacity() < n) fc.keys = std::vector<CellKey>();
+    fc.keys.resize(n);
+    CellKey* kd = fc.keys.data();
+    writeKeys([&](const CellKey& k) { *kd++ = k; });
     const std::int32_t* lo = part.m.lo;
     const std::int32_t* hi = part.m.hi;
     fc.bbox = Aabb(Vec3d((ox + lo[0]) * r, (oy + lo[1]) * r, (oz + lo[2]) * r),
