@@ -192,8 +192,8 @@ class FrontierExtractor {
   /// is per column, not per cell (frontier columns hold ~7 cells on average).
   void emitColumns(const std::uint16_t* col, const std::uint64_t* bits, std::size_t ncols, std::int32_t ox,
                    std::int32_t oy, std::int32_t oz, std::vector<std::uint64_t>& ids);
-  /// A cluster object with storage recycled from retired clusters (one whose
-  /// vectors hold at least n elements when the pool has one).
+  /// A cluster object with storage recycled from retired clusters (the
+  /// smallest pooled vector with capacity >= n, when the pool has one).
   FrontierCluster takePooledCluster(std::size_t n);
   /// Moves a retired cluster's vectors into the pool.
   void poolStorage(FrontierCluster& c);
@@ -257,7 +257,7 @@ class FrontierExtractor {
   std::vector<std::uint64_t> dirty_blocks_;
   // Column-path scratch (one block at a time).
   std::vector<std::uint64_t> cols_, comp_bits_, pend_;
-  std::vector<std::uint32_t> stack_;
+  std::vector<std::uint32_t> stack_;  ///< clusterBlock: the growing's ring buffer (power-of-two size)
   std::vector<std::uint32_t> touched_;
   std::vector<std::uint64_t> touched_bits_;  ///< bitmap over padded columns
   std::vector<std::uint64_t> nonzero_bits_;  ///< clusterBlock: padded columns holding frontier bits
@@ -272,8 +272,8 @@ class FrontierExtractor {
     std::uint8_t x, y, zl, zh;
   };
   std::vector<ArenaCol> arena_;  ///< emitColumns: parts as column ranges
-  /// Retired clusters' vectors, reused by the next emitted clusters, in
-  /// classes by floor(log2(size)). Pooled vectors keep their old contents
+  /// Retired clusters' vectors, reused by the next emitted clusters (best
+  /// fit), in classes by floor(log2(capacity)). Pooled vectors keep their old contents
   /// (size = the retired cluster's size): a copied std::vector has capacity
   /// equal to its size, so a copy of the extractor keeps the pooled capacity.
   struct PooledStorage {
