@@ -295,6 +295,11 @@ void FrontierExtractor::update(const map::MapChange& change) {
     }
   }
   dedupe(dirty);  // the detection result does not depend on the order
+  // ... but its speed does: in packed (x, y, z) order a chunk's z and y
+  // neighbours, whose state words the detection reads, were read for the
+  // chunks just before it (still in cache), instead of ~10 cold cache lines
+  // per face in the scan's first-change order.
+  std::sort(dirty.begin(), dirty.end());
 
   const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
                                  kmin_.z >> map::detail::kChunkBits};
@@ -812,7 +817,7 @@ inline int floorLog2(std::size_t v) { return v == 0 ? 0 : 63 - __builtin_clzll(s
 
 void FrontierExtractor::poolStorage(FrontierCluster& c) {
   // Contents are kept (no clear): see PooledStorage.
-  const std::size_t n = c.keys.size();
+  const std::size_t n = c.keys.capacity();
   if (n == 0 || pool_count_ >= 4096) return;
   const int cls = std::min(kPoolClasses - 1, floorLog2(n));
   pool_[cls].push_back(PooledStorage{std::move(c.keys)});
@@ -820,45 +825,61 @@ void FrontierExtractor::poolStorage(FrontierCluster& c) {
 }
 
 FrontierCluster FrontierExtractor::takePooledCluster(std::size_t n) {
-  // Smallest class whose vectors surely hold n elements (the top of class
-  // floor(log2 n) when it is large enough): no reallocation on output.
+  // Best fit: the smallest pooled vector that holds n elements, from class
+  // floor(log2 n) up (a scan of one class, ~10^2 vectors). Taking the
+  // smallest that fits keeps the large vectors for the large clusters: with
+  // "any vector of the next class" about half of the emitted cells went into
+  // fresh memory (cold, slow to write) while small vectors piled up unused.
   FrontierCluster fc;
   if (pool_count_ == 0) return fc;
-  int cls = std::min(kPoolClasses - 1, floorLog2(n));
-  if (pool_[cls].empty() || pool_[cls].back().keys.size() < n) ++cls;
-  while (cls < kPoolClasses && pool_[cls].empty()) ++cls;
-  if (cls >= kPoolClasses) return fc;
-  fc.keys = std::move(pool_[cls].back().keys);
-  pool_[cls].pop_back();
-  --pool_count_;
+  for (int cls = std::min(kPoolClasses - 1, floorLog2(n)); cls < kPoolClasses; ++cls) {
+    std::vector<PooledStorage>& v = pool_[cls];
+    std::size_t best = v.size(), best_cap = ~std::size_t{0};
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::size_t c = v[i].keys.capacity();
+      if (c >= n && c < best_cap) best = i, best_cap = c;
+    }
+    if (best == v.size()) continue;
+    fc.keys = std::move(v[best].keys);
+    v[best] = std::move(v.back());
+    v.pop_back();
+    --pool_count_;
+    return fc;
+  }
   return fc;
 }
 
 namespace {
-/// Count, sum and sum of squares of the bit positions of each byte value.
+/// Count, sum and sum of squares of the bit positions of each byte value at
+/// each byte position k of a word (bit positions 8k..8k+7), packed in one
+/// word per entry: count in bits 0-15, sum in 16-31, sum of squares in
+/// 32-63. A column word's totals are the packed sum of its bytes' entries:
+/// no field overflows (at most 64 bits: count <= 64, sum <= 2016, sum of
+/// squares <= 85344), so the three sums take one load and one add per byte.
 struct ByteSums {
-  std::uint16_t n[256], s[256], q[256];
+  std::uint64_t e[8][256];
   ByteSums() {
-    for (int v = 0; v < 256; ++v) {
-      n[v] = s[v] = q[v] = 0;
-      for (int b = 0; b < 8; ++b)
-        if (v >> b & 1) ++n[v], s[v] = static_cast<std::uint16_t>(s[v] + b), q[v] = static_cast<std::uint16_t>(q[v] + b * b);
-    }
+    for (int k = 0; k < 8; ++k)
+      for (int v = 0; v < 256; ++v) {
+        std::uint64_t n = 0, s = 0, q = 0;
+        for (int b = 0; b < 8; ++b)
+          if (v >> b & 1) {
+            const std::uint64_t z = static_cast<std::uint64_t>(8 * k + b);
+            ++n, s += z, q += z * z;
+          }
+        e[k][v] = n | (s << 16) | (q << 32);
+      }
   }
 };
 const ByteSums kByteSums;
 /// Count, sum and sum of squares of the bit positions of b (bits >= 8 *
 /// nbytes are zero), in exact integers, by byte table.
 inline void columnSums(std::uint64_t b, int nbytes, std::int64_t& n, std::int64_t& sz, std::int64_t& szz) {
-  std::int64_t cn = 0, cs = 0, cq = 0;
-  for (int k = 0; k < nbytes; ++k) {
-    const unsigned v = static_cast<unsigned>(b >> (8 * k)) & 0xFFu;
-    const std::int64_t c = kByteSums.n[v], t = kByteSums.s[v], o = 8 * k;
-    cn += c;
-    cs += t + o * c;
-    cq += kByteSums.q[v] + 2 * o * t + o * o * c;
-  }
-  n = cn, sz = cs, szz = cq;
+  std::uint64_t acc = 0;
+  for (int k = 0; k < nbytes; ++k) acc += kByteSums.e[k][(b >> (8 * k)) & 0xFFu];
+  n = static_cast<std::int64_t>(acc & 0xFFFFu);
+  sz = static_cast<std::int64_t>((acc >> 16) & 0xFFFFu);
+  szz = static_cast<std::int64_t>(acc >> 32);
 }
 /// Key value marking an empty slot of componentReaches' set (no key reaches it).
 constexpr std::int32_t kEmptyKey = std::numeric_limits<std::int32_t>::min();
@@ -946,15 +967,24 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     const double c0 = mean.dot(axis);
     const double box_proj = std::abs(ax) * (part.m.hi[0] - part.m.lo[0]) + std::abs(ay) * (part.m.hi[1] - part.m.lo[1]) +
                             std::abs(az) * (part.m.hi[2] - part.m.lo[2]);
+    // The projections' products by coordinate, over the part's key bounds
+    // (padded x, y and z are < 66): px[x] = x * ax etc. are the very
+    // products the passes below formed per column (x * ax + y * ay - c0,
+    // then + az * z), so every projection is bit-identical, without two
+    // int-to-double conversions and multiplies per value.
+    double px[66], py[66], pz[66];
+    for (int v = part.m.lo[0]; v <= part.m.hi[0]; ++v) px[v] = static_cast<double>(v) * ax;
+    for (int v = part.m.lo[1]; v <= part.m.hi[1]; ++v) py[v] = static_cast<double>(v) * ay;
+    for (int v = part.m.lo[2]; v <= part.m.hi[2]; ++v) pz[v] = az * static_cast<double>(v);
     const std::size_t len = part.end - part.begin;
     double pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     bool have_extent = false;
     const auto extentPass = [&]() {
       const ArenaCol* ac = arena.data();
       for (std::size_t i = part.begin; i < part.end; ++i) {
-        const double A = ac[i].x * ax + ac[i].y * ay - c0;
-        const double p1 = A + az * static_cast<double>(ac[i].zl);
-        const double p2 = A + az * static_cast<double>(ac[i].zh);
+        const double A = px[ac[i].x] + py[ac[i].y] - c0;
+        const double p1 = A + pz[ac[i].zl];
+        const double p2 = A + pz[ac[i].zh];
         pmin = std::min(pmin, std::min(p1, p2));
         pmax = std::max(pmax, std::max(p1, p2));
       }
@@ -962,8 +992,29 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     // Popoviciu: a range is at least twice the standard deviation, so a part
     // with 2 sqrt(var) above the limit (margin for rounding) has an extent
     // above it and is cut without measuring it.
-    const bool must_cut = part.m.n > 1.5 && 2.0 * std::sqrt(std::max(0.0, var_axis)) * r >
-                                                params_.max_cluster_extent_m * (1.0 + 1e-6);
+    bool must_cut = part.m.n > 1.5 && 2.0 * std::sqrt(std::max(0.0, var_axis)) * r >
+                                          params_.max_cluster_extent_m * (1.0 + 1e-6);
+    if (!must_cut && part.m.n > 1.5 && box_proj >= safe_cells) {
+      // A lower bound first: the extent over the end cells of the part's
+      // first and last columns (lowest and highest x), projected exactly as
+      // the extent pass projects them. It is a min / max over a subset of
+      // the same values, so a bound above the limit means the extent pass
+      // would find the extent above it too: cut without the pass (most
+      // parts that get here are cut, the first and last columns lie near
+      // the ends of the long axis).
+      const ArenaCol* ac = arena.data();
+      double bmin = std::numeric_limits<double>::infinity(), bmax = -bmin;
+      const std::size_t nsamp = std::min<std::size_t>(len, 16);
+      for (std::size_t k = 0; k < nsamp; ++k) {
+        const std::size_t i = part.begin + (nsamp > 1 ? k * (len - 1) / (nsamp - 1) : 0);
+        const double A = px[ac[i].x] + py[ac[i].y] - c0;
+        const double p1 = A + pz[ac[i].zl];
+        const double p2 = A + pz[ac[i].zh];
+        bmin = std::min(bmin, std::min(p1, p2));
+        bmax = std::max(bmax, std::max(p1, p2));
+      }
+      must_cut = (bmax - bmin) * r > params_.max_cluster_extent_m;
+    }
     if (!must_cut && part.m.n > 1.5 && box_proj >= safe_cells) {
       // A lean pass for the extent first: most parts that get here are
       // within the limit (leaves), and the partition pass costs ~4x more.
@@ -972,7 +1023,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     }
     if (must_cut || (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m)) {
       // Partition into the arena's end: side a at [E, E + na),
-      // side b at [E + len, E + len + nb), b then moved down behind a.
+      // side b at [E + len, E + len + nb) (parts need not be adjacent).
       const std::size_t E = top;
       if (arena.size() < E + 2 * len) arena.resize(2 * (E + 2 * len));
       ArenaCol* ac = arena.data();
@@ -989,9 +1040,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const ArenaCol c = ac[i];
         const std::int32_t cxi = c.x, cyi = c.y;
-        const double A = cxi * ax + cyi * ay - c0;
+        const double A = px[cxi] + py[cyi] - c0;
         const std::int64_t zl = c.zl, zh = c.zh;
-        const double p1 = A + az * static_cast<double>(zl), p2 = A + az * static_cast<double>(zh);
+        const double p1 = A + pz[zl], p2 = A + pz[zh];
         if (p1 < 0.0 && p2 < 0.0) {  // wholly on side a
           const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
           const std::int64_t x = cxi, y = cyi;
@@ -1065,8 +1116,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         outb[nb++] = b;
       }
       if (na > 0 && nb > 0) {
-        std::memmove(outa + na, outb, nb * sizeof(ArenaCol));
-        top = E + na + nb;
+        top = E + len + nb;  // side b stays where it was written (no move)
         Moments ma_m;
         ma_m.n = static_cast<double>(sn);
         ma_m.s[0] = static_cast<double>(sx), ma_m.s[1] = static_cast<double>(sy), ma_m.s[2] = static_cast<double>(szs);
@@ -1075,10 +1125,10 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
         ma_m.lo[0] = ac[E].x, ma_m.hi[0] = ac[E + na - 1].x;
         ma_m.lo[1] = bnd[0], ma_m.hi[1] = bnd[1], ma_m.lo[2] = bnd[2], ma_m.hi[2] = bnd[3];
-        mb_m.lo[0] = ac[E + na].x, mb_m.hi[0] = ac[E + na + nb - 1].x;
+        mb_m.lo[0] = ac[E + len].x, mb_m.hi[0] = ac[E + len + nb - 1].x;
         mb_m.lo[1] = bnd[4], mb_m.hi[1] = bnd[5], mb_m.lo[2] = bnd[6], mb_m.hi[2] = bnd[7];
         // Push b first so a (lower side) is emitted first: deterministic order.
-        work.push_back(Part{E + na, E + na + nb, mb_m});
+        work.push_back(Part{E + len, E + len + nb, mb_m});
         work.push_back(Part{E, E + na, ma_m});
         continue;
       }
@@ -1087,29 +1137,35 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       have_extent = false;
       pmin = std::numeric_limits<double>::infinity(), pmax = -pmin;
     }
-    if (!have_extent) extentPass();
     // Output: the keys, columns ascending and z ascending (CellKey order),
     // straight into the cluster's vector (centres are not stored: see
-    // FrontierCluster::cellCentre).
+    // FrontierCluster::cellCentre). A part whose extent was not measured
+    // gets it in the same sweep (the extent pass's projections, per column).
     const std::size_t n = static_cast<std::size_t>(part.m.n);
     FrontierCluster fc = takePooledCluster(n);
     fc.resolution_m = r;
     const ArenaCol* ac = arena.data();
-    if (fc.keys.size() >= n) {  // pooled: shrinks, no allocation, no initialisation
-      fc.keys.resize(n);
-      CellKey* kd = fc.keys.data();
+    const bool measure = !have_extent;
+    const auto writeKeys = [&](auto&& put) {
       for (std::size_t i = part.begin; i < part.end; ++i) {
+        if (measure) {
+          const double A = px[ac[i].x] + py[ac[i].y] - c0;
+          const double p1 = A + pz[ac[i].zl];
+          const double p2 = A + pz[ac[i].zh];
+          pmin = std::min(pmin, std::min(p1, p2));
+          pmax = std::max(pmax, std::max(p1, p2));
+        }
         const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) *kd++ = CellKey(x, y, oz + __builtin_ctzll(v));
+        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) put(CellKey(x, y, oz + __builtin_ctzll(v)));
       }
-    } else {  // fresh storage: appended (resize would zero the keys first)
-      fc.keys.clear();
-      fc.keys.reserve(n);
-      for (std::size_t i = part.begin; i < part.end; ++i) {
-        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) fc.keys.emplace_back(x, y, oz + __builtin_ctzll(v));
-      }
-    }
+    };
+    // Pooled storage: no allocation (initialises only what the old size
+    // lacks). Fresh storage: allocated and zeroed in one block fill before
+    // the keys go in (cheaper than appending key by key to cold memory).
+    if (fc.keys.capacity() < n) fc.keys = std::vector<CellKey>();
+    fc.keys.resize(n);
+    CellKey* kd = fc.keys.data();
+    writeKeys([&](const CellKey& k) { *kd++ = k; });
     const std::int32_t* lo = part.m.lo;
     const std::int32_t* hi = part.m.hi;
     fc.bbox = Aabb(Vec3d((ox + lo[0]) * r, (oy + lo[1]) * r, (oz + lo[2]) * r),
@@ -1198,7 +1254,11 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           }
         }
       }
-  if (stack_.size() < PP + 9) stack_.resize(PP + 9);
+  {  // the growing's ring buffer: a power of two above PP + 9 slots
+    std::size_t qs = 64;
+    while (qs < PP + 9) qs <<= 1;
+    if (stack_.size() != qs) stack_.resize(qs);
+  }
   if (pend_.size() != PP) pend_.assign(PP, 0);
   if (touched_.size() < PP) touched_.resize(PP);
   std::vector<BlockComp>& old = old_comps_;
@@ -1227,21 +1287,26 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
     while (cols[c0]) {
       const std::uint64_t seed = cols[c0] & (~cols[c0] + 1);
       cols[c0] &= ~seed;
-      // Depth-first over columns. A column's newly reached cells wait in
-      // pend_ until it is popped, so a column reached from several
-      // neighbours is queued once. Branch-free pushes: a slot is always
-      // written and the top advances only for a column not yet waiting
-      // (a column is on the stack at most once, since it is pushed only
-      // while nothing waits for it, so PP + 9 slots suffice).
+      // Breadth-first over columns, from a ring buffer. A column's newly
+      // reached cells wait in pend_ until it is taken, so a column reached
+      // from several neighbours is queued once. Branch-free pushes: a slot
+      // is always written and the tail advances only for a column not yet
+      // waiting (a column is in the queue at most once, since it is pushed
+      // only while nothing waits for it, so a ring of more than PP + 9 slots
+      // never overruns). A queue, not a stack: the column taken next was
+      // written long before, so the loads of successive columns do not wait
+      // for the previous column's pushes (the grown set does not depend on
+      // the order: it is the closure of the seed).
       std::uint32_t* q = stack_.data();
+      const std::size_t qmask = stack_.size() - 1;
       std::uint64_t* pend = pend_.data();
       std::uint32_t* tch = touched_.data();
-      std::size_t top = 0, nt = 0;
-      q[top++] = static_cast<std::uint32_t>(c0);
+      std::size_t head = 0, tail = 0, nt = 0;
+      q[tail++] = static_cast<std::uint32_t>(c0);
       pend[c0] = seed;
       std::size_t count = 0;
-      while (top) {
-        const std::uint32_t ci = q[--top];
+      while (head != tail) {
+        const std::uint32_t ci = q[head++ & qmask];
         const std::uint64_t add = pend[ci];
         pend[ci] = 0;
         std::uint64_t g = add;
@@ -1255,13 +1320,22 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         comp_bits_[ci] |= g;
         if (count < need) count += static_cast<std::size_t>(popcount64(g));  // only "small?" is asked
         const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
-        for (const std::ptrdiff_t o : off) {
-          const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + o);
-          const std::uint64_t hit = cols[nc] & d;
-          cols[nc] &= ~hit;
-          q[top] = static_cast<std::uint32_t>(nc);
-          top += (hit != 0) & (pend[nc] == 0);
-          pend[nc] |= hit;
+        // The 8 neighbour columns' hits first (independent loads); the
+        // queue and the words are updated only for the columns hit.
+        const std::uint64_t* cn = cols + ci;
+        std::uint64_t hits[8];
+        unsigned hm = 0;
+        for (int j = 0; j < 8; ++j) {
+          hits[j] = cn[off[j]] & d;
+          hm |= static_cast<unsigned>(hits[j] != 0) << j;
+        }
+        for (; hm; hm &= hm - 1) {
+          const int j = __builtin_ctz(hm);
+          const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + off[j]);
+          cols[nc] &= ~hits[j];
+          q[tail & qmask] = static_cast<std::uint32_t>(nc);
+          tail += pend[nc] == 0;
+          pend[nc] |= hits[j];
         }
       }
       const bool small = count < need;
