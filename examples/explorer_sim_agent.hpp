@@ -26,7 +26,13 @@ namespace bubble_examples {
 class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
  public:
   explicit ExplorerSimAgent(const bubble::explorer::ExplorerParams& params, double finish_after_unreachable_s = 10.0)
-      : explorer_(params), finish_after_s_(finish_after_unreachable_s), debug_(std::getenv("BUBBLE_EXPLORER_DEBUG") != nullptr) {}
+      : explorer_(params), finish_after_s_(finish_after_unreachable_s), debug_(debugRequested()) {}
+
+  /// BUBBLE_EXPLORER_DEBUG set to anything but "" or "0" prints a line per plan.
+  static bool debugRequested() {
+    const char* v = std::getenv("BUBBLE_EXPLORER_DEBUG");
+    return v != nullptr && v[0] != '\0' && !(v[0] == '0' && v[1] == '\0');
+  }
 
   void addScan(const bubble::PointCloud& scan) override { explorer_.addScan(scan); }
 
