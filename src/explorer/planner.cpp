@@ -187,13 +187,18 @@ namespace {
 /// (21 bits per axis: the same order, one integer compare instead of
 /// CellKey::operator<'s three branches; on Forest/MID360 the sort of the
 /// new viewpoints' keys was 3.5 % of plan()); a wider set takes std::sort.
-void sortKeysWithBox(std::vector<map::CellKey>& keys, map::CellKey& lo, map::CellKey& hi) {
-  if (keys.empty()) return;
+/// The bounding box of non-empty `keys`.
+void keyBounds(const std::vector<map::CellKey>& keys, map::CellKey& lo, map::CellKey& hi) {
   lo = hi = keys.front();
   for (const map::CellKey& k : keys) {
     lo = map::CellKey(std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z));
     hi = map::CellKey(std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z));
   }
+}
+
+void sortKeysWithBox(std::vector<map::CellKey>& keys, map::CellKey& lo, map::CellKey& hi) {
+  if (keys.empty()) return;
+  keyBounds(keys, lo, hi);
   constexpr std::int64_t kSpan = std::int64_t{1} << 21;
   if (std::int64_t{hi.x} - lo.x >= kSpan || std::int64_t{hi.y} - lo.y >= kSpan || std::int64_t{hi.z} - lo.z >= kSpan) {
     std::sort(keys.begin(), keys.end());
@@ -258,11 +263,8 @@ void Explorer::Impl::refreshViewpoints() {
   // cached viewpoints covering them (before the new viewpoints below, whose
   // counts start from the current state).
   if (!newly_dead.empty()) {
-    map::CellKey lo = newly_dead.front(), hi = lo;
-    for (const map::CellKey& k : newly_dead) {
-      lo = map::CellKey(std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z));
-      hi = map::CellKey(std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z));
-    }
+    map::CellKey lo, hi;
+    keyBounds(newly_dead, lo, hi);
     const auto inBox = [](const map::CellKey& k, const map::CellKey& a, const map::CellKey& b) {
       return k.x >= a.x && k.x <= b.x && k.y >= a.y && k.y <= b.y && k.z >= a.z && k.z <= b.z;
     };

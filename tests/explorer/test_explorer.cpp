@@ -75,6 +75,15 @@ void expectSafe(const Explorer& ex, const explorer::PlanResult& r) {
   EXPECT_LE(r.trajectory.maxAcceleration(0.01), ex.params().a_max_mps2 * 1.05);
 }
 
+/// The first time (0.1 s steps) cell centre c is in the sensor's view along
+/// the plan's trajectory at its yaw reference; infinity when never.
+double firstSeen(const SensorModel& sensor, const explorer::PlanResult& r, const Vec3d& c) {
+  const double T = r.trajectory.duration();
+  for (double ts = 0.0; ts <= T + 1e-9; ts += 0.1)
+    if (sensor.inView(r.trajectory.position(std::min(ts, T)), r.yawAt(ts), c)) return ts;
+  return std::numeric_limits<double>::infinity();
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- params
@@ -572,13 +581,6 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
         ASSERT_FALSE(r.tour.empty());
         EXPECT_GT((end - r.tour[0].position).norm(), 0.45) << "a known prefix ends short of its target";
       }
-      // Near the end: the first time (0.1 s steps) a cell centre is in the
-      // sensor's view along the trajectory and the plan's yaw reference.
-      const auto firstSeen = [&](const Vec3d& c) {
-        for (double ts = 0.0; ts <= T + 1e-9; ts += 0.1)
-          if (sensor.inView(r.trajectory.position(std::min(ts, T)), r.yawAt(ts), c)) return ts;
-        return std::numeric_limits<double>::infinity();
-      };
       const double res = params.map_resolution_m;
       for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
         const Vec3d q = r.trajectory.position(std::min(tt, T));
@@ -595,7 +597,7 @@ TEST(Explorer, VehicleSphereStaysInKnownSpaceAwayFromTheEnds) {
               if (gap.norm() >= params.vehicle_radius_m - 1e-9) continue;
               if (!ex.grid().isUnknown(k)) continue;
               if (near_end) {
-                const double seen = firstSeen(ex.grid().keyToCoord(k));
+                const double seen = firstSeen(sensor, r, ex.grid().keyToCoord(k));
                 // 0.45 s: the explorer's samples are 0.02 s apart.
                 if (seen == 0.0 || seen <= tt - 0.45) {
                   ++waived;
@@ -659,11 +661,6 @@ TEST(Explorer, UnknownCellsTouchedOnlyWhenSeenInTimeFromRandomStates) {
       ++trajectories;
       const double T = r.trajectory.duration();
       const Vec3d end = r.trajectory.position(T);
-      const auto firstSeen = [&](const Vec3d& c) {
-        for (double ts = 0.0; ts <= T + 1e-9; ts += 0.1)
-          if (sensor.inView(r.trajectory.position(std::min(ts, T)), r.yawAt(ts), c)) return ts;
-        return std::numeric_limits<double>::infinity();
-      };
       for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
         const Vec3d q = r.trajectory.position(std::min(tt, T));
         const bool near_end = (q - end).norm() < 1.55, near_start = (q - st.position).norm() <= 1.25;
@@ -677,7 +674,7 @@ TEST(Explorer, UnknownCellsTouchedOnlyWhenSeenInTimeFromRandomStates) {
               if (!w.ex->grid().isUnknown(k)) continue;
               ++touched_unknown;
               if (near_end) {
-                const double seen = firstSeen(cc);
+                const double seen = firstSeen(sensor, r, cc);
                 if (seen == 0.0 || seen <= tt - 0.45) continue;
               }
               if (near_start) {
