@@ -79,7 +79,10 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
         cmd.status = state.stamp_s - unreachable_since_s_ >= finish_after_s_ ? AgentStatus::Finished : AgentStatus::NoPlan;
         break;
       default:
-        cmd.status = AgentStatus::NoPlan;
+        // Failed and StartBlocked may carry a trajectory (a brake to rest,
+        // a turn in place, an escape from a blocked start): fly it. Without
+        // one the vehicle keeps its reference (the explorer's lastPlan()).
+        cmd.status = r->hasTrajectory() ? AgentStatus::Exploring : AgentStatus::NoPlan;
         break;
     }
     if (r->hasTrajectory()) cmd.reference = toReference(r);

@@ -202,6 +202,16 @@ struct Explorer::Impl {
   /// Vehicle start for A*: the position itself, or the nearest traversable
   /// cell within reach when the position is inside the inflation.
   bool searchStart(const Vec3d& pos, Vec3d& start);
+  /// Blocked start (the vehicle sphere overlaps occupied cells, or no
+  /// traversable cell is near): a slow trajectory from the vehicle's state
+  /// to rest at the nearest free cell within 1.5 m whose sphere is clear and
+  /// that A* can start from, along which the distance to the nearest
+  /// occupied cell never falls below its value at the start (nor any sample
+  /// leaves free space). False when there is none.
+  bool escapeTrajectory(const VehicleState& s, PlanResult& r);
+  /// The trajectory being flown (lastPlan) is not blocked, the vehicle is
+  /// on it (within 0.5 m) before its end, and its rest passes the gate.
+  bool currentTrajectoryHolds(const VehicleState& s) const;
 
   ExplorerParams p;
   /// Effective stagnation window [s] (ExplorerParams::stagnation_window_s,

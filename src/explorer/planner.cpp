@@ -8,6 +8,8 @@
 #include <string>
 #include <unordered_set>
 
+#include <Eigen/LU>
+
 #include "bubble/core/error.hpp"
 #include "explorer_impl.hpp"
 
@@ -28,6 +30,26 @@ constexpr double kLookLead_s = 0.5;
 double wrapAngle(double a) { return std::remainder(a, 2.0 * M_PI); }
 
 bool pathOk(map::PathStatus s) { return s == map::PathStatus::Success; }
+
+/// The quintic from state (p0, v0, a0) to rest at p1 in T seconds: one piece
+/// of the same degree as the optimiser's (minimum-jerk boundary problem).
+trajectory::Trajectory quinticToRest(const Vec3d& p0, const Vec3d& v0, const Vec3d& a0, const Vec3d& p1, double T) {
+  trajectory::Trajectory::Coefficients c = trajectory::Trajectory::Coefficients::Zero();
+  c.col(0) = p0;
+  c.col(1) = v0;
+  c.col(2) = 0.5 * a0;
+  Eigen::Matrix3d m;
+  m << std::pow(T, 3), std::pow(T, 4), std::pow(T, 5),  //
+      3.0 * T * T, 4.0 * std::pow(T, 3), 5.0 * std::pow(T, 4),  //
+      6.0 * T, 12.0 * T * T, 20.0 * std::pow(T, 3);
+  Eigen::Matrix3d rhs;  // rows: position, velocity, acceleration at T; columns: axes
+  rhs.row(0) = (p1 - p0 - v0 * T - 0.5 * a0 * T * T).transpose();
+  rhs.row(1) = (-v0 - a0 * T).transpose();
+  rhs.row(2) = (-a0).transpose();
+  const Eigen::Matrix3d x = m.partialPivLu().solve(rhs);
+  for (int k = 0; k < 3; ++k) c.col(3 + k) = x.row(k).transpose();
+  return trajectory::Trajectory({T}, {c});
+}
 }  // namespace
 
 // ---------------------------------------------------------------- plan()
@@ -40,13 +62,14 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   r.start_time_s = state.stamp_s;
   r.timings.add("frontier", frontier_time_acc);
   frontier_time_acc = 0.0;
+  bool keep_current = false;  // a failed plan while the current trajectory still holds
   const auto finish = [&](PlanStatus st, std::string msg) {
     r.status = st;
     r.message = std::move(msg);
     for (const char* n : {"viewpoints", "cost_matrix", "tsp", "trajectory"})
       if (!r.timings.has(n)) r.timings.add(n, 0.0);
     r.timings.add("total", total.elapsedSeconds() + r.timings.get("frontier"));
-    if (r.hasTrajectory() || st != PlanStatus::Exploring) adoptTrajectory(r);
+    if (!keep_current && (r.hasTrajectory() || st != PlanStatus::Exploring)) adoptTrajectory(r);
     if (st == PlanStatus::Exploring && r.hasTrajectory()) last_exploring_s = state.stamp_s;
     return r;
   };
@@ -59,11 +82,20 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     home = state.position;
     last_exploring_s = state.stamp_s;
   }
-  if (grid.isOccupied(state.position) || gate.inCollision(state.position))
-    return finish(PlanStatus::StartBlocked, "vehicle inside an obstacle");
+  // Blocked start: the vehicle sphere overlaps occupied cells (cells sensed
+  // since the trajectory was planned, or tracking error), or no traversable
+  // cell is near. Without a way out every later plan would fail the same
+  // way and the vehicle would hover there (a Forest/MID360 run hovered for
+  // 455 s): an escape trajectory to the nearest clear point, which never
+  // brings the vehicle closer to an obstacle than it is now.
   current_state_position = state.position;
-  if (!searchStart(state.position, search_start))
-    return finish(PlanStatus::StartBlocked, "no traversable cell near the vehicle");
+  const bool in_obstacle = grid.isOccupied(state.position) || gate.inCollision(state.position);
+  if (in_obstacle || !searchStart(state.position, search_start)) {
+    const char* why = in_obstacle ? "vehicle inside an obstacle" : "no traversable cell near the vehicle";
+    if (escapeTrajectory(state, r))
+      return finish(PlanStatus::StartBlocked, std::string(why) + "; escape trajectory to the nearest clear point");
+    return finish(PlanStatus::StartBlocked, why);
+  }
   // Arrived at the previous target but its cells are still frontier (seen
   // at grazing angles, or unobservable): do not fly there again at once, and
   // never after the second visit.
@@ -169,6 +201,16 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     ScopedStageTimer t(r.timings, "trajectory");
     pass_yaws.clear();
     if (first_path.empty()) first_path = r.path;
+    // A moving vehicle whose trajectory still holds (the new obstacles do
+    // not touch it, it passes the gate) flies on along it: stopping on every
+    // failed plan would cost more than the plan could gain. Otherwise it
+    // brakes to rest (or, slow, turns to face its path).
+    if (state.velocity.norm() >= 0.2 && currentTrajectoryHolds(state)) {
+      keep_current = true;
+      r.trajectory = trajectory::Trajectory();
+      return finish(PlanStatus::Failed, "no safe trajectory to the target (" + r.message +
+                                            "); the current trajectory still holds");
+    }
     if (!brakeTrajectory(state, r) && turnToLook(state, first_path, r)) {
       r.message = "turning in place to look along the path to the target (" + r.message + ")";
       return finish(PlanStatus::Exploring, r.message);
@@ -1390,22 +1432,112 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
     return kd.nearestDistance(q);
   };
   const trajectory::CorridorResult cr = corridor_builder.build(line, dist);
-  if (!cr) return false;
-  trajectory::OptimizeResult opt;
-  try {
-    opt = optimizer.optimize(cr.corridor, trajectory::BoundaryState(s.position, s.velocity, s.acceleration),
-                             trajectory::BoundaryState(cr.end_point));
-  } catch (const InvalidArgument&) {
-    return false;
+  if (cr) {
+    trajectory::OptimizeResult opt;
+    try {
+      opt = optimizer.optimize(cr.corridor, trajectory::BoundaryState(s.position, s.velocity, s.acceleration),
+                               trajectory::BoundaryState(cr.end_point));
+    } catch (const InvalidArgument&) {
+      opt.feasible = false;
+    }
+    if (opt.feasible && !gate.firstCollisionTime(opt.trajectory) &&
+        trajectoryKnownFree(opt.trajectory, s.position, nullptr)) {
+      r.trajectory = std::move(opt.trajectory);
+      r.corridor = cr.corridor;
+      r.goal = cr.end_point;
+      buildYaw(s, s.yaw_rad, false, r);
+      return true;
+    }
   }
-  if (!opt.feasible || gate.firstCollisionTime(opt.trajectory) ||
-      !trajectoryKnownFree(opt.trajectory, s.position, nullptr))
-    return false;
-  r.trajectory = std::move(opt.trajectory);
-  r.corridor = cr.corridor;
-  r.goal = cr.end_point;
-  buildYaw(s, s.yaw_rad, false, r);
-  return true;
+  // No corridor along the line of flight (the vehicle is close to an
+  // obstacle): the shortest stop one quintic piece gives within a_max, with
+  // the same two checks.
+  const Vec3d a0 = s.acceleration.allFinite() ? s.acceleration : Vec3d::Zero();
+  for (double T = 1.5 * v / p.a_max_mps2 + 0.2; T < 4.0 * v / p.a_max_mps2 + 2.0; T *= 1.2) {
+    const Vec3d end = s.position + s.velocity * (0.5 * T);  // rest-to-rest mean speed v/2
+    trajectory::Trajectory tr = quinticToRest(s.position, s.velocity, a0, end, T);
+    if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
+    if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr)) return false;
+    r.trajectory = std::move(tr);
+    r.corridor = trajectory::Corridor();
+    r.goal = end;
+    buildYaw(s, s.yaw_rad, false, r);
+    return true;
+  }
+  return false;
+}
+
+bool Explorer::Impl::currentTrajectoryHolds(const VehicleState& s) const {
+  if (!has_traj || traj_blocked) return false;
+  const double tau = s.stamp_s - current.start_time_s;
+  const double T = current.trajectory.duration();
+  if (!(tau >= 0.0) || tau >= T) return false;
+  if ((s.position - current.trajectory.position(tau)).norm() > 0.5) return false;
+  return !gate.firstCollisionTime(current.trajectory, tau);
+}
+
+bool Explorer::Impl::escapeTrajectory(const VehicleState& s, PlanResult& r) {
+  const auto d0 = kd.nearestDistance(s.position);
+  if (!d0) return false;  // no obstacle at all: nothing to escape from
+  // The escape may not bring the vehicle closer to the nearest occupied
+  // cell centre than it is now (a little slack for the sampling), unless it
+  // is already clear there.
+  const double clear_m = p.vehicle_radius_m + 0.87 * p.map_resolution_m;
+  const auto safeAt = [&](const Vec3d& q) {
+    if (!grid.isFree(q)) return false;
+    const auto d = kd.nearestDistance(q);
+    return !d || *d >= clear_m || *d >= *d0 - 0.02;
+  };
+  // Candidates: free cells within 1.5 m whose vehicle sphere is clear of
+  // occupied cells (the FCL gate) and that A* can start from, nearest first.
+  const double res = p.map_resolution_m;
+  const int n = static_cast<int>(std::ceil(1.5 / res));
+  const map::CellKey c = grid.coordToKey(s.position);
+  std::vector<std::pair<double, Vec3d>> cand;
+  for (int dx = -n; dx <= n; ++dx)
+    for (int dy = -n; dy <= n; ++dy)
+      for (int dz = -n; dz <= n; ++dz) {
+        const Vec3d q = grid.keyToCoord(map::CellKey(c.x + dx, c.y + dy, c.z + dz));
+        const double d = (q - s.position).squaredNorm();
+        if (d > 1.5 * 1.5 || !p.box.contains(q) || !grid.isFree(q)) continue;
+        cand.emplace_back(d, q);
+      }
+  std::sort(cand.begin(), cand.end(), [](const auto& a, const auto& b) {
+    if (a.first != b.first) return a.first < b.first;
+    return std::lexicographical_compare(a.second.data(), a.second.data() + 3, b.second.data(), b.second.data() + 3);
+  });
+  const Vec3d v0 = s.velocity;
+  const Vec3d a0 = s.acceleration.allFinite() ? s.acceleration : Vec3d::Zero();
+  const double v_esc = std::min(0.5, p.v_max_mps);
+  int tried = 0;
+  for (const auto& [d2, q] : cand) {
+    if (!fly_planner.segmentFree(q, q) || gate.inCollision(q)) continue;
+    // The straight segment first (cheap), then the trajectory itself.
+    const double len = std::sqrt(d2);
+    bool ok = true;
+    // (From the first step on: the start itself may be in an occupied cell.)
+    for (double u = 0.5 * res; u <= len && ok; u += 0.5 * res) ok = safeAt(s.position + (q - s.position) * (u / len));
+    if (!ok) continue;
+    if (++tried > 20) break;
+    // Slow: at most v_esc on the way out (and a_max), starting from the
+    // vehicle's state.
+    double T = std::max(0.8, 1.875 * len / v_esc + v0.norm() / p.a_max_mps2);
+    trajectory::Trajectory tr;
+    for (int it = 0; it < 12; ++it, T *= 1.25) {
+      tr = quinticToRest(s.position, v0, a0, q, T);
+      if (tr.maxSpeed(0.02) <= std::max(v_esc, 1.05 * v0.norm()) && tr.maxAcceleration(0.02) <= p.a_max_mps2) break;
+    }
+    if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
+    for (double t = 0.02; t <= T + 1e-9 && ok; t += 0.02) ok = safeAt(tr.position(std::min(t, T)));
+    if (!ok) continue;
+    r.trajectory = std::move(tr);
+    r.corridor = trajectory::Corridor();
+    r.goal = q;
+    r.stats.escape = true;
+    buildYaw(s, s.yaw_rad, true, r);
+    return true;
+  }
+  return false;
 }
 
 }  // namespace explorer

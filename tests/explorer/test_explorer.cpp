@@ -698,6 +698,85 @@ TEST(Explorer, UnknownCellsTouchedOnlyWhenSeenInTimeFromRandomStates) {
   }
 }
 
+TEST(Explorer, BlockedStartEscapesWithoutApproachingTheObstacle) {
+  // The vehicle sphere overlaps occupied cells (newly sensed cells beside
+  // the trajectory, or tracking error): every plan from there used to
+  // return StartBlocked with nothing to fly, and a Forest/MID360 run
+  // hovered for 455 s. The escape trajectory must start at the vehicle's
+  // state, stay in free cells, never come closer to the nearest occupied
+  // cell than the start (or stay clear of it), keep to escape speed and
+  // a_max, end where the vehicle sphere is clear; and the next plan from
+  // there must not be blocked.
+  Warm w(test_scenes::smallRoom(), Strategy::Bubble, 16);
+  const ExplorerParams& p = w.ex->params();
+  const double rad = p.vehicle_radius_m;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> ux(0.05, 3.85), uy(0.05, 5.95), uz(0.3, 2.2), ua(-M_PI, M_PI);
+  int blocked = 0, escapes = 0, next_ok = 0;
+  for (int trial = 0; trial < 4000 && blocked < 24; ++trial) {
+    const Vec3d q(ux(rng), uy(rng), uz(rng));
+    if (!w.ex->grid().isFree(q)) continue;
+    const auto d0 = w.ex->obstacles().nearestDistance(q);
+    // Centre-to-centre 0.12-0.2 m: the sphere (0.25 m) overlaps a cell box.
+    if (!d0 || *d0 < 0.12 || *d0 > 0.2) continue;
+    ++blocked;
+    VehicleState s = w.state;
+    s.position = q;
+    s.yaw_rad = ua(rng);
+    const double va = ua(rng);
+    s.velocity = (blocked % 2 == 0) ? Vec3d::Zero() : Vec3d(0.3 * std::cos(va), 0.3 * std::sin(va), 0.0);
+    s.acceleration = Vec3d::Zero();
+    w.ex->resetTrajectory();
+    const auto r = w.ex->plan(s);
+    ASSERT_EQ(r.status, PlanStatus::StartBlocked) << "at " << q.transpose() << ": " << r.message;
+    if (!r.hasTrajectory()) continue;
+    ++escapes;
+    EXPECT_TRUE(r.stats.escape);
+    const double T = r.trajectory.duration();
+    EXPECT_LT((r.trajectory.position(0.0) - s.position).norm(), 1e-9);
+    EXPECT_LT((r.trajectory.velocity(0.0) - s.velocity).norm(), 1e-9);
+    EXPECT_LT(r.trajectory.velocity(T).norm(), 1e-6);
+    EXPECT_LE(r.trajectory.maxSpeed(0.01), std::max(0.5, 1.05 * s.velocity.norm()) + 0.02);
+    EXPECT_LE(r.trajectory.maxAcceleration(0.01), p.a_max_mps2 * 1.03);
+    for (double t = 0.01; t <= T + 1e-9; t += 0.01) {
+      const Vec3d x = r.trajectory.position(std::min(t, T));
+      ASSERT_TRUE(w.ex->grid().isFree(x)) << "t " << t << " at " << x.transpose();
+      const auto d = w.ex->obstacles().nearestDistance(x);
+      ASSERT_TRUE(d);
+      // The explorer checks every 0.02 s with 0.02 m of slack.
+      EXPECT_TRUE(*d >= *d0 - 0.03 || *d >= rad + 0.087) << "t " << t << ": " << *d << " < start " << *d0;
+    }
+    const Vec3d end = r.trajectory.position(T);
+    // A sphere clear of every cell box is > 0.05 m (half a cell) further
+    // from the nearest cell centre than its radius.
+    EXPECT_GT(*w.ex->obstacles().nearestDistance(end), rad + 0.05) << "end " << end.transpose();
+    VehicleState after = s;
+    after.position = end;
+    after.velocity = after.acceleration = Vec3d::Zero();
+    after.yaw_rad = r.yawAt(T);
+    after.stamp_s = s.stamp_s + T + 0.1;
+    const auto r2 = w.ex->plan(after);
+    EXPECT_NE(r2.status, PlanStatus::StartBlocked) << "after the escape to " << end.transpose() << ": " << r2.message;
+    next_ok += r2.status != PlanStatus::StartBlocked ? 1 : 0;
+  }
+  std::printf("[escape] %d blocked starts, %d escape trajectories, %d next plans not blocked\n", blocked, escapes,
+              next_ok);
+  ASSERT_GE(blocked, 12) << "too few blocked positions found in the room";
+  // In a known room the nearest clear point is nearly always reachable.
+  EXPECT_GE(escapes, blocked * 8 / 10);
+
+  // Deep in an obstacle (inside the dividing wall): a status, never garbage.
+  VehicleState inside = w.state;
+  inside.position = Vec3d(4.0, 1.0, 1.2);
+  w.ex->resetTrajectory();
+  const auto ri = w.ex->plan(inside);
+  EXPECT_EQ(ri.status, PlanStatus::StartBlocked);
+  if (ri.hasTrajectory()) {
+    for (double t = 0.02; t <= ri.trajectory.duration(); t += 0.02)
+      EXPECT_TRUE(w.ex->grid().isFree(ri.trajectory.position(t)));
+  }
+}
+
 TEST(Explorer, ReplanNearTheEndOfTheTrajectory) {
   Warm w(test_scenes::smallPillars());
   const auto r = w.ex->plan(w.state);

@@ -251,11 +251,16 @@ enum class PlanStatus {
   Exploring,            ///< trajectory to the next viewpoint (or the horizon point)
   Finished,             ///< no frontier left in the box (trajectory home if return_home)
   NoReachableFrontier,  ///< frontiers exist but no viewpoint can be reached now
-  StartBlocked,         ///< the vehicle is inside / too close to an obstacle
+  /// The vehicle is inside / too close to an obstacle. May carry an escape
+  /// trajectory to the nearest clear point (stats.escape); fly it.
+  StartBlocked,
   OutsideBox,           ///< the vehicle is outside the exploration box
   InvalidState,         ///< the vehicle state holds NaN/Inf
-  /// A target was found but no safe trajectory to it. May carry a braking
-  /// trajectory to rest (checked like any other) when the vehicle moves.
+  /// A target was found but no safe trajectory to it. Without a trajectory
+  /// and the vehicle moving: the current one (lastPlan()) still holds (not
+  /// blocked, passes the gate), keep flying it. With one: a braking
+  /// trajectory to rest (checked like any other), because the current one
+  /// is blocked (or the vehicle left it); or, slow, a turn in place.
   Failed,
 };
 const char* toString(PlanStatus s);
@@ -280,6 +285,11 @@ struct PlanStats {
   /// turns in place to face the first target's path (the trajectory holds
   /// the position, the yaw turns). Status Exploring.
   bool turn_in_place = false;
+  /// Status StartBlocked with a trajectory: the vehicle sphere overlapped
+  /// occupied cells (or no traversable cell was near), and the trajectory
+  /// flies it slowly to the nearest clear point, never closer to an obstacle
+  /// than it was (checked on the explorer's own map, not by the gate).
+  bool escape = false;
 };
 
 struct PlanResult {
@@ -297,7 +307,11 @@ struct PlanResult {
   /// The corridor the trajectory was optimised in.
   trajectory::Corridor corridor;
   /// The trajectory, t = 0 at start_time_s; empty unless hasTrajectory().
-  /// Passed the FCL gate and the known-free check when non-empty.
+  /// Passed the FCL gate and the known-free check when non-empty, except an
+  /// escape (stats.escape), whose start overlaps occupied cells: its samples
+  /// stay in free cells and never come closer to the nearest occupied cell
+  /// than the start. Whatever the status, a non-empty trajectory is the
+  /// reference to fly from now on.
   trajectory::Trajectory trajectory;
   double start_time_s = 0.0;
   /// Yaw reference sampled every yaw_dt_s from t = 0 (rate-limited).
