@@ -1037,6 +1037,11 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
+      // Threshold estimate by the reciprocal (no division per crossed
+      // column); the exact steps below on the very doubles the side test
+      // forms fix it (A + az z is monotone in z, so the result does not
+      // depend on the estimate).
+      const double inv_az = 1.0 / az;
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const ArenaCol c = ac[i];
         const std::int32_t cxi = c.x, cyi = c.y;
@@ -1062,13 +1067,13 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         const std::uint64_t w = c.bits;
         std::uint64_t ma;
         if (az > 0.0) {  // side a: z below the first z with p >= 0
-          std::int64_t t = static_cast<std::int64_t>(std::ceil(-A / az));
+          std::int64_t t = static_cast<std::int64_t>(std::ceil(-A * inv_az));
           t = std::max(zl, std::min(zh + 1, t));
           while (t > zl && A + az * static_cast<double>(t - 1) >= 0.0) --t;
           while (t <= zh && A + az * static_cast<double>(t) < 0.0) ++t;
           ma = w & lowBits(t);
         } else {  // az < 0 (az == 0 gives p1 == p2): side a from the first z with p < 0
-          std::int64_t t = static_cast<std::int64_t>(std::floor(-A / az)) + 1;
+          std::int64_t t = static_cast<std::int64_t>(std::floor(-A * inv_az)) + 1;
           t = std::max(zl, std::min(zh + 1, t));
           while (t > zl && A + az * static_cast<double>(t - 1) < 0.0) --t;
           while (t <= zh && A + az * static_cast<double>(t) >= 0.0) ++t;
@@ -1500,31 +1505,55 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
   std::uint64_t cache_key[8];
   const Mask* cache_mask[8];
   for (int i = 0; i < 8; ++i) cache_key[i] = ~0ull, cache_mask[i] = nullptr;
-  const auto frontierAt = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
-    const std::uint64_t c = map::detail::chunkOfKey(x, y, z);
-    const int slot = static_cast<int>(((x >> map::detail::kChunkBits) & 1) | (((y >> map::detail::kChunkBits) & 1) << 1) |
-                                      (((z >> map::detail::kChunkBits) & 1) << 2));
+  // The frontier bits of column (x, y) at z - 1, z, z + 1 (bits 0, 1, 2):
+  // one mask word per chunk the three cells lie in, so a cell's 26
+  // neighbours take 9 column lookups, not 26 cell lookups.
+  const auto laneOf = [&](std::int32_t x, std::int32_t y, std::int32_t cz) -> std::uint32_t {
+    const std::int32_t cx = x >> map::detail::kChunkBits, cy = y >> map::detail::kChunkBits;
+    const std::uint64_t c = map::detail::packChunk(cx, cy, cz);
+    const int slot = static_cast<int>((cx & 1) | ((cy & 1) << 1) | ((cz & 1) << 2));
     if (cache_key[slot] != c) cache_key[slot] = c, cache_mask[slot] = findMask(c);
     const Mask* m = cache_mask[slot];
-    if (!m) return false;
-    const int li = map::detail::localIndexOfKey(x, y, z);
-    return (((*m)[li >> 6] >> (li & 63)) & 1ull) != 0;
+    if (!m) return 0;
+    const int lx = x & map::detail::kChunkMask, ly = y & map::detail::kChunkMask;
+    return static_cast<std::uint32_t>(((*m)[(lx << 2) | (ly >> 2)] >> (16 * (ly & 3))) & 0xFFFFu);
   };
+  const auto column3 = [&](std::int32_t x, std::int32_t y, std::int32_t z) -> std::uint32_t {
+    const std::int32_t cz = z >> map::detail::kChunkBits;
+    const int lz = z & map::detail::kChunkMask;
+    const std::uint32_t lane = laneOf(x, y, cz);
+    if (lz >= 1 && lz <= map::detail::kChunkMask - 1) return (lane >> (lz - 1)) & 7u;
+    if (lz == 0) return ((lane & 3u) << 1) | ((laneOf(x, y, cz - 1) >> map::detail::kChunkMask) & 1u);
+    return ((lane >> (map::detail::kChunkMask - 1)) & 3u) | ((laneOf(x, y, cz + 1) & 1u) << 2);
+  };
+  const std::int32_t zlo = lo[2], zhi = lo[2] + W - 1;
   while (!todo.empty()) {
     const CellKey k = todo.back();
     todo.pop_back();
     const bool from_piece = inBlock(k.x, k.y, k.z) && inPiece(k.x, k.y, k.z);
-    for (int j = 0; j < 26; ++j) {
-      const CellKey n(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
-      const bool nin = inBlock(n.x, n.y, n.z);
-      if (from_piece && nin) continue;  // in the piece or not a frontier cell
-      if (!frontierAt(n.x, n.y, n.z)) continue;
-      if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
-      if (!insertSeen(n)) continue;
-      widen(n.x, n.y, n.z);
-      if (++count >= need) return finish(true);
-      todo.push_back(n);
-    }
+    // Neighbours in the order dx, dy, dz ascending (the order of kN26).
+    const std::uint32_t zin = (k.z - 1 >= zlo ? 1u : 0u) | 2u | (k.z + 1 <= zhi ? 4u : 0u);  // dz inside the block
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy) {
+        const std::int32_t nx = k.x + dx, ny = k.y + dy;
+        const bool col_in = static_cast<std::uint32_t>(nx - lo[0]) < static_cast<std::uint32_t>(W) &&
+                            static_cast<std::uint32_t>(ny - lo[1]) < static_cast<std::uint32_t>(W);
+        std::uint32_t m3 = 7u;
+        if (dx == 0 && dy == 0) m3 = 5u;                // not k itself
+        if (from_piece && col_in) m3 &= ~zin;           // in the piece or not a frontier cell
+        if (m3 == 0) continue;
+        m3 &= column3(nx, ny, k.z);
+        for (; m3; m3 &= m3 - 1) {
+          const int b = __builtin_ctz(m3);
+          const CellKey n(nx, ny, k.z + b - 1);
+          const bool nin = col_in && ((zin >> b) & 1u);
+          if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
+          if (!insertSeen(n)) continue;
+          widen(n.x, n.y, n.z);
+          if (++count >= need) return finish(true);
+          todo.push_back(n);
+        }
+      }
   }
   return finish(false);
 }
