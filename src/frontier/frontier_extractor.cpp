@@ -387,9 +387,16 @@ void FrontierExtractor::update(const map::MapChange& change) {
     dedupe(dirty_blocks_);
     std::sort(dirty_blocks_.begin(), dirty_blocks_.end());  // deterministic cluster order
     std::vector<std::uint64_t> dead_ids;
+    // New clusters wait in staged_ until the dead ones are dropped: clusters_
+    // is then compacted once and the new ones appended, instead of growing
+    // it first (a reallocation that moves every cluster) and compacting it
+    // after.
+    staging_ = true;
+    if (staged_.capacity() < 1024) staged_.reserve(1024);
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
     std::sort(changed_masks_.begin(), changed_masks_.end());
     resolveSmallPieces(dirty_blocks_, true, dead_ids);
+    staging_ = false;
     dropClusters(dead_ids);
     timings_.add("frontier/cluster", sw.elapsedSeconds());
     return;
@@ -447,14 +454,31 @@ void FrontierExtractor::dedupe(std::vector<std::uint64_t>& v) {
 }
 
 void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
-  if (dead_ids.empty()) return;
-  std::sort(dead_ids.begin(), dead_ids.end());
-  removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
-  clusters_.erase(std::remove_if(clusters_.begin(), clusters_.end(),
-                                 [&](const FrontierCluster& fc) {
-                                   return std::binary_search(dead_ids.begin(), dead_ids.end(), fc.id);
-                                 }),
-                  clusters_.end());
+  if (!dead_ids.empty()) {
+    std::sort(dead_ids.begin(), dead_ids.end());
+    removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
+    // clusters_ and dead_ids are both sorted by id: one merge pass from the
+    // first dead cluster on (kept clusters move forward, in order).
+    const auto first = std::lower_bound(clusters_.begin(), clusters_.end(), dead_ids.front(),
+                                        [](const FrontierCluster& c, std::uint64_t v) { return c.id < v; });
+    std::size_t w = static_cast<std::size_t>(first - clusters_.begin()), d = 0;
+    for (std::size_t r = w; r < clusters_.size(); ++r) {
+      const std::uint64_t id = clusters_[r].id;
+      while (d < dead_ids.size() && dead_ids[d] < id) ++d;
+      if (d < dead_ids.size() && dead_ids[d] == id) continue;
+      if (w != r) clusters_[w] = std::move(clusters_[r]);
+      ++w;
+    }
+    clusters_.erase(clusters_.begin() + static_cast<std::ptrdiff_t>(w), clusters_.end());
+  }
+  if (!staged_.empty()) {
+    // Staged clusters have larger ids than every cluster in clusters_, so
+    // appending them keeps clusters_ sorted by id.
+    clusters_.reserve(clusters_.size() + staged_.size());
+    for (FrontierCluster& c : staged_)
+      if (!std::binary_search(dead_ids.begin(), dead_ids.end(), c.id)) clusters_.push_back(std::move(c));
+    staged_.clear();
+  }
 }
 
 void FrontierExtractor::recomputeAll() {
@@ -936,8 +960,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     for (std::size_t i = b0; i < e0; ++i) {
       const std::int64_t x = ac[i].x, y = ac[i].y;
       const std::int64_t nc = ac[i].n, sc = ac[i].sz, scc = ac[i].szz;
-      n += nc, sx += x * nc, sy += y * nc, szs += sc;
-      xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+      const std::int64_t xn = x * nc, yn = y * nc;
+      n += nc, sx += xn, sy += yn, szs += sc;
+      xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
       ylo = std::min(ylo, static_cast<std::int32_t>(y)), yhi = std::max(yhi, static_cast<std::int32_t>(y));
       zlo = std::min(zlo, static_cast<std::int32_t>(ac[i].zl));
       zhi = std::max(zhi, static_cast<std::int32_t>(ac[i].zh));
@@ -1051,8 +1076,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         if (p1 < 0.0 && p2 < 0.0) {  // wholly on side a
           const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
           const std::int64_t x = cxi, y = cyi;
-          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
-          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          const std::int64_t xn = x * nc, yn = y * nc;
+          sn += nc, sx += xn, sy += yn, szs += sc;
+          xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
           bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
           bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
           outa[na++] = c;
@@ -1087,8 +1113,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
           if (ma) {
             const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
             const std::int64_t x = cxi, y = cyi;
-            sn += nc, sx += x * nc, sy += y * nc, szs += sc;
-            xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+            const std::int64_t xn = x * nc, yn = y * nc;
+            sn += nc, sx += xn, sy += yn, szs += sc;
+            xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
             bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
             bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
             outa[na++] = c;
@@ -1110,8 +1137,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         {
           const std::int64_t nc = a.n, sc = a.sz, scc = a.szz;
           const std::int64_t x = cxi, y = cyi;
-          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
-          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          const std::int64_t xn = x * nc, yn = y * nc;
+          sn += nc, sx += xn, sy += yn, szs += sc;
+          xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
         }
         bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
         bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(a.zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(a.zh));
@@ -1181,7 +1209,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     fc.id = next_id_++;
     fc.changed = true;
     ids.push_back(fc.id);
-    clusters_.push_back(std::move(fc));
+    (staging_ ? staged_ : clusters_).push_back(std::move(fc));
   }
 }
 

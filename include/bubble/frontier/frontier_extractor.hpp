@@ -297,6 +297,10 @@ class FrontierExtractor {
   std::vector<std::uint32_t> reach_slots_;
   std::vector<std::uint64_t> piece_map_;  ///< componentReaches: piece bits by padded column
   std::vector<FrontierCluster> clusters_;
+  /// update(), column path: clusters emitted in this update, appended to
+  /// clusters_ by dropClusters (staging_ set while they are emitted).
+  std::vector<FrontierCluster> staged_;
+  bool staging_ = false;
   std::vector<std::uint64_t> removed_ids_;
   std::uint64_t next_id_ = 1;
   std::size_t frontier_count_ = 0;
