@@ -189,9 +189,9 @@ struct BoxWords {
 };
 }  // namespace
 
-void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz,
-                                             Mask& out) const {
-  const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
+void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out,
+                                             const map::detail::GridChunk* const* g7) const {
+  const map::detail::GridChunk* g = g7[0];
   out.fill(0);
   if (!g) return;
   const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
@@ -225,7 +225,9 @@ void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, s
     BoxWords box;
   };
   const auto prepare = [&](std::int32_t x, std::int32_t y, std::int32_t z, Nbr& n) {
-    n.g = grid_.findChunkPacked(map::detail::packChunk(x, y, z));
+    // g7: self, x + 1, x - 1, y + 1, y - 1, z + 1, z - 1.
+    const int k = x != cx ? (x > cx ? 1 : 2) : y != cy ? (y > cy ? 3 : 4) : (z > cz ? 5 : 6);
+    n.g = g7[k];
     n.box = boxWords(x, y, z);
   };
   const auto unknownWord = [](const Nbr& n, int w) {
@@ -305,16 +307,61 @@ void FrontierExtractor::update(const map::MapChange& change) {
                                  kmin_.z >> map::detail::kChunkBits};
   const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
                                  kmax_.z >> map::detail::kChunkBits};
+  // Two passes: first every in-box dirty chunk's grid chunks (itself and
+  // its 6 face neighbours) and stored-mask index are looked up (short,
+  // independent hash lookups: their cache misses overlap), then the
+  // detection runs with the next chunk's state words and mask prefetched
+  // (they are cold: a chunk's state bits lie on their own page, and the
+  // lookups and loads of one chunk used to wait for each other).
+  std::vector<DirtyChunk>& dcs = dirty_chunks_;
+  dcs.clear();
+  for (const std::uint64_t packed : dirty) {
+    DirtyChunk d;
+    map::detail::unpackChunk(packed, d.cx, d.cy, d.cz);
+    if (d.cx < ckmin[0] || d.cx > ckmax[0] || d.cy < ckmin[1] || d.cy > ckmax[1] || d.cz < ckmin[2] ||
+        d.cz > ckmax[2])
+      continue;
+    d.packed = packed;
+    d.g[0] = grid_.findChunkPacked(packed);
+    if (d.g[0]) {
+      d.g[1] = grid_.findChunkPacked(map::detail::packChunk(d.cx + 1, d.cy, d.cz));
+      d.g[2] = grid_.findChunkPacked(map::detail::packChunk(d.cx - 1, d.cy, d.cz));
+      d.g[3] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy + 1, d.cz));
+      d.g[4] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy - 1, d.cz));
+      d.g[5] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy, d.cz + 1));
+      d.g[6] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy, d.cz - 1));
+    } else {
+      for (int k = 1; k < 7; ++k) d.g[k] = nullptr;  // not read: no chunk, no frontier
+    }
+    d.mask = mask_table_.find(packed);
+    dcs.push_back(d);
+  }
+  const auto prefetchChunk = [&](const DirtyChunk& d) {
+    constexpr int kLine = 64 / static_cast<int>(sizeof(std::uint64_t));  // words per cache line
+    if (d.mask != map::detail::ChunkTable::kNone)
+      for (int l = 0; l < kWords; l += kLine) __builtin_prefetch(&masks_[d.mask][l]);
+    if (!d.g[0]) return;
+    for (int k = 0; k < 7; ++k) {
+      const map::detail::GridChunk* g = d.g[k];
+      if (!g) continue;
+      // x neighbours: only their face plane's line is read.
+      const int l0 = k == 2 ? kWords - kLine : 0, l1 = k == 1 ? kLine : k == 2 ? kWords : kWords;
+      for (int l = l0; l < l1; l += kLine) {
+        __builtin_prefetch(&g->free_bits[l]);
+        __builtin_prefetch(&g->occ_bits[l]);
+      }
+    }
+  };
   Mask fresh;
   dirty_blocks_.clear();
   changed_masks_.clear();
-  for (const std::uint64_t packed : dirty) {
-    std::int32_t cx, cy, cz;
-    map::detail::unpackChunk(packed, cx, cy, cz);
-    if (cx < ckmin[0] || cx > ckmax[0] || cy < ckmin[1] || cy > ckmax[1] || cz < ckmin[2] || cz > ckmax[2])
-      continue;
-    computeChunkFrontier(cx, cy, cz, fresh);
-    Mask* old = storedMask(packed, false);
+  for (std::size_t di = 0; di < dcs.size(); ++di) {
+    if (di + 1 < dcs.size()) prefetchChunk(dcs[di + 1]);
+    const DirtyChunk& d = dcs[di];
+    const std::uint64_t packed = d.packed;
+    const std::int32_t cx = d.cx, cy = d.cy, cz = d.cz;
+    computeChunkFrontier(cx, cy, cz, fresh, d.g);
+    Mask* old = d.mask == map::detail::ChunkTable::kNone ? nullptr : &masks_[d.mask];
     std::uint64_t any = 0;
     for (const std::uint64_t w : fresh) any |= w;
     if (!old) {

@@ -211,7 +211,19 @@ class FrontierExtractor {
 
   using Mask = map::detail::ChunkMask;
   /// Frontier mask of chunk (cx, cy, cz) from the grid's state bits.
-  void computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out) const;
+  /// g7: the grid chunks of (cx, cy, cz) and of its face neighbours x + 1,
+  /// x - 1, y + 1, y - 1, z + 1, z - 1 (nullptr: none; only g7[0] is read
+  /// when it is nullptr).
+  void computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out,
+                            const map::detail::GridChunk* const* g7) const;
+  /// update(): an in-box chunk to re-examine, with its lookups done.
+  struct DirtyChunk {
+    std::uint64_t packed;
+    std::int32_t cx, cy, cz;
+    std::uint32_t mask;  ///< index into masks_, or ChunkTable::kNone
+    const map::detail::GridChunk* g[7];
+  };
+  std::vector<DirtyChunk> dirty_chunks_;
   Mask* storedMask(std::uint64_t packed, bool create);
   const Mask* findMask(std::uint64_t packed) const;
 
