@@ -275,16 +275,31 @@ void FrontierExtractor::update(const map::MapChange& change) {
   // neighbours (a cell's frontier status depends on its 6-neighbours only).
   std::vector<std::uint64_t>& dirty = dirty_;
   dirty.clear();
+  // Only chunks that hold cells of the box are kept (the others have no
+  // frontier): a scan's rays change as many chunks above and below the
+  // box as in it, so the list to dedupe and sort is much shorter.
+  const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
+                                 kmin_.z >> map::detail::kChunkBits};
+  const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
+                                 kmax_.z >> map::detail::kChunkBits};
+  const auto addIfInBox = [&](std::int32_t cx, std::int32_t cy, std::int32_t cz) {
+    if (cx < ckmin[0] || cx > ckmax[0] || cy < ckmin[1] || cy > ckmax[1] || cz < ckmin[2] || cz > ckmax[2]) return;
+    dirty.push_back(map::detail::packChunk(cx, cy, cz));
+  };
   const auto addWithNeighbours = [&](std::uint64_t packed) {
     std::int32_t cx, cy, cz;
     map::detail::unpackChunk(packed, cx, cy, cz);
-    dirty.push_back(packed);
-    dirty.push_back(map::detail::packChunk(cx + 1, cy, cz));
-    dirty.push_back(map::detail::packChunk(cx - 1, cy, cz));
-    dirty.push_back(map::detail::packChunk(cx, cy + 1, cz));
-    dirty.push_back(map::detail::packChunk(cx, cy - 1, cz));
-    dirty.push_back(map::detail::packChunk(cx, cy, cz + 1));
-    dirty.push_back(map::detail::packChunk(cx, cy, cz - 1));
+    // The box in chunks grown by one: no face neighbour of a chunk outside it is in the box.
+    if (cx < ckmin[0] - 1 || cx > ckmax[0] + 1 || cy < ckmin[1] - 1 || cy > ckmax[1] + 1 || cz < ckmin[2] - 1 ||
+        cz > ckmax[2] + 1)
+      return;
+    addIfInBox(cx, cy, cz);
+    addIfInBox(cx + 1, cy, cz);
+    addIfInBox(cx - 1, cy, cz);
+    addIfInBox(cx, cy + 1, cz);
+    addIfInBox(cx, cy - 1, cz);
+    addIfInBox(cx, cy, cz + 1);
+    addIfInBox(cx, cy, cz - 1);
   };
   if (!change.changed_chunks.empty()) {
     for (const std::uint64_t c : change.changed_chunks) addWithNeighbours(c);
@@ -303,10 +318,6 @@ void FrontierExtractor::update(const map::MapChange& change) {
   // per face in the scan's first-change order.
   std::sort(dirty.begin(), dirty.end());
 
-  const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
-                                 kmin_.z >> map::detail::kChunkBits};
-  const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
-                                 kmax_.z >> map::detail::kChunkBits};
   // Two passes: first every in-box dirty chunk's grid chunks (itself and
   // its 6 face neighbours) and stored-mask index are looked up (short,
   // independent hash lookups: their cache misses overlap), then the
@@ -1438,6 +1449,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       for (std::size_t i = 0; i < nt; ++i) touched_bits_[tch[i] >> 6] |= 1ull << (tch[i] & 63);
       sc_col.clear();
       sc_bits.clear();
+      sc_col.reserve(nt);  // one allocation at most (the vectors are recycled ones of any size)
+      sc_bits.reserve(nt);
       for (std::size_t w = c0 >> 6; w < nbw; ++w) {
         for (std::uint64_t v = touched_bits_[w]; v; v &= v - 1) {
           const std::size_t ci = (w << 6) | static_cast<std::size_t>(__builtin_ctzll(v));
@@ -1659,12 +1672,17 @@ void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blo
     map::detail::unpackChunk(b, bx, by, bz);
     for (int dx = -rad; dx <= rad; ++dx)
       for (int dy = -rad; dy <= rad; ++dy)
-        for (int dz = -rad; dz <= rad; ++dz) {
-          const std::uint64_t nb = map::detail::packChunk(bx + dx, by + dy, bz + dz);
-          if (block_comps_.count(nb)) todo.push_back(nb);
-        }
+        for (int dz = -rad; dz <= rad; ++dz) todo.push_back(map::detail::packChunk(bx + dx, by + dy, bz + dz));
   }
+  // Candidates first deduplicated (neighbouring dirty blocks share most of
+  // their rings), then looked up once each.
   dedupe(todo);
+  {
+    std::size_t m = 0;
+    for (const std::uint64_t b : todo)
+      if (block_comps_.count(b)) todo[m++] = b;
+    todo.resize(m);
+  }
   std::sort(todo.begin(), todo.end());  // deterministic id order
   // A piece resolved before is looked at again only when its watch box (see
   // componentReaches) meets a chunk whose frontier mask changed (sorted
