@@ -1121,9 +1121,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
       // Threshold estimate by the reciprocal (no division per crossed
-      // column); the exact steps below on the very doubles the side test
-      // forms fix it (A + az z is monotone in z, so the result does not
-      // depend on the estimate).
+      // column); the check and steps below on the very doubles the side
+      // test forms make it exact (A + az z is monotone in z, so the result
+      // does not depend on the estimate).
       const double inv_az = 1.0 / az;
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const ArenaCol c = ac[i];
@@ -1150,17 +1150,27 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         }
         const std::uint64_t w = c.bits;
         std::uint64_t ma;
+        // The threshold t: from e = floor(-A / a_z) (clamped to the column),
+        // one branch-free step up covers the rounding of the estimate; t is
+        // then checked against its definition and, should the check fail,
+        // found by the exact steps (the loops; never needed on the bench).
+        const auto p = [&](std::int64_t z) { return A + az * static_cast<double>(z); };
+        const std::int64_t e =
+            static_cast<std::int64_t>(std::max(-1.0, std::min(65.0, -A * inv_az)));  // truncation = floor here
+        std::int64_t t = std::max(zl, std::min(zh + 1, e));
         if (az > 0.0) {  // side a: z below the first z with p >= 0
-          std::int64_t t = static_cast<std::int64_t>(std::ceil(-A * inv_az));
-          t = std::max(zl, std::min(zh + 1, t));
-          while (t > zl && A + az * static_cast<double>(t - 1) >= 0.0) --t;
-          while (t <= zh && A + az * static_cast<double>(t) < 0.0) ++t;
+          t += static_cast<std::int64_t>((t <= zh) & (p(t) < 0.0));
+          if (!((t == zl || p(t - 1) < 0.0) && (t > zh || p(t) >= 0.0))) {
+            while (t > zl && p(t - 1) >= 0.0) --t;
+            while (t <= zh && p(t) < 0.0) ++t;
+          }
           ma = w & lowBits(t);
         } else {  // az < 0 (az == 0 gives p1 == p2): side a from the first z with p < 0
-          std::int64_t t = static_cast<std::int64_t>(std::floor(-A * inv_az)) + 1;
-          t = std::max(zl, std::min(zh + 1, t));
-          while (t > zl && A + az * static_cast<double>(t - 1) < 0.0) --t;
-          while (t <= zh && A + az * static_cast<double>(t) >= 0.0) ++t;
+          t += static_cast<std::int64_t>((t <= zh) & (p(t) >= 0.0));
+          if (!((t == zl || p(t - 1) >= 0.0) && (t > zh || p(t) < 0.0))) {
+            while (t > zl && p(t - 1) < 0.0) --t;
+            while (t <= zh && p(t) >= 0.0) ++t;
+          }
           ma = w & ~lowBits(t);
         }
         const std::uint64_t mb = w & ~ma;
