@@ -1345,13 +1345,13 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           if (!v) continue;
           const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
           const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
+          // Branch-free over the 4 lanes (whether a lane holds bits is
+          // unpredictable; an empty lane ORs zeros).
           for (int j = 0; j < 4; ++j) {
             const std::uint64_t seg = (v >> (16 * j)) & 0xFFFFull;
-            if (seg) {
-              const std::size_t c = x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j);
-              cols_[c] |= seg << (16 * iz);
-              nonzero_bits_[c >> 6] |= 1ull << (c & 63);
-            }
+            const std::size_t c = x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j);
+            cols_[c] |= seg << (16 * iz);
+            nonzero_bits_[c >> 6] |= static_cast<std::uint64_t>(seg != 0) << (c & 63);
           }
         }
       }
