@@ -1624,13 +1624,16 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
     if (lz == 0) return ((lane & 3u) << 1) | ((laneOf(x, y, cz - 1) >> map::detail::kChunkMask) & 1u);
     return ((lane >> (map::detail::kChunkMask - 1)) & 3u) | ((laneOf(x, y, cz + 1) & 1u) << 2);
   };
-  const std::int32_t zlo = lo[2], zhi = lo[2] + W - 1;
   while (!todo.empty()) {
     const CellKey k = todo.back();
     todo.pop_back();
     const bool from_piece = inBlock(k.x, k.y, k.z) && inPiece(k.x, k.y, k.z);
     // Neighbours in the order dx, dy, dz ascending (the order of kN26).
-    const std::uint32_t zin = (k.z - 1 >= zlo ? 1u : 0u) | 2u | (k.z + 1 <= zhi ? 4u : 0u);  // dz inside the block
+    // Bit 1 + dz: z + dz lies in the block's z range (k may lie outside it).
+    std::uint32_t zin = 0;
+    for (int dz = -1; dz <= 1; ++dz)
+      zin |= static_cast<std::uint32_t>(static_cast<std::uint32_t>(k.z + dz - lo[2]) < static_cast<std::uint32_t>(W))
+             << (dz + 1);
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy) {
         const std::int32_t nx = k.x + dx, ny = k.y + dy;
