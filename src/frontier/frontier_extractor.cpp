@@ -189,9 +189,9 @@ struct BoxWords {
 };
 }  // namespace
 
-void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz,
-                                             Mask& out) const {
-  const map::detail::GridChunk* g = grid_.findChunkPacked(map::detail::packChunk(cx, cy, cz));
+void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, std::int32_t cz, Mask& out,
+                                             const map::detail::GridChunk* const* g7) const {
+  const map::detail::GridChunk* g = g7[0];
   out.fill(0);
   if (!g) return;
   const std::int32_t kmn[3] = {kmin_.x, kmin_.y, kmin_.z}, kmx[3] = {kmax_.x, kmax_.y, kmax_.z};
@@ -225,7 +225,9 @@ void FrontierExtractor::computeChunkFrontier(std::int32_t cx, std::int32_t cy, s
     BoxWords box;
   };
   const auto prepare = [&](std::int32_t x, std::int32_t y, std::int32_t z, Nbr& n) {
-    n.g = grid_.findChunkPacked(map::detail::packChunk(x, y, z));
+    // g7: self, x + 1, x - 1, y + 1, y - 1, z + 1, z - 1.
+    const int k = x != cx ? (x > cx ? 1 : 2) : y != cy ? (y > cy ? 3 : 4) : (z > cz ? 5 : 6);
+    n.g = g7[k];
     n.box = boxWords(x, y, z);
   };
   const auto unknownWord = [](const Nbr& n, int w) {
@@ -273,16 +275,31 @@ void FrontierExtractor::update(const map::MapChange& change) {
   // neighbours (a cell's frontier status depends on its 6-neighbours only).
   std::vector<std::uint64_t>& dirty = dirty_;
   dirty.clear();
+  // Only chunks that hold cells of the box are kept (the others have no
+  // frontier): a scan's rays change as many chunks above and below the
+  // box as in it, so the list to dedupe and sort is much shorter.
+  const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
+                                 kmin_.z >> map::detail::kChunkBits};
+  const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
+                                 kmax_.z >> map::detail::kChunkBits};
+  const auto addIfInBox = [&](std::int32_t cx, std::int32_t cy, std::int32_t cz) {
+    if (cx < ckmin[0] || cx > ckmax[0] || cy < ckmin[1] || cy > ckmax[1] || cz < ckmin[2] || cz > ckmax[2]) return;
+    dirty.push_back(map::detail::packChunk(cx, cy, cz));
+  };
   const auto addWithNeighbours = [&](std::uint64_t packed) {
     std::int32_t cx, cy, cz;
     map::detail::unpackChunk(packed, cx, cy, cz);
-    dirty.push_back(packed);
-    dirty.push_back(map::detail::packChunk(cx + 1, cy, cz));
-    dirty.push_back(map::detail::packChunk(cx - 1, cy, cz));
-    dirty.push_back(map::detail::packChunk(cx, cy + 1, cz));
-    dirty.push_back(map::detail::packChunk(cx, cy - 1, cz));
-    dirty.push_back(map::detail::packChunk(cx, cy, cz + 1));
-    dirty.push_back(map::detail::packChunk(cx, cy, cz - 1));
+    // The box in chunks grown by one: no face neighbour of a chunk outside it is in the box.
+    if (cx < ckmin[0] - 1 || cx > ckmax[0] + 1 || cy < ckmin[1] - 1 || cy > ckmax[1] + 1 || cz < ckmin[2] - 1 ||
+        cz > ckmax[2] + 1)
+      return;
+    addIfInBox(cx, cy, cz);
+    addIfInBox(cx + 1, cy, cz);
+    addIfInBox(cx - 1, cy, cz);
+    addIfInBox(cx, cy + 1, cz);
+    addIfInBox(cx, cy - 1, cz);
+    addIfInBox(cx, cy, cz + 1);
+    addIfInBox(cx, cy, cz - 1);
   };
   if (!change.changed_chunks.empty()) {
     for (const std::uint64_t c : change.changed_chunks) addWithNeighbours(c);
@@ -301,20 +318,61 @@ void FrontierExtractor::update(const map::MapChange& change) {
   // per face in the scan's first-change order.
   std::sort(dirty.begin(), dirty.end());
 
-  const std::int32_t ckmin[3] = {kmin_.x >> map::detail::kChunkBits, kmin_.y >> map::detail::kChunkBits,
-                                 kmin_.z >> map::detail::kChunkBits};
-  const std::int32_t ckmax[3] = {kmax_.x >> map::detail::kChunkBits, kmax_.y >> map::detail::kChunkBits,
-                                 kmax_.z >> map::detail::kChunkBits};
+  // Two passes: first every in-box dirty chunk's grid chunks (itself and
+  // its 6 face neighbours) and stored-mask index are looked up (short,
+  // independent hash lookups: their cache misses overlap), then the
+  // detection runs with the next chunk's state words and mask prefetched
+  // (they are cold: a chunk's state bits lie on their own page, and the
+  // lookups and loads of one chunk used to wait for each other).
+  std::vector<DirtyChunk>& dcs = dirty_chunks_;
+  dcs.clear();
+  for (const std::uint64_t packed : dirty) {
+    DirtyChunk d;
+    map::detail::unpackChunk(packed, d.cx, d.cy, d.cz);
+    if (d.cx < ckmin[0] || d.cx > ckmax[0] || d.cy < ckmin[1] || d.cy > ckmax[1] || d.cz < ckmin[2] ||
+        d.cz > ckmax[2])
+      continue;
+    d.packed = packed;
+    d.g[0] = grid_.findChunkPacked(packed);
+    if (d.g[0]) {
+      d.g[1] = grid_.findChunkPacked(map::detail::packChunk(d.cx + 1, d.cy, d.cz));
+      d.g[2] = grid_.findChunkPacked(map::detail::packChunk(d.cx - 1, d.cy, d.cz));
+      d.g[3] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy + 1, d.cz));
+      d.g[4] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy - 1, d.cz));
+      d.g[5] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy, d.cz + 1));
+      d.g[6] = grid_.findChunkPacked(map::detail::packChunk(d.cx, d.cy, d.cz - 1));
+    } else {
+      for (int k = 1; k < 7; ++k) d.g[k] = nullptr;  // not read: no chunk, no frontier
+    }
+    d.mask = mask_table_.find(packed);
+    dcs.push_back(d);
+  }
+  const auto prefetchChunk = [&](const DirtyChunk& d) {
+    constexpr int kLine = 64 / static_cast<int>(sizeof(std::uint64_t));  // words per cache line
+    if (d.mask != map::detail::ChunkTable::kNone)
+      for (int l = 0; l < kWords; l += kLine) __builtin_prefetch(&masks_[d.mask][l]);
+    if (!d.g[0]) return;
+    for (int k = 0; k < 7; ++k) {
+      const map::detail::GridChunk* g = d.g[k];
+      if (!g) continue;
+      // x neighbours: only their face plane's line is read.
+      const int l0 = k == 2 ? kWords - kLine : 0, l1 = k == 1 ? kLine : k == 2 ? kWords : kWords;
+      for (int l = l0; l < l1; l += kLine) {
+        __builtin_prefetch(&g->free_bits[l]);
+        __builtin_prefetch(&g->occ_bits[l]);
+      }
+    }
+  };
   Mask fresh;
   dirty_blocks_.clear();
   changed_masks_.clear();
-  for (const std::uint64_t packed : dirty) {
-    std::int32_t cx, cy, cz;
-    map::detail::unpackChunk(packed, cx, cy, cz);
-    if (cx < ckmin[0] || cx > ckmax[0] || cy < ckmin[1] || cy > ckmax[1] || cz < ckmin[2] || cz > ckmax[2])
-      continue;
-    computeChunkFrontier(cx, cy, cz, fresh);
-    Mask* old = storedMask(packed, false);
+  for (std::size_t di = 0; di < dcs.size(); ++di) {
+    if (di + 1 < dcs.size()) prefetchChunk(dcs[di + 1]);
+    const DirtyChunk& d = dcs[di];
+    const std::uint64_t packed = d.packed;
+    const std::int32_t cx = d.cx, cy = d.cy, cz = d.cz;
+    computeChunkFrontier(cx, cy, cz, fresh, d.g);
+    Mask* old = d.mask == map::detail::ChunkTable::kNone ? nullptr : &masks_[d.mask];
     std::uint64_t any = 0;
     for (const std::uint64_t w : fresh) any |= w;
     if (!old) {
@@ -387,9 +445,16 @@ void FrontierExtractor::update(const map::MapChange& change) {
     dedupe(dirty_blocks_);
     std::sort(dirty_blocks_.begin(), dirty_blocks_.end());  // deterministic cluster order
     std::vector<std::uint64_t> dead_ids;
+    // New clusters wait in staged_ until the dead ones are dropped: clusters_
+    // is then compacted once and the new ones appended, instead of growing
+    // it first (a reallocation that moves every cluster) and compacting it
+    // after.
+    staging_ = true;
+    if (staged_.capacity() < 1024) staged_.reserve(1024);
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
     std::sort(changed_masks_.begin(), changed_masks_.end());
     resolveSmallPieces(dirty_blocks_, true, dead_ids);
+    staging_ = false;
     dropClusters(dead_ids);
     timings_.add("frontier/cluster", sw.elapsedSeconds());
     return;
@@ -447,14 +512,31 @@ void FrontierExtractor::dedupe(std::vector<std::uint64_t>& v) {
 }
 
 void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
-  if (dead_ids.empty()) return;
-  std::sort(dead_ids.begin(), dead_ids.end());
-  removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
-  clusters_.erase(std::remove_if(clusters_.begin(), clusters_.end(),
-                                 [&](const FrontierCluster& fc) {
-                                   return std::binary_search(dead_ids.begin(), dead_ids.end(), fc.id);
-                                 }),
-                  clusters_.end());
+  if (!dead_ids.empty()) {
+    std::sort(dead_ids.begin(), dead_ids.end());
+    removed_ids_.insert(removed_ids_.end(), dead_ids.begin(), dead_ids.end());
+    // clusters_ and dead_ids are both sorted by id: one merge pass from the
+    // first dead cluster on (kept clusters move forward, in order).
+    const auto first = std::lower_bound(clusters_.begin(), clusters_.end(), dead_ids.front(),
+                                        [](const FrontierCluster& c, std::uint64_t v) { return c.id < v; });
+    std::size_t w = static_cast<std::size_t>(first - clusters_.begin()), d = 0;
+    for (std::size_t r = w; r < clusters_.size(); ++r) {
+      const std::uint64_t id = clusters_[r].id;
+      while (d < dead_ids.size() && dead_ids[d] < id) ++d;
+      if (d < dead_ids.size() && dead_ids[d] == id) continue;
+      if (w != r) clusters_[w] = std::move(clusters_[r]);
+      ++w;
+    }
+    clusters_.erase(clusters_.begin() + static_cast<std::ptrdiff_t>(w), clusters_.end());
+  }
+  if (!staged_.empty()) {
+    // Staged clusters have larger ids than every cluster in clusters_, so
+    // appending them keeps clusters_ sorted by id.
+    clusters_.reserve(clusters_.size() + staged_.size());
+    for (FrontierCluster& c : staged_)
+      if (!std::binary_search(dead_ids.begin(), dead_ids.end(), c.id)) clusters_.push_back(std::move(c));
+    staged_.clear();
+  }
 }
 
 void FrontierExtractor::recomputeAll() {
@@ -936,8 +1018,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     for (std::size_t i = b0; i < e0; ++i) {
       const std::int64_t x = ac[i].x, y = ac[i].y;
       const std::int64_t nc = ac[i].n, sc = ac[i].sz, scc = ac[i].szz;
-      n += nc, sx += x * nc, sy += y * nc, szs += sc;
-      xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+      const std::int64_t xn = x * nc, yn = y * nc;
+      n += nc, sx += xn, sy += yn, szs += sc;
+      xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
       ylo = std::min(ylo, static_cast<std::int32_t>(y)), yhi = std::max(yhi, static_cast<std::int32_t>(y));
       zlo = std::min(zlo, static_cast<std::int32_t>(ac[i].zl));
       zhi = std::max(zhi, static_cast<std::int32_t>(ac[i].zh));
@@ -1037,6 +1120,11 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
                              std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
+      // Threshold estimate by the reciprocal (no division per crossed
+      // column); the check and steps below on the very doubles the side
+      // test forms make it exact (A + az z is monotone in z, so the result
+      // does not depend on the estimate).
+      const double inv_az = 1.0 / az;
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const ArenaCol c = ac[i];
         const std::int32_t cxi = c.x, cyi = c.y;
@@ -1046,8 +1134,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         if (p1 < 0.0 && p2 < 0.0) {  // wholly on side a
           const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
           const std::int64_t x = cxi, y = cyi;
-          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
-          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          const std::int64_t xn = x * nc, yn = y * nc;
+          sn += nc, sx += xn, sy += yn, szs += sc;
+          xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
           bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
           bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
           outa[na++] = c;
@@ -1061,17 +1150,27 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         }
         const std::uint64_t w = c.bits;
         std::uint64_t ma;
+        // The threshold t: from e = floor(-A / a_z) (clamped to the column),
+        // one branch-free step up covers the rounding of the estimate; t is
+        // then checked against its definition and, should the check fail,
+        // found by the exact steps (the loops; never needed on the bench).
+        const auto p = [&](std::int64_t z) { return A + az * static_cast<double>(z); };
+        const std::int64_t e =
+            static_cast<std::int64_t>(std::max(-1.0, std::min(65.0, -A * inv_az)));  // truncation = floor here
+        std::int64_t t = std::max(zl, std::min(zh + 1, e));
         if (az > 0.0) {  // side a: z below the first z with p >= 0
-          std::int64_t t = static_cast<std::int64_t>(std::ceil(-A / az));
-          t = std::max(zl, std::min(zh + 1, t));
-          while (t > zl && A + az * static_cast<double>(t - 1) >= 0.0) --t;
-          while (t <= zh && A + az * static_cast<double>(t) < 0.0) ++t;
+          t += static_cast<std::int64_t>((t <= zh) & (p(t) < 0.0));
+          if (!((t == zl || p(t - 1) < 0.0) && (t > zh || p(t) >= 0.0))) {
+            while (t > zl && p(t - 1) >= 0.0) --t;
+            while (t <= zh && p(t) < 0.0) ++t;
+          }
           ma = w & lowBits(t);
         } else {  // az < 0 (az == 0 gives p1 == p2): side a from the first z with p < 0
-          std::int64_t t = static_cast<std::int64_t>(std::floor(-A / az)) + 1;
-          t = std::max(zl, std::min(zh + 1, t));
-          while (t > zl && A + az * static_cast<double>(t - 1) < 0.0) --t;
-          while (t <= zh && A + az * static_cast<double>(t) >= 0.0) ++t;
+          t += static_cast<std::int64_t>((t <= zh) & (p(t) >= 0.0));
+          if (!((t == zl || p(t - 1) >= 0.0) && (t > zh || p(t) < 0.0))) {
+            while (t > zl && p(t - 1) < 0.0) --t;
+            while (t <= zh && p(t) >= 0.0) ++t;
+          }
           ma = w & ~lowBits(t);
         }
         const std::uint64_t mb = w & ~ma;
@@ -1082,8 +1181,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
           if (ma) {
             const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
             const std::int64_t x = cxi, y = cyi;
-            sn += nc, sx += x * nc, sy += y * nc, szs += sc;
-            xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+            const std::int64_t xn = x * nc, yn = y * nc;
+            sn += nc, sx += xn, sy += yn, szs += sc;
+            xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
             bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
             bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
             outa[na++] = c;
@@ -1105,8 +1205,9 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         {
           const std::int64_t nc = a.n, sc = a.sz, scc = a.szz;
           const std::int64_t x = cxi, y = cyi;
-          sn += nc, sx += x * nc, sy += y * nc, szs += sc;
-          xx += x * x * nc, xy += x * y * nc, xz += x * sc, yy += y * y * nc, yz += y * sc, zz += scc;
+          const std::int64_t xn = x * nc, yn = y * nc;
+          sn += nc, sx += xn, sy += yn, szs += sc;
+          xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
         }
         bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
         bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(a.zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(a.zh));
@@ -1176,7 +1277,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     fc.id = next_id_++;
     fc.changed = true;
     ids.push_back(fc.id);
-    clusters_.push_back(std::move(fc));
+    (staging_ ? staged_ : clusters_).push_back(std::move(fc));
   }
 }
 
@@ -1244,13 +1345,13 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
           if (!v) continue;
           const std::size_t x = static_cast<std::size_t>(ix * map::detail::kChunkDim + (w >> 2) + 1);
           const std::size_t y0 = static_cast<std::size_t>(iy * map::detail::kChunkDim + ((w & 3) << 2) + 1);
+          // Branch-free over the 4 lanes (whether a lane holds bits is
+          // unpredictable; an empty lane ORs zeros).
           for (int j = 0; j < 4; ++j) {
             const std::uint64_t seg = (v >> (16 * j)) & 0xFFFFull;
-            if (seg) {
-              const std::size_t c = x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j);
-              cols_[c] |= seg << (16 * iz);
-              nonzero_bits_[c >> 6] |= 1ull << (c & 63);
-            }
+            const std::size_t c = x * static_cast<std::size_t>(P) + y0 + static_cast<std::size_t>(j);
+            cols_[c] |= seg << (16 * iz);
+            nonzero_bits_[c >> 6] |= static_cast<std::uint64_t>(seg != 0) << (c & 63);
           }
         }
       }
@@ -1358,6 +1459,8 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
       for (std::size_t i = 0; i < nt; ++i) touched_bits_[tch[i] >> 6] |= 1ull << (tch[i] & 63);
       sc_col.clear();
       sc_bits.clear();
+      sc_col.reserve(nt);  // one allocation at most (the vectors are recycled ones of any size)
+      sc_bits.reserve(nt);
       for (std::size_t w = c0 >> 6; w < nbw; ++w) {
         for (std::uint64_t v = touched_bits_[w]; v; v &= v - 1) {
           const std::size_t ci = (w << 6) | static_cast<std::size_t>(__builtin_ctzll(v));
@@ -1500,31 +1603,58 @@ bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& 
   std::uint64_t cache_key[8];
   const Mask* cache_mask[8];
   for (int i = 0; i < 8; ++i) cache_key[i] = ~0ull, cache_mask[i] = nullptr;
-  const auto frontierAt = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
-    const std::uint64_t c = map::detail::chunkOfKey(x, y, z);
-    const int slot = static_cast<int>(((x >> map::detail::kChunkBits) & 1) | (((y >> map::detail::kChunkBits) & 1) << 1) |
-                                      (((z >> map::detail::kChunkBits) & 1) << 2));
+  // The frontier bits of column (x, y) at z - 1, z, z + 1 (bits 0, 1, 2):
+  // one mask word per chunk the three cells lie in, so a cell's 26
+  // neighbours take 9 column lookups, not 26 cell lookups.
+  const auto laneOf = [&](std::int32_t x, std::int32_t y, std::int32_t cz) -> std::uint32_t {
+    const std::int32_t cx = x >> map::detail::kChunkBits, cy = y >> map::detail::kChunkBits;
+    const std::uint64_t c = map::detail::packChunk(cx, cy, cz);
+    const int slot = static_cast<int>((cx & 1) | ((cy & 1) << 1) | ((cz & 1) << 2));
     if (cache_key[slot] != c) cache_key[slot] = c, cache_mask[slot] = findMask(c);
     const Mask* m = cache_mask[slot];
-    if (!m) return false;
-    const int li = map::detail::localIndexOfKey(x, y, z);
-    return (((*m)[li >> 6] >> (li & 63)) & 1ull) != 0;
+    if (!m) return 0;
+    const int lx = x & map::detail::kChunkMask, ly = y & map::detail::kChunkMask;
+    return static_cast<std::uint32_t>(((*m)[(lx << 2) | (ly >> 2)] >> (16 * (ly & 3))) & 0xFFFFu);
+  };
+  const auto column3 = [&](std::int32_t x, std::int32_t y, std::int32_t z) -> std::uint32_t {
+    const std::int32_t cz = z >> map::detail::kChunkBits;
+    const int lz = z & map::detail::kChunkMask;
+    const std::uint32_t lane = laneOf(x, y, cz);
+    if (lz >= 1 && lz <= map::detail::kChunkMask - 1) return (lane >> (lz - 1)) & 7u;
+    if (lz == 0) return ((lane & 3u) << 1) | ((laneOf(x, y, cz - 1) >> map::detail::kChunkMask) & 1u);
+    return ((lane >> (map::detail::kChunkMask - 1)) & 3u) | ((laneOf(x, y, cz + 1) & 1u) << 2);
   };
   while (!todo.empty()) {
     const CellKey k = todo.back();
     todo.pop_back();
     const bool from_piece = inBlock(k.x, k.y, k.z) && inPiece(k.x, k.y, k.z);
-    for (int j = 0; j < 26; ++j) {
-      const CellKey n(k.x + kN26.d[j][0], k.y + kN26.d[j][1], k.z + kN26.d[j][2]);
-      const bool nin = inBlock(n.x, n.y, n.z);
-      if (from_piece && nin) continue;  // in the piece or not a frontier cell
-      if (!frontierAt(n.x, n.y, n.z)) continue;
-      if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
-      if (!insertSeen(n)) continue;
-      widen(n.x, n.y, n.z);
-      if (++count >= need) return finish(true);
-      todo.push_back(n);
-    }
+    // Neighbours in the order dx, dy, dz ascending (the order of kN26).
+    // Bit 1 + dz: z + dz lies in the block's z range (k may lie outside it).
+    std::uint32_t zin = 0;
+    for (int dz = -1; dz <= 1; ++dz)
+      zin |= static_cast<std::uint32_t>(static_cast<std::uint32_t>(k.z + dz - lo[2]) < static_cast<std::uint32_t>(W))
+             << (dz + 1);
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy) {
+        const std::int32_t nx = k.x + dx, ny = k.y + dy;
+        const bool col_in = static_cast<std::uint32_t>(nx - lo[0]) < static_cast<std::uint32_t>(W) &&
+                            static_cast<std::uint32_t>(ny - lo[1]) < static_cast<std::uint32_t>(W);
+        std::uint32_t m3 = 7u;
+        if (dx == 0 && dy == 0) m3 = 5u;                // not k itself
+        if (from_piece && col_in) m3 &= ~zin;           // in the piece or not a frontier cell
+        if (m3 == 0) continue;
+        m3 &= column3(nx, ny, k.z);
+        for (; m3; m3 &= m3 - 1) {
+          const int b = __builtin_ctz(m3);
+          const CellKey n(nx, ny, k.z + b - 1);
+          const bool nin = col_in && ((zin >> b) & 1u);
+          if (nin && inPiece(n.x, n.y, n.z)) continue;  // counted already
+          if (!insertSeen(n)) continue;
+          widen(n.x, n.y, n.z);
+          if (++count >= need) return finish(true);
+          todo.push_back(n);
+        }
+      }
   }
   return finish(false);
 }
@@ -1555,12 +1685,17 @@ void FrontierExtractor::resolveSmallPieces(const std::vector<std::uint64_t>& blo
     map::detail::unpackChunk(b, bx, by, bz);
     for (int dx = -rad; dx <= rad; ++dx)
       for (int dy = -rad; dy <= rad; ++dy)
-        for (int dz = -rad; dz <= rad; ++dz) {
-          const std::uint64_t nb = map::detail::packChunk(bx + dx, by + dy, bz + dz);
-          if (block_comps_.count(nb)) todo.push_back(nb);
-        }
+        for (int dz = -rad; dz <= rad; ++dz) todo.push_back(map::detail::packChunk(bx + dx, by + dy, bz + dz));
   }
+  // Candidates first deduplicated (neighbouring dirty blocks share most of
+  // their rings), then looked up once each.
   dedupe(todo);
+  {
+    std::size_t m = 0;
+    for (const std::uint64_t b : todo)
+      if (block_comps_.count(b)) todo[m++] = b;
+    todo.resize(m);
+  }
   std::sort(todo.begin(), todo.end());  // deterministic id order
   // A piece resolved before is looked at again only when its watch box (see
   // componentReaches) meets a chunk whose frontier mask changed (sorted
