@@ -71,10 +71,17 @@ class CellTable {
   std::size_t mask_ = 0, full_ = 0;
 };
 
-/// A viewpoint plus the explorer's id for it (stable while its cluster is).
+/// A viewpoint plus the explorer's id for it (stable while its cluster is,
+/// and, under Bubble, while region-level reuse keeps it: refreshViewpoints).
 struct CachedViewpoint {
   viewpoint::Viewpoint vp;
   std::uint64_t uid = 0;
+  /// Bumped when reuse re-attached it with fewer covered cells (cands holds
+  /// a copy: uid and revision tell whether that copy is current).
+  std::uint32_t revision = 0;
+  /// vp.coverage when the generator emitted it (reuse keeps a viewpoint only
+  /// while it still sees a fraction of these).
+  std::size_t generated_coverage = 0;
   /// How many of vp.covered_cells are dead (Impl::isDead), kept current by
   /// refreshViewpoints from Impl::newly_dead instead of re-testing every
   /// covered cell of every cached viewpoint in every plan.

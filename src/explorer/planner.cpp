@@ -250,15 +250,30 @@ void Explorer::Impl::refreshViewpoints() {
     fresh.push_back(std::move(f));
   }
   // Forget the viewpoints (and their cached costs) of clusters that are gone.
+  // Region-level reuse (Bubble; SphereViewpointParams::reuse_min_live_fraction
+  // > 0): their viewpoints are first offered to the fresh clusters. With a
+  // 360-degree sensor nearly every cluster in range changes between two
+  // plans (its id with it), while most of a viewpoint's cells stay frontier:
+  // a viewpoint that still sees enough of them keeps its uid (and its skip
+  // record) and is re-attached; the generator runs only on the cells no kept
+  // viewpoint claimed (docs/explorer.md).
+  const bool reuse = p.strategy == Strategy::Bubble && p.sphere.reuse_min_live_fraction > 0.0 && !fresh.empty();
+  std::vector<CachedViewpoint> gone;
   std::unordered_set<std::uint64_t> dead_uids;
   for (auto it = vp_by_cluster.begin(); it != vp_by_cluster.end();) {
     if (!alive.count(it->first)) {
-      for (const auto& cv : it->second) dead_uids.insert(cv.uid);
+      for (auto& cv : it->second) {
+        dead_uids.insert(cv.uid);
+        if (reuse && cv.dead * 2 <= cv.vp.covered_cells.size()) gone.push_back(std::move(cv));
+      }
       it = vp_by_cluster.erase(it);
     } else {
       ++it;
     }
   }
+  // By uid (vp_by_cluster's order is the hash map's): reuse is deterministic.
+  std::sort(gone.begin(), gone.end(),
+            [](const CachedViewpoint& a, const CachedViewpoint& b) { return a.uid < b.uid; });
   // The cells that became dead since the last plan, counted against the
   // cached viewpoints covering them (before the new viewpoints below, whose
   // counts start from the current state).
@@ -281,6 +296,34 @@ void Explorer::Impl::refreshViewpoints() {
       }
     newly_dead.clear();
   }
+  std::vector<CachedViewpoint> kept;
+  viewpoint::ReuseResult reused;
+  if (reuse && !gone.empty()) {
+    std::vector<viewpoint::Viewpoint> prev;
+    std::vector<std::size_t> prev_coverage;
+    prev.reserve(gone.size());
+    prev_coverage.reserve(gone.size());
+    for (auto& cv : gone) {
+      prev.push_back(std::move(cv.vp));
+      prev_coverage.push_back(cv.generated_coverage);
+    }
+    reused = sphere_gen.reuse(prev, prev_coverage, fresh, kd, grid);
+    kept.reserve(reused.kept.size());
+    for (auto& rv : reused.kept) {
+      const CachedViewpoint& old = gone[rv.source];
+      CachedViewpoint cv;
+      cv.vp = std::move(rv.viewpoint);
+      cv.uid = old.uid;
+      cv.revision = old.revision + 1;
+      cv.generated_coverage = old.generated_coverage;
+      // Its cells are cells of `fresh` (no dead one): the count starts at 0.
+      cv.keys.reserve(cv.vp.covered_cells.size());
+      for (const Vec3d& cc : cv.vp.covered_cells) cv.keys.push_back(grid.coordToKey(cc));
+      sortKeysWithBox(cv.keys, cv.key_lo, cv.key_hi);
+      dead_uids.erase(cv.uid);
+      kept.push_back(std::move(cv));
+    }
+  }
   for (std::uint64_t u : dead_uids) skip.erase(u);
   if (plan_count % 16 == 0) {
     for (auto it = pair_cost.begin(); it != pair_cost.end();) {
@@ -290,12 +333,15 @@ void Explorer::Impl::refreshViewpoints() {
         ++it;
     }
   }
-  if (!fresh.empty()) {
+  for (const auto& c : fresh) vp_by_cluster[c.id];  // clusters without a viewpoint stay empty
+  for (auto& cv : kept) vp_by_cluster[cv.vp.cluster_id].push_back(std::move(cv));
+  // The generator's input: the fresh cells no kept viewpoint claimed.
+  const std::vector<frontier::FrontierCluster>& gen_input = reuse && !gone.empty() ? reused.residual : fresh;
+  if (!gen_input.empty()) {
     viewpoint::ViewpointSet set = p.strategy == Strategy::Bubble
-                                      ? sphere_gen.generate(fresh, kd, grid)
-                                      : sampling_gen.generate(fresh, grid);
+                                      ? sphere_gen.generate(gen_input, kd, grid)
+                                      : sampling_gen.generate(gen_input, grid);
     last_gen_stats = set.stats;
-    for (const auto& c : fresh) vp_by_cluster[c.id];  // clusters without a viewpoint stay empty
     for (auto& v : set.viewpoints) {
       if (!v.position.allFinite() || !p.box.contains(v.position)) continue;
       auto it = vp_by_cluster.find(v.cluster_id);
@@ -303,6 +349,7 @@ void Explorer::Impl::refreshViewpoints() {
       CachedViewpoint cv;
       cv.vp = std::move(v);
       cv.uid = next_uid++;
+      cv.generated_coverage = cv.vp.coverage;
       cv.keys.reserve(cv.vp.covered_cells.size());
       // The sphere generator's covered cells are cells of `fresh`, which
       // holds no dead cell (filtered above; nothing died since): its counts
@@ -330,7 +377,8 @@ void Explorer::Impl::refreshViewpoints() {
     }
   }
   bool same = sel.size() == cands.size();
-  for (std::size_t i = 0; same && i < sel.size(); ++i) same = sel[i]->uid == cands[i].uid;
+  for (std::size_t i = 0; same && i < sel.size(); ++i)
+    same = sel[i]->uid == cands[i].uid && sel[i]->revision == cands[i].revision;
   if (same) {
     // The dead counts may have moved without dropping anything.
     for (std::size_t i = 0; i < sel.size(); ++i) cands[i].dead = sel[i]->dead;
@@ -345,7 +393,7 @@ void Explorer::Impl::refreshViewpoints() {
   new_viewpoints.reserve(sel.size());
   for (const CachedViewpoint* cv : sel) {
     auto it = old_index.find(cv->uid);
-    if (it != old_index.end()) {
+    if (it != old_index.end() && cands[it->second].revision == cv->revision) {
       new_cands.push_back(std::move(cands[it->second]));
       new_cands.back().dead = cv->dead;
       new_viewpoints.push_back(std::move(viewpoints[it->second]));
@@ -354,6 +402,8 @@ void Explorer::Impl::refreshViewpoints() {
       CachedViewpoint copy;
       copy.vp = cv->vp;
       copy.uid = cv->uid;
+      copy.revision = cv->revision;
+      copy.generated_coverage = cv->generated_coverage;
       copy.dead = cv->dead;
       new_cands.push_back(std::move(copy));
       new_viewpoints.push_back(cv->vp);

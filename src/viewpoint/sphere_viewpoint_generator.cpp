@@ -70,6 +70,8 @@ void SphereViewpointParams::validate() const {
                      "SphereViewpointParams.leftover_max_distance_m", leftover_max_distance_m);
   BUBBLE_CHECK_PARAM(fallback_radial_samples >= 1 && fallback_radial_samples <= 100,
                      "SphereViewpointParams.fallback_radial_samples", fallback_radial_samples);
+  BUBBLE_CHECK_PARAM(reuse_min_live_fraction >= 0.0 && reuse_min_live_fraction <= 1.0,
+                     "SphereViewpointParams.reuse_min_live_fraction", reuse_min_live_fraction);
 }
 
 SphereViewpointGenerator::SphereViewpointGenerator(const SphereViewpointParams& params)

@@ -426,5 +426,218 @@ TEST(SphereViewpoint, ParamsValidateNamesField) {
   expectThrow(p, "SensorModelParams.max_range_m");
 }
 
+
+// ---------------------------------------------------------------- reuse()
+
+namespace {
+
+// Brute-force oracle of SphereViewpointGenerator::reuse: the same greedy
+// order and quota, every kept cell tested by castRay (no sphere shortcut),
+// the clearance from the brute-force nearest occupied centre, cell sets in
+// std::set. reuse() must keep the same viewpoints with the same cells.
+struct OracleKept {
+  std::size_t source;
+  std::vector<Vec3d> cells;
+};
+std::vector<OracleKept> reuseOracle(const std::vector<viewpoint::Viewpoint>& prev,
+                                    const std::vector<frontier::FrontierCluster>& fresh, const World& w,
+                                    const SphereViewpointParams& p) {
+  const double res = w.grid.resolution();
+  const double half_diag = 0.5 * std::sqrt(3.0) * res;
+  std::set<vptest::KeyT> live, claimed;
+  for (const auto& c : fresh)
+    for (const auto& k : c.keys) live.insert(vptest::KeyT(k.x, k.y, k.z));
+  const auto quota = [&](const viewpoint::Viewpoint& v) {
+    return std::max(p.min_coverage, static_cast<std::size_t>(std::ceil(p.reuse_min_live_fraction * v.coverage - 1e-9)));
+  };
+  std::vector<std::pair<std::size_t, std::size_t>> order;
+  for (std::size_t i = 0; i < prev.size(); ++i) {
+    std::size_t n = 0;
+    for (const Vec3d& q : prev[i].covered_cells) n += live.count(vptest::keyOf(w.grid, q));
+    if (n >= quota(prev[i])) order.emplace_back(n, i);
+  }
+  std::sort(order.begin(), order.end(),
+            [](const auto& a, const auto& b) { return a.first != b.first ? a.first > b.first : a.second < b.second; });
+  std::vector<OracleKept> out;
+  for (const auto& [n, i] : order) {
+    const auto& v = prev[i];
+    const double d = vptest::nearestOccupiedCentre(w.grid, v.position, p.min_clearance_m + 2.0 * res);
+    if (!w.grid.isFree(v.position) || !(d - half_diag > p.min_clearance_m)) continue;
+    OracleKept k{i, {}};
+    for (const Vec3d& q : v.covered_cells) {
+      const auto key = vptest::keyOf(w.grid, q);
+      if (!live.count(key) || claimed.count(key)) continue;
+      if (w.grid.castRay(v.position, q, /*unknown_blocks=*/false).blocked) continue;
+      k.cells.push_back(q);
+    }
+    if (k.cells.size() < quota(v)) continue;
+    for (const Vec3d& q : k.cells) claimed.insert(vptest::keyOf(w.grid, q));
+    out.push_back(std::move(k));
+  }
+  return out;
+}
+
+// The properties of a reuse() result against the map it was run on.
+void checkReuse(const World& w, const std::vector<viewpoint::Viewpoint>& prev,
+                const std::vector<frontier::FrontierCluster>& fresh, const viewpoint::ReuseResult& r,
+                const SphereViewpointParams& p) {
+  const SensorModel sensor(p.sensor);
+  std::set<vptest::KeyT> fresh_cells, seen;
+  for (const auto& c : fresh)
+    for (const auto& k : c.keys) fresh_cells.insert(vptest::KeyT(k.x, k.y, k.z));
+  std::size_t claimed = 0;
+  for (const auto& kv : r.kept) {
+    ASSERT_LT(kv.source, prev.size());
+    ASSERT_LT(kv.cluster, fresh.size());
+    const auto& v = kv.viewpoint;
+    const auto& old = prev[kv.source];
+    // Safe, in view and unoccluded on the current map, enough cells.
+    vptest::checkViewpoint(v, w.grid, sensor, p.min_clearance_m, p.min_coverage);
+    EXPECT_GE(static_cast<double>(v.coverage), p.reuse_min_live_fraction * static_cast<double>(old.coverage) - 1e-9);
+    EXPECT_EQ(v.position, old.position);
+    EXPECT_EQ(v.yaw_rad, old.yaw_rad);
+    EXPECT_EQ(v.cluster_id, fresh[kv.cluster].id);
+    // Its cells: a subsequence of its old cells, all fresh, disjoint from the
+    // other kept viewpoints'; the leftover tail stays the tail.
+    std::size_t at = 0, leftovers = 0;
+    const std::size_t first_leftover = old.coverage - old.leftover_cells;
+    std::map<std::uint64_t, std::size_t> per_cluster;
+    for (const Vec3d& q : v.covered_cells) {
+      while (at < old.covered_cells.size() && old.covered_cells[at] != q) ++at;
+      ASSERT_LT(at, old.covered_cells.size()) << "not one of its old cells, in order";
+      leftovers += at >= first_leftover ? 1 : 0;
+      const auto key = vptest::keyOf(w.grid, q);
+      EXPECT_TRUE(fresh_cells.count(key));
+      EXPECT_TRUE(seen.insert(key).second) << "cell claimed twice";
+      for (const auto& c : fresh)
+        if (std::binary_search(c.keys.begin(), c.keys.end(), w.grid.coordToKey(q))) ++per_cluster[c.id];
+    }
+    EXPECT_EQ(v.leftover_cells, leftovers);
+    std::size_t best = 0;
+    for (const auto& pc : per_cluster) best = std::max(best, pc.second);
+    EXPECT_EQ(per_cluster[v.cluster_id], best) << "not attached to the cluster holding most of its cells";
+    claimed += v.coverage;
+  }
+  EXPECT_EQ(r.cells_claimed, claimed);
+  // The residual and the kept cells partition the fresh cells; the residual
+  // keeps the clusters' order, ids and sorted keys.
+  std::size_t ri = 0;
+  for (const auto& c : r.residual) {
+    while (ri < fresh.size() && fresh[ri].id != c.id) ++ri;
+    ASSERT_LT(ri, fresh.size()) << "residual cluster not in fresh order";
+    EXPECT_FALSE(c.keys.empty());
+    EXPECT_TRUE(std::is_sorted(c.keys.begin(), c.keys.end()));
+    for (const auto& k : c.keys) {
+      EXPECT_TRUE(std::binary_search(fresh[ri].keys.begin(), fresh[ri].keys.end(), k));
+      EXPECT_TRUE(seen.insert(vptest::KeyT(k.x, k.y, k.z)).second) << "residual cell also claimed";
+    }
+  }
+  EXPECT_EQ(seen, fresh_cells) << "a fresh cell neither claimed nor in the residual";
+  // The same as the brute-force oracle.
+  const auto oracle = reuseOracle(prev, fresh, w, p);
+  ASSERT_EQ(oracle.size(), r.kept.size());
+  for (std::size_t i = 0; i < oracle.size(); ++i) {
+    EXPECT_EQ(oracle[i].source, r.kept[i].source);
+    EXPECT_EQ(oracle[i].cells, r.kept[i].viewpoint.covered_cells);
+  }
+}
+
+}  // namespace
+
+// An unchanged map: every viewpoint is kept with all its cells, and the
+// residual is exactly what the viewpoints did not cover.
+TEST(SphereViewpointReuse, UnchangedMapKeepsEverything) {
+  const auto w = forestWorld(21);
+  SphereViewpointParams p = testParams();
+  p.small_sphere_threshold_m = 0.8;  // fallback viewpoints (ray-cast cells) too
+  const SphereViewpointGenerator gen(p);
+  const auto set = gen.generate(w->clusters, w->tree, w->grid);
+  ASSERT_GT(set.viewpoints.size(), 3u);
+  ASSERT_GT(set.stats.fallback_spheres, 0u);
+  const auto r = gen.reuse(set.viewpoints, {}, w->clusters, w->tree, w->grid);
+  checkReuse(*w, set.viewpoints, w->clusters, r, p);
+  ASSERT_EQ(r.kept.size(), set.viewpoints.size());
+  std::set<std::size_t> sources;
+  for (const auto& k : r.kept) {
+    sources.insert(k.source);
+    EXPECT_EQ(k.viewpoint.covered_cells, set.viewpoints[k.source].covered_cells);
+  }
+  EXPECT_EQ(sources.size(), set.viewpoints.size());
+  EXPECT_EQ(r.cells_claimed, set.stats.covered_cells);
+  std::size_t residual = 0;
+  for (const auto& c : r.residual) residual += c.keys.size();
+  EXPECT_EQ(residual, set.stats.frontier_cells - set.stats.covered_cells);
+  // Off: nothing kept, the input as residual.
+  p.reuse_min_live_fraction = 0.0;
+  const auto off = SphereViewpointGenerator(p).reuse(set.viewpoints, {}, w->clusters, w->tree, w->grid);
+  EXPECT_TRUE(off.kept.empty());
+  ASSERT_EQ(off.residual.size(), w->clusters.size());
+  for (std::size_t i = 0; i < off.residual.size(); ++i) EXPECT_EQ(off.residual[i].keys, w->clusters[i].keys);
+}
+
+// After more scans (new obstacles, cells observed, clusters re-made with new
+// ids): the kept viewpoints are safe and see their cells on the new map,
+// meet the live-fraction quota, claim disjoint cells, and with the residual
+// partition the new frontier; the same as the brute-force oracle.
+TEST(SphereViewpointReuse, ChangedMapMatchesBruteForce) {
+  for (unsigned seed : {22u, 23u, 24u}) {
+    SCOPED_TRACE(seed);
+    const bool forest = seed != 23u;
+    const auto scene = forest ? vptest::makeForest(16.0, 16.0, 4.0, 40, seed)
+                              : vptest::makeBuilding(14.0, 9.0, 3.0, 14, seed);
+    std::vector<Vec3d> origins = forest ? std::vector<Vec3d>{Vec3d(4.0, 4.0, 1.3), Vec3d(10.0, 9.0, 1.7)}
+                                        : std::vector<Vec3d>{Vec3d(2.5, 2.0, 1.2)};
+    const auto before = vptest::makeWorld(scene, origins, 5.0, 360, 90);
+    origins.push_back(forest ? Vec3d(7.0, 6.0, 1.5) : Vec3d(7.8, 6.5, 1.5));
+    const auto after = vptest::makeWorld(scene, origins, 5.0, 360, 90);
+    SphereViewpointParams p = testParams();
+    p.small_sphere_threshold_m = 0.8;
+    const SphereViewpointGenerator gen(p);
+    const auto set = gen.generate(before->clusters, before->tree, before->grid);
+    ASSERT_GT(set.viewpoints.size(), 3u);
+    const auto r = gen.reuse(set.viewpoints, {}, after->clusters, after->tree, after->grid);
+    checkReuse(*after, set.viewpoints, after->clusters, r, p);
+    // The scene changed enough to drop some, and kept some.
+    EXPECT_GT(r.kept.size(), 0u);
+    EXPECT_LT(r.kept.size(), set.viewpoints.size());
+    EXPECT_GT(r.rays_cast, 0u);
+    // generated_coverage raises the quota: a stricter keep set.
+    std::vector<std::size_t> gen_cov;
+    for (const auto& v : set.viewpoints) gen_cov.push_back(2 * v.coverage);
+    const auto strict = gen.reuse(set.viewpoints, gen_cov, after->clusters, after->tree, after->grid);
+    EXPECT_LE(strict.kept.size(), r.kept.size());
+    for (const auto& k : strict.kept)
+      EXPECT_GE(static_cast<double>(k.viewpoint.coverage), 0.5 * 2.0 * set.viewpoints[k.source].coverage - 1e-9);
+    // A generate() over the residual never covers a kept cell.
+    const auto rest = gen.generate(r.residual, after->tree, after->grid);
+    std::set<vptest::KeyT> kept_cells;
+    for (const auto& k : r.kept)
+      for (const Vec3d& q : k.viewpoint.covered_cells) kept_cells.insert(vptest::keyOf(after->grid, q));
+    for (const auto& v : rest.viewpoints)
+      for (const Vec3d& q : v.covered_cells) EXPECT_FALSE(kept_cells.count(vptest::keyOf(after->grid, q)));
+  }
+}
+
+TEST(SphereViewpointReuse, BadInputIsNamed) {
+  SphereViewpointParams p = testParams();
+  p.reuse_min_live_fraction = 1.5;
+  try {
+    SphereViewpointGenerator g(p);
+    FAIL() << "no throw";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("SphereViewpointParams.reuse_min_live_fraction"), std::string::npos);
+  }
+  const auto w = buildingWorld(25);
+  const SphereViewpointGenerator gen(testParams());
+  const auto set = gen.generate(w->clusters, w->tree, w->grid);
+  ASSERT_FALSE(set.viewpoints.empty());
+  EXPECT_THROW(gen.reuse(set.viewpoints, {1, 2}, w->clusters, w->tree, w->grid), InvalidArgument);
+  // Nothing offered, or nothing fresh: nothing kept.
+  EXPECT_TRUE(gen.reuse({}, {}, w->clusters, w->tree, w->grid).kept.empty());
+  const auto none = gen.reuse(set.viewpoints, {}, {}, w->tree, w->grid);
+  EXPECT_TRUE(none.kept.empty());
+  EXPECT_TRUE(none.residual.empty());
+}
+
 }  // namespace
 }  // namespace bubble

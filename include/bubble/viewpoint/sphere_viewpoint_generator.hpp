@@ -141,6 +141,13 @@ struct SphereViewpointParams {
   /// a cell past the clutter that left it uncovered, and theirs are the long
   /// rays (6 m: ~5 % fewer rays, the same coverage on the benchmark scenes).
   double leftover_max_distance_m = 6.0;
+  /// Region-level reuse (reuse(), an extension for callers that keep
+  /// viewpoints across map updates; 0 = off): a viewpoint of an earlier call
+  /// is kept only while it still sees, live and unclaimed, at least this
+  /// fraction of the cells it was generated with (the explorer drops a
+  /// viewpoint once half of its cells are dead: 0.5 is the same rule).
+  /// Range [0, 1].
+  double reuse_min_live_fraction = 0.5;
   /// Seed of the per-sphere azimuth phase.
   std::uint64_t seed = 1;
 
@@ -152,6 +159,33 @@ struct SphereViewpointParams {
 /// <= max_distance_m; otherwise any value > max_distance_m (+inf is fine, also
 /// for "no obstacle"). E.g. a bounded kd-tree 1-NN search.
 using ObstacleDistance = std::function<double(const Vec3d& q, double max_distance_m)>;
+
+/// One viewpoint SphereViewpointGenerator::reuse kept.
+struct ReusedViewpoint {
+  /// Index into reuse()'s `previous`.
+  std::size_t source = 0;
+  /// Index into reuse()'s `fresh`: the cluster holding most of its cells
+  /// (ties: the lower index).
+  std::size_t cluster = 0;
+  /// previous[source] with covered_cells reduced to the cells it claimed, in
+  /// their old order (coverage and leftover_cells follow) and cluster_id =
+  /// fresh[cluster].id; position, yaw and sphere unchanged.
+  Viewpoint viewpoint;
+};
+
+/// What SphereViewpointGenerator::reuse returns.
+struct ReuseResult {
+  /// The kept viewpoints, in claim order; their covered cells are disjoint.
+  std::vector<ReusedViewpoint> kept;
+  /// The cells of `fresh` no kept viewpoint claimed: the clusters in input
+  /// order with the same ids, keys filtered (the other fields are fresh's),
+  /// clusters left without a cell dropped. The input of generate().
+  std::vector<frontier::FrontierCluster> residual;
+  std::size_t cells_claimed = 0;        ///< sum of the kept viewpoints' coverage
+  std::size_t rays_cast = 0;            ///< castRay-equivalent tests
+  std::size_t rejected_position = 0;    ///< position no longer known free with the clearance
+  std::size_t rejected_coverage = 0;    ///< too few live, unclaimed, visible cells left
+};
 
 class SphereViewpointGenerator {
  public:
@@ -167,6 +201,34 @@ class SphereViewpointGenerator {
   /// Same with any exact nearest-obstacle-distance query.
   ViewpointSet generate(const std::vector<frontier::FrontierCluster>& clusters,
                         const ObstacleDistance& obstacle_distance, const map::OccupancyGrid& grid) const;
+
+  /// Region-level reuse (an extension of Alg. 1 for a caller that keeps
+  /// viewpoints across map updates, e.g. the explorer when the frontier
+  /// clusters holding them were re-clustered): which of `previous` (emitted by
+  /// earlier generate() calls with these parameters) still observe the cells
+  /// of `fresh` (the changed clusters, the cells to give viewpoints), so that
+  /// generate() runs only on the rest.
+  ///
+  /// Offered in decreasing order of their covered cells found in `fresh`
+  /// (ties: lower index), a viewpoint is kept when (1) its position is still
+  /// known free with min_clearance_m and (2) it still sees at least
+  /// max(min_coverage, reuse_min_live_fraction x generated_coverage[i]) of its
+  /// covered cells that are in `fresh` and not claimed by a viewpoint kept
+  /// before it. "Sees" as generate() defines coverage: its position and yaw
+  /// have not changed, so FoV and range still hold; occlusion is re-tested
+  /// against the current map: the cells inside its sphere need no ray while
+  /// the sphere still meets no obstacle (the radius from the current obstacle
+  /// distance is not below its sphere_radius_m), every other cell (fallback
+  /// cells, leftover claims, all cells of a sphere an obstacle now meets) by
+  /// a ray (OccupancyGrid::castRay, unknown_blocks = false). A kept viewpoint
+  /// claims those cells. generated_coverage empty: previous[i].coverage.
+  /// reuse_min_live_fraction = 0: nothing kept, residual = fresh.
+  ReuseResult reuse(const std::vector<Viewpoint>& previous, const std::vector<std::size_t>& generated_coverage,
+                    const std::vector<frontier::FrontierCluster>& fresh, const kdtree::IkdTree<Vec3f>& obstacles,
+                    const map::OccupancyGrid& grid) const;
+  ReuseResult reuse(const std::vector<Viewpoint>& previous, const std::vector<std::size_t>& generated_coverage,
+                    const std::vector<frontier::FrontierCluster>& fresh, const ObstacleDistance& obstacle_distance,
+                    const map::OccupancyGrid& grid) const;
 
   /// Sphere radius for a centre given its nearest-obstacle distance (step 2).
   double sphereRadius(double nearest_obstacle_distance_m, double grid_resolution_m) const;
