@@ -5,7 +5,9 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <map>
 #include <set>
+#include <tuple>
 
 #include "bubble/core/error.hpp"
 #include "bubble/core/sensor_model.hpp"
@@ -723,4 +725,103 @@ TEST(Explorer, ReadOnlyViews) {
   EXPECT_EQ(w.ex->lastPlan().tour.size(), r.tour.size());
   EXPECT_TRUE(w.ex->isKnown(w.state.position));
   EXPECT_GT(w.ex->obstacles().size(), 0u);
+}
+
+// ---------------------------------------------------------------- region-level viewpoint reuse
+
+// A 360-degree ring sensor (MID360) re-clusters most of the frontier between
+// two plans. Bubble keeps a viewpoint of a gone cluster (same position and
+// yaw, re-attached to a current cluster, a subset of its cells) only while it
+// still sees its cells from known free space, unoccluded on the current map,
+// all of them current frontier cells and no cell claimed by two kept
+// viewpoints; the viewpoints generated in the same plan cover none of the
+// kept cells (the generator ran on the rest); and reuse does happen.
+TEST(Explorer, RegionLevelReuseKeepsOnlyViewpointsThatStillSeeTheirCells) {
+  const sim::Scene scene = test_scenes::smallPillars();
+  sim::LidarParams lp = sim::LidarParams::livoxMid360();
+  lp.points_per_scan = 8000;
+  const sim::LidarModel lidar(lp);
+  ExplorerParams params = test_scenes::explorerParamsFor(scene);
+  params.sensor = sim::LidarParams::livoxMid360().fov;
+  ASSERT_GT(params.sphere.reuse_min_live_fraction, 0.0);
+  Explorer ex(params);
+  VehicleState state = scene.startState();
+  double t = 0.0;
+  const auto scanAt = [&](const Vec3d& pos, double yaw) {
+    PointCloud pc;
+    lidar.scan(scene.occupancy, lidar.sensorPose(pos, yaw), t, pc);
+    ASSERT_TRUE(ex.addScan(pc));
+    t += 0.1;
+  };
+  for (int i = 0; i < 5; ++i) scanAt(state.position, scene.start_yaw_rad);
+  using Key = std::tuple<double, double, double, double>;
+  const auto keyOf = [](const viewpoint::Viewpoint& v) {
+    return Key(v.position.x(), v.position.y(), v.position.z(), v.yaw_rad);
+  };
+  const auto cellOf = [&](const Vec3d& q) {
+    const map::CellKey k = ex.grid().coordToKey(q);
+    return std::make_tuple(k.x, k.y, k.z);
+  };
+  std::map<Key, std::pair<std::uint64_t, std::set<std::tuple<int, int, int>>>> last;  // previous plan: cluster, cells
+  std::size_t kept_seen = 0;
+  for (int step = 0; step < 30; ++step) {
+    state.stamp_s = t;
+    const auto r = ex.plan(state);
+    if (r.status == PlanStatus::Finished) break;
+    std::set<std::tuple<int, int, int>> frontier_cells, kept_cells;
+    std::set<std::uint64_t> ids;
+    for (const auto& c : ex.clusters()) {
+      ids.insert(c.id);
+      for (const auto& k : c.keys) frontier_cells.insert(std::make_tuple(k.x, k.y, k.z));
+    }
+    std::map<Key, std::pair<std::uint64_t, std::set<std::tuple<int, int, int>>>> now;
+    std::vector<std::set<std::tuple<int, int, int>>> fresh_vps;
+    for (const auto& v : ex.viewpoints()) {
+      const Key key = keyOf(v);
+      std::set<std::tuple<int, int, int>> cells;
+      for (const Vec3d& q : v.covered_cells) cells.insert(cellOf(q));
+      // Unchanged (its cluster is), kept by reuse (the same pose, a subset of
+      // its cells), or new (generated in this plan, possibly at the pose of
+      // an old one: the generator is deterministic by sphere).
+      const auto it = last.find(key);
+      const bool unchanged = it != last.end() && it->second.first == v.cluster_id && it->second.second == cells;
+      bool subset = it != last.end();
+      for (const auto& c : cells) subset = subset && it->second.second.count(c) > 0;
+      if (!unchanged && !subset) fresh_vps.push_back(cells);
+      if (!unchanged && subset) {
+        ++kept_seen;
+        SCOPED_TRACE(step);
+        EXPECT_TRUE(ids.count(v.cluster_id)) << "re-attached to a cluster that does not exist";
+        // (The half-of-its-generated-cells quota is checked against a
+        // brute-force oracle in test_viewpoint: from here a viewpoint the
+        // generator made again at the same pose over the same cells looks
+        // the same.)
+        EXPECT_GE(v.coverage, ex.params().sphere.min_coverage);
+        EXPECT_TRUE(ex.grid().isFree(v.position));
+        for (const Vec3d& q : v.covered_cells) {
+          const auto c = cellOf(q);
+          EXPECT_TRUE(frontier_cells.count(c)) << "a kept viewpoint covers a cell that is no longer frontier";
+          EXPECT_TRUE(kept_cells.insert(c).second) << "a cell claimed by two kept viewpoints";
+          EXPECT_FALSE(ex.grid().castRay(v.position, q, /*unknown_blocks=*/false).blocked) << "occluded";
+        }
+      }
+      now[key] = {v.cluster_id, std::move(cells)};
+    }
+    // The generator ran only on the cells no kept viewpoint claimed.
+    for (const auto& cells : fresh_vps)
+      for (const auto& c : cells) EXPECT_FALSE(kept_cells.count(c)) << "a new viewpoint covers a kept cell";
+    last = std::move(now);
+    // Fly 0.5 s along the plan (or turn in place), scanning as the ring does.
+    const double T = r.hasTrajectory() ? std::min(0.5, r.trajectory.duration()) : 0.0;
+    for (int i = 1; i <= 5; ++i) {
+      const double ts = T * i / 5.0;
+      if (r.hasTrajectory()) state.position = r.trajectory.position(ts);
+      scanAt(state.position, r.hasTrajectory() ? r.yawAt(ts) : state.yaw_rad);
+    }
+    if (r.hasTrajectory()) {
+      state.velocity = r.trajectory.velocity(T);
+      state.yaw_rad = r.yawAt(T);
+    }
+  }
+  EXPECT_GT(kept_seen, 10u) << "hardly any viewpoint was kept across a re-clustering";
 }
