@@ -2,6 +2,7 @@
 // the viewpoints of earlier generate() calls (see the header).
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <utility>
 
@@ -14,48 +15,87 @@ namespace viewpoint {
 
 namespace {
 
-/// The cells of `fresh` by key: open addressing (linear probing), at most
-/// half full. value = fresh cluster index + 1 (0: empty slot), the top bit
-/// set once a kept viewpoint claimed the cell. One probe per covered cell of
-/// the offered viewpoints (~70,000 per plan on Forest/MID360), so no
-/// std::unordered_map node chasing.
+/// The cells of `fresh` by key, in blocks of 4 x 4 x 4 cells: an open-
+/// addressing table (linear probing, at most half full) from the block key
+/// to a block of 64 values in a pool. value = fresh cluster index + 1 (0:
+/// not a fresh cell), the top bit set once a kept viewpoint claimed it. A
+/// viewpoint's cells and a cluster's sorted keys fall in a few blocks, so
+/// the ~200,000 look-ups per plan on Forest/MID360 hit the same cache lines
+/// (a table per cell missed the cache on nearly every one).
 class CellIndex {
  public:
   static constexpr std::uint32_t kClaimed = 0x80000000u;
-  explicit CellIndex(std::size_t n) {
-    std::size_t cap = 1024;
-    while (cap < 2 * n + 2) cap *= 2;
+  explicit CellIndex(std::size_t cells) {
+    std::size_t cap = 256;
+    while (cap < cells / 4 + 16) cap *= 2;
     slots_.assign(cap, Slot{});
     mask_ = cap - 1;
+    pool_.reserve(cells / 8 + 16);
   }
   void insert(const map::CellKey& k, std::uint32_t v) {
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (s.value == 0) {
-        s.key = k;
-        s.value = v;
-        return;
-      }
-      if (s.key == k) return;  // a cell in two clusters: the first keeps it
-    }
+    std::uint32_t& x = block(blockKey(k), true)->v[local(k)];
+    if (x == 0) x = v;  // a cell in two clusters: the first keeps it
   }
-  /// The value of `k`'s slot, null when absent.
+  /// The value of `k` (0 when it is not a fresh cell); null when its block has none.
   std::uint32_t* find(const map::CellKey& k) {
-    for (std::size_t i = home(k);; i = (i + 1) & mask_) {
-      Slot& s = slots_[i];
-      if (s.value == 0) return nullptr;
-      if (s.key == k) return &s.value;
-    }
+    Block* b = block(blockKey(k), false);
+    if (!b) return nullptr;
+    std::uint32_t* x = &b->v[local(k)];
+    return *x ? x : nullptr;
   }
 
  private:
+  struct Block {
+    std::uint32_t v[64];
+  };
   struct Slot {
     map::CellKey key;
-    std::uint32_t value = 0;
+    std::uint32_t block = 0;  // pool index + 1; 0 = empty
   };
-  std::size_t home(const map::CellKey& k) const { return map::CellKeyHash{}(k) & mask_; }
+  static map::CellKey blockKey(const map::CellKey& k) { return map::CellKey(k.x >> 2, k.y >> 2, k.z >> 2); }
+  static int local(const map::CellKey& k) { return ((k.x & 3) << 4) | ((k.y & 3) << 2) | (k.z & 3); }
+  Block* block(const map::CellKey& bk, bool create) {
+    if (last_ && last_key_ == bk) return last_;
+    for (std::size_t i = map::CellKeyHash{}(bk) & mask_;; i = (i + 1) & mask_) {
+      Slot& s = slots_[i];
+      if (s.block == 0) {
+        if (!create) return nullptr;
+        if (2 * (pool_.size() + 1) > slots_.size()) {
+          grow();
+          return block(bk, true);
+        }
+        pool_.push_back(Block{});
+        s.key = bk;
+        s.block = static_cast<std::uint32_t>(pool_.size());
+        last_key_ = bk;
+        return last_ = &pool_.back();
+      }
+      if (s.key == bk) {
+        last_key_ = bk;
+        return last_ = &pool_[s.block - 1];
+      }
+    }
+  }
+  void grow() {
+    std::vector<Slot> old;
+    old.swap(slots_);
+    slots_.assign(2 * old.size(), Slot{});
+    mask_ = slots_.size() - 1;
+    for (const Slot& s : old) {
+      if (s.block == 0) continue;
+      std::size_t i = map::CellKeyHash{}(s.key) & mask_;
+      while (slots_[i].block != 0) i = (i + 1) & mask_;
+      slots_[i] = s;
+    }
+    last_ = nullptr;
+  }
   std::vector<Slot> slots_;
+  std::vector<Block> pool_;
   std::size_t mask_ = 0;
+  map::CellKey last_key_;
+  /// The block of the last look-up (reset by grow(); a push_back that
+  /// moves the pool sets it to the new block).
+  Block* last_ = nullptr;
 };
 
 }  // namespace
@@ -100,17 +140,43 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
     const auto frac = static_cast<std::size_t>(std::ceil(P.reuse_min_live_fraction * static_cast<double>(gen) - 1e-9));
     return std::max(P.min_coverage, frac);
   };
-  const auto keyOf = [&](const Vec3d& c, map::CellKey& k) { return grid.coordToKeyChecked(c, k); };
+  // OccupancyGrid::coordToKeyChecked inline (a covered cell is a cell
+  // centre, well inside the key range; the check only guards odd input).
+  const double inv_res = 1.0 / res;
+  const double key_lim = static_cast<double>(map::detail::kKeyLimit - 1);
+  const auto keyOf = [&](const Vec3d& c, map::CellKey& k) {
+    std::int32_t kk[3];
+    for (int a = 0; a < 3; ++a) {
+      const double q = c[a] * inv_res;
+      if (!(q > -key_lim && q < key_lim)) return false;  // also NaN / inf
+      kk[a] = static_cast<std::int32_t>(detail::floorToInt(q));
+    }
+    k = map::CellKey(kk[0], kk[1], kk[2]);
+    return true;
+  };
 
-  // Offer order: most covered cells found in fresh first (ties: lower index),
-  // as generate() pops the largest spheres first. Viewpoints that cannot
-  // reach their quota even before any claim are not offered.
+  // One look-up per covered cell: the fresh cells of each viewpoint (their
+  // slots and indices into covered_cells), kept for the claim below.
+  // Offer order: most covered cells found in fresh first (ties: lower
+  // index), as generate() pops the largest spheres first. Viewpoints that
+  // cannot reach their quota even before any claim are not offered.
+  std::vector<std::uint32_t*> live_slot;
+  std::vector<std::uint32_t> live_idx;
+  std::vector<std::size_t> live_begin(previous.size() + 1, 0);
   std::vector<std::pair<std::size_t, std::size_t>> order;  // (live, index)
   order.reserve(previous.size());
   for (std::size_t i = 0; i < previous.size(); ++i) {
-    std::size_t live = 0;
-    map::CellKey k;
-    for (const Vec3d& c : previous[i].covered_cells) live += keyOf(c, k) && index.find(k) ? 1 : 0;
+    const auto& cells = previous[i].covered_cells;
+    for (std::size_t j = 0; j < cells.size(); ++j) {
+      map::CellKey k;
+      if (!keyOf(cells[j], k)) continue;
+      if (std::uint32_t* s = index.find(k)) {
+        live_slot.push_back(s);
+        live_idx.push_back(static_cast<std::uint32_t>(j));
+      }
+    }
+    live_begin[i + 1] = live_slot.size();
+    const std::size_t live = live_begin[i + 1] - live_begin[i];
     if (live >= need(i))
       order.emplace_back(live, i);
     else
@@ -124,10 +190,25 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
   const double sphere_search = radiusCap() + half_diag + P.obstacle_point_margin_m + 2e-3 * res;
   const detail::RayTester rays(grid);
   std::vector<std::uint32_t*> slots;
+  std::vector<std::size_t> idx;
   std::vector<std::uint32_t> per_cluster(fresh.size(), 0);
   for (const auto& [live0, i] : order) {
     (void)live0;
     const Viewpoint& old = previous[i];
+    // The live, unclaimed cells first (no kd query, no ray): most
+    // viewpoints that fail, fail here.
+    const std::size_t quota = need(i);
+    slots.clear();
+    idx.clear();
+    for (std::size_t m = live_begin[i]; m < live_begin[i + 1]; ++m) {
+      if (*live_slot[m] & CellIndex::kClaimed) continue;
+      slots.push_back(live_slot[m]);
+      idx.push_back(live_idx[m]);
+    }
+    if (slots.size() < quota) {
+      ++out.rejected_coverage;
+      continue;
+    }
     // (1) Still a valid place to be: known free, min_clearance_m to every
     // occupied cell box (generate()'s test).
     if (!grid.isFree(old.position) ||
@@ -143,28 +224,28 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
         sphereRadius(obstacle_distance(old.sphere_center, sphere_search), res) >= old.sphere_radius_m)
       no_ray = old.covered_cells.size() - std::min(old.leftover_cells, old.covered_cells.size());
     const std::size_t first_leftover = old.covered_cells.size() - std::min(old.leftover_cells, old.covered_cells.size());
+    // Then the rays, while the quota can still be met.
     Viewpoint vp;
     vp.position = old.position;
     vp.yaw_rad = old.yaw_rad;
     vp.sphere_center = old.sphere_center;
     vp.sphere_radius_m = old.sphere_radius_m;
     vp.from_fallback = old.from_fallback;
-    slots.clear();
-    const std::size_t quota = need(i);
-    for (std::size_t j = 0; j < old.covered_cells.size(); ++j) {
+    vp.covered_cells.reserve(slots.size());
+    std::size_t w = 0;
+    for (std::size_t m = 0; m < slots.size(); ++m) {
+      if (vp.covered_cells.size() + (slots.size() - m) < quota) break;
+      const std::size_t j = idx[m];
       const Vec3d& c = old.covered_cells[j];
-      map::CellKey k;
-      if (!keyOf(c, k)) continue;
-      std::uint32_t* s = index.find(k);
-      if (!s || (*s & CellIndex::kClaimed)) continue;
       if (j >= no_ray) {
         ++out.rays_cast;
         if (rays.blocked(old.position, c)) continue;
       }
       vp.covered_cells.push_back(c);
       vp.leftover_cells += j >= first_leftover ? 1 : 0;
-      slots.push_back(s);
+      slots[w++] = slots[m];
     }
+    slots.resize(w);
     if (vp.covered_cells.size() < quota) {
       ++out.rejected_coverage;
       continue;
