@@ -10,6 +10,7 @@
 //
 //   BUBBLE_REPLAY_TRAJ=DIR/trajectory.csv [BUBBLE_REPLAY_SCENE=forest]
 //   [BUBBLE_REPLAY_SENSOR=mid360] [BUBBLE_REPLAY_T=300] [BUBBLE_REPLAY_PLAN_EVERY=6]
+//   [BUBBLE_REPLAY_NO_RETURN=45]
 //   build/benchmarks/viewpoint/bench_reuse_replay
 //
 // Counters: thread-CPU of plan() per call [ms] (mean) off and on and their
@@ -71,6 +72,7 @@ void BM_ReuseReplay(benchmark::State& state) {
   bubble::sim::LidarParams lp =
       sensor == "avia" ? bubble::sim::LidarParams::livoxAvia() : bubble::sim::LidarParams::livoxMid360();
   lp.seed = 1;
+  lp.no_return_range_m = std::atof(env("BUBBLE_REPLAY_NO_RETURN", "0"));  // bubble_sim --no-return-range
   const bubble::sim::LidarModel lidar(lp);
   const bubble::sim::VehicleParams vehicle;
   // As bubble_sim's makeAgent sets them.
