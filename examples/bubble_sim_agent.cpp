@@ -44,6 +44,7 @@ const std::map<std::string, Setter>& setters() {
       {"frontier.max_cluster_extent_m", [](P& p, double v) { p.frontier.max_cluster_extent_m = v; }},
       {"sphere.min_coverage", [](P& p, double v) { p.sphere.min_coverage = static_cast<std::size_t>(v); }},
       {"sphere.max_sphere_radius_m", [](P& p, double v) { p.sphere.max_sphere_radius_m = v; }},
+      {"sphere.reuse_min_live_fraction", [](P& p, double v) { p.sphere.reuse_min_live_fraction = v; }},
       {"stagnation_window_s", [](P& p, double v) { p.stagnation_window_s = v; }},
   };
   return m;
