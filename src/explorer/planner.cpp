@@ -223,12 +223,6 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
 // ---------------------------------------------------------------- viewpoints
 
 namespace {
-/// Sorts `keys` (CellKey order: lexicographic x, y, z) and returns their
-/// bounding box. The keys of one viewpoint span a few metres, so they are
-/// sorted as 64-bit integers packed from their offsets to the box corner
-/// (21 bits per axis: the same order, one integer compare instead of
-/// CellKey::operator<'s three branches; on Forest/MID360 the sort of the
-/// new viewpoints' keys was 3.5 % of plan()); a wider set takes std::sort.
 /// The bounding box of non-empty `keys`.
 void keyBounds(const std::vector<map::CellKey>& keys, map::CellKey& lo, map::CellKey& hi) {
   lo = hi = keys.front();
@@ -238,6 +232,12 @@ void keyBounds(const std::vector<map::CellKey>& keys, map::CellKey& lo, map::Cel
   }
 }
 
+/// Sorts `keys` (CellKey order: lexicographic x, y, z) and returns their
+/// bounding box. The keys of one viewpoint span a few metres, so they are
+/// sorted as 64-bit integers packed from their offsets to the box corner
+/// (21 bits per axis: the same order, one integer compare instead of
+/// CellKey::operator<'s three branches; on Forest/MID360 the sort of the
+/// new viewpoints' keys was 3.5 % of plan()); a wider set takes std::sort.
 void sortKeysWithBox(std::vector<map::CellKey>& keys, map::CellKey& lo, map::CellKey& hi) {
   if (keys.empty()) return;
   keyBounds(keys, lo, hi);
@@ -1504,7 +1504,7 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
   // the same two checks.
   const Vec3d a0 = s.acceleration.allFinite() ? s.acceleration : Vec3d::Zero();
   for (double T = 1.5 * v / p.a_max_mps2 + 0.2; T < 4.0 * v / p.a_max_mps2 + 2.0; T *= 1.2) {
-    const Vec3d end = s.position + s.velocity * (0.5 * T);  // rest-to-rest mean speed v/2
+    const Vec3d end = s.position + s.velocity * (0.5 * T);  // decelerating from v to rest: mean speed v/2
     trajectory::Trajectory tr = quinticToRest(s.position, s.velocity, a0, end, T);
     if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
     if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr)) return false;
@@ -1573,12 +1573,14 @@ bool Explorer::Impl::escapeTrajectory(const VehicleState& s, PlanResult& r) {
     // vehicle's state.
     double T = std::max(0.8, 1.875 * len / v_esc + v0.norm() / p.a_max_mps2);
     trajectory::Trajectory tr;
-    for (int it = 0; it < 12; ++it, T *= 1.25) {
+    bool fits = false;
+    for (int it = 0; it < 12 && !fits; ++it, T *= 1.25) {
       tr = quinticToRest(s.position, v0, a0, q, T);
-      if (tr.maxSpeed(0.02) <= std::max(v_esc, 1.05 * v0.norm()) && tr.maxAcceleration(0.02) <= p.a_max_mps2) break;
+      fits = tr.maxSpeed(0.02) <= std::max(v_esc, 1.05 * v0.norm()) && tr.maxAcceleration(0.02) <= p.a_max_mps2;
     }
-    if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
-    for (double t = 0.02; t <= T + 1e-9 && ok; t += 0.02) ok = safeAt(tr.position(std::min(t, T)));
+    if (!fits) continue;
+    const double Te = tr.duration();
+    for (double t = 0.02; t <= Te + 1e-9 && ok; t += 0.02) ok = safeAt(tr.position(std::min(t, Te)));
     if (!ok) continue;
     r.trajectory = std::move(tr);
     r.corridor = trajectory::Corridor();

@@ -219,11 +219,10 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
     // (2) The cells that need no ray: the Alg. 1 removal set of a surface
     // viewpoint (the first coverage - leftover_cells cells, inside its
     // sphere) while the sphere still meets no obstacle.
-    std::size_t no_ray = 0;
-    if (!old.from_fallback && old.sphere_radius_m > 0.0 &&
-        sphereRadius(obstacle_distance(old.sphere_center, sphere_search), res) >= old.sphere_radius_m)
-      no_ray = old.covered_cells.size() - std::min(old.leftover_cells, old.covered_cells.size());
     const std::size_t first_leftover = old.covered_cells.size() - std::min(old.leftover_cells, old.covered_cells.size());
+    const bool sphere_clear = !old.from_fallback && old.sphere_radius_m > 0.0 &&
+                              sphereRadius(obstacle_distance(old.sphere_center, sphere_search), res) >= old.sphere_radius_m;
+    const std::size_t no_ray = sphere_clear ? first_leftover : 0;
     // Then the rays, while the quota can still be met.
     Viewpoint vp;
     vp.position = old.position;
@@ -251,13 +250,21 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
       continue;
     }
     // Claim; the cluster holding most of the cells (ties: lower index).
-    std::fill(per_cluster.begin(), per_cluster.end(), 0u);
+    // Only the counters of the clusters touched are used and reset (a fill
+    // over every fresh cluster per kept viewpoint would be ~1,000 x ~4,000
+    // writes per plan on Forest/MID360).
+    std::size_t cl = 0;
+    std::uint32_t best = 0;
     for (std::uint32_t* s : slots) {
-      ++per_cluster[(*s & ~CellIndex::kClaimed) - 1];
+      const std::size_t ci = (*s & ~CellIndex::kClaimed) - 1;
+      const std::uint32_t n = ++per_cluster[ci];
+      if (n > best || (n == best && ci < cl)) {
+        best = n;
+        cl = ci;
+      }
       *s |= CellIndex::kClaimed;
     }
-    const std::size_t cl = static_cast<std::size_t>(
-        std::max_element(per_cluster.begin(), per_cluster.end()) - per_cluster.begin());
+    for (std::uint32_t* s : slots) per_cluster[(*s & ~CellIndex::kClaimed) - 1] = 0;
     vp.coverage = vp.covered_cells.size();
     vp.cluster_id = fresh[cl].id;
     out.cells_claimed += vp.coverage;
