@@ -46,6 +46,7 @@ const std::map<std::string, Setter>& setters() {
       {"sphere.max_sphere_radius_m", [](P& p, double v) { p.sphere.max_sphere_radius_m = v; }},
       {"sphere.reuse_min_live_fraction", [](P& p, double v) { p.sphere.reuse_min_live_fraction = v; }},
       {"stagnation_window_s", [](P& p, double v) { p.stagnation_window_s = v; }},
+      {"optimizer.rho_time", [](P& p, double v) { p.optimizer.rho_time = v; }},
   };
   return m;
 }

@@ -76,7 +76,11 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
         cmd.status = r->hasTrajectory() ? AgentStatus::Exploring : AgentStatus::Finished;
         break;
       case PlanStatus::NoReachableFrontier:
-        cmd.status = state.stamp_s - unreachable_since_s_ >= finish_after_s_ ? AgentStatus::Finished : AgentStatus::NoPlan;
+        // It may carry a brake to rest (a moving vehicle whose trajectory
+        // no longer holds): fly it.
+        cmd.status = state.stamp_s - unreachable_since_s_ >= finish_after_s_ ? AgentStatus::Finished
+                     : r->hasTrajectory()                                     ? AgentStatus::Exploring
+                                                                              : AgentStatus::NoPlan;
         break;
       default:
         // Failed and StartBlocked may carry a trajectory (a brake to rest,

@@ -73,6 +73,21 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     if (st == PlanStatus::Exploring && r.hasTrajectory()) last_exploring_s = state.stamp_s;
     return r;
   };
+  // No viewpoint can be reached now. A moving vehicle gets the rule of a
+  // failed plan: the trajectory it flies is kept while it still holds
+  // (nothing new to fly), otherwise it brakes to rest. Before, the explorer
+  // dropped the trajectory while the vehicle flew on along it unmonitored.
+  const auto unreachable = [&](std::string msg) {
+    r.trajectory = trajectory::Trajectory();
+    if (state.velocity.norm() >= 0.2) {
+      if (currentTrajectoryHolds(state)) {
+        keep_current = true;
+        return finish(PlanStatus::NoReachableFrontier, msg + "; the current trajectory still holds");
+      }
+      if (brakeTrajectory(state, r)) return finish(PlanStatus::NoReachableFrontier, msg + "; braking to rest");
+    }
+    return finish(PlanStatus::NoReachableFrontier, std::move(msg));
+  };
 
   if (!state.isFinite()) return finish(PlanStatus::InvalidState, "vehicle state holds NaN/Inf");
   if (!p.box.inflated(p.map_resolution_m).contains(state.position))
@@ -132,7 +147,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // Stagnant because no plan found a safe trajectory over the whole window
   // (the vehicle hovered): that is not the end of the exploration.
   if (stagnant && !fe.clusters().empty() && state.stamp_s - last_exploring_s >= stagnation_window_s)
-    return finish(PlanStatus::NoReachableFrontier,
+    return unreachable(
                   "stuck: no safe trajectory to any viewpoint since t = " + std::to_string(last_exploring_s) + " s");
   if (fe.clusters().empty() || stagnant) {
     if (p.return_home && (state.position - home).norm() > 0.5) {
@@ -154,7 +169,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     // Frontier cells remain, but no viewpoint observes them (or they stayed
     // frontier after two visits): what is left cannot be explored.
     if (++dead_plans >= 3) return finish(PlanStatus::Finished, "remaining frontier is unobservable");
-    return finish(PlanStatus::NoReachableFrontier, "no viewpoint observes the remaining frontier");
+    return unreachable("no viewpoint observes the remaining frontier");
   }
   dead_plans = 0;
 
@@ -179,7 +194,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     if (r.tour.empty()) {
       r.trajectory = trajectory::Trajectory();
       if (attempt == 0)
-        return finish(PlanStatus::NoReachableFrontier, r.message.empty() ? "no reachable viewpoint" : r.message);
+        return unreachable(r.message.empty() ? "no reachable viewpoint" : r.message);
       break;
     }
     ScopedStageTimer t(r.timings, "trajectory");

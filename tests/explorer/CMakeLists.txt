@@ -1,5 +1,5 @@
 bubble_add_test(test_explorer
-  SOURCES test_explorer.cpp
+  SOURCES test_explorer.cpp test_failed_plan.cpp
   LINK bubble::explorer bubble::sim)
 target_include_directories(test_explorer PRIVATE ${PROJECT_SOURCE_DIR}/examples)
 

@@ -250,7 +250,10 @@ struct ExplorerParams {
 enum class PlanStatus {
   Exploring,            ///< trajectory to the next viewpoint (or the horizon point)
   Finished,             ///< no frontier left in the box (trajectory home if return_home)
-  NoReachableFrontier,  ///< frontiers exist but no viewpoint can be reached now
+  /// Frontiers exist but no viewpoint can be reached now. As for Failed:
+  /// without a trajectory and the vehicle moving, the current one still
+  /// holds (keep flying it); with one, a brake to rest.
+  NoReachableFrontier,
   /// The vehicle is inside / too close to an obstacle. May carry an escape
   /// trajectory to the nearest clear point (stats.escape); fly it.
   StartBlocked,

@@ -1,0 +1,202 @@
+// Explorer: what a plan that finds nothing new to fly does while the vehicle
+// is moving (docs/explorer.md, "What one plan does"; statuses Failed and
+// NoReachableFrontier). Either the trajectory it is flying still holds —
+// then the plan carries nothing and the explorer keeps it — or it does not,
+// and the plan carries a brake to rest.
+//
+// Set-up: the vehicle flies its first trajectory; at time tau a scan shows
+// a closed shell of obstacles around it (radius R), so no viewpoint can be
+// reached (NoReachableFrontier; a Failed plan follows the same rule). With
+// R beyond what is left of the trajectory, the trajectory still holds; with
+// the vehicle pushed 0.6 m off it, it does not, and the vehicle must brake
+// inside the shell.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include "bubble/explorer/explorer.hpp"
+#include "scenes.hpp"
+
+using namespace bubble;
+using explorer::Explorer;
+using explorer::ExplorerParams;
+using explorer::PlanStatus;
+
+namespace {
+
+struct Flight {
+  sim::Scene scene;
+  sim::LidarModel lidar = test_scenes::testLidar();
+  std::unique_ptr<Explorer> ex;
+  explorer::PlanResult first;
+
+  explicit Flight(sim::Scene s) : scene(std::move(s)) {
+    ex = std::make_unique<Explorer>(test_scenes::explorerParamsFor(scene));
+    const VehicleState st = scene.startState();
+    for (int i = 0; i < 12; ++i) {
+      PointCloud pc;
+      lidar.scan(scene.occupancy, lidar.sensorPose(st.position, scene.start_yaw_rad + 0.5 * i), 0.1 * i, pc);
+      ex->addScan(pc);
+    }
+    VehicleState s0 = st;
+    s0.stamp_s = 1.2;
+    first = ex->plan(s0);
+  }
+
+  /// The vehicle on the first trajectory at tau (s after its start).
+  VehicleState at(double tau) const {
+    VehicleState s;
+    s.position = first.trajectory.position(tau);
+    s.velocity = first.trajectory.velocity(tau);
+    s.acceleration = first.trajectory.acceleration(tau);
+    s.yaw_rad = first.yawAt(tau);
+    s.stamp_s = first.start_time_s + tau;
+    return s;
+  }
+
+  /// A scan from `c` of a spherical shell of radius R around it; rays that
+  /// would cross a cell the explorer knows to be occupied are left out (the
+  /// obstacle closes the shell there and is not cleared).
+  void shell(const Vec3d& c, double R, double stamp) {
+    PointCloud pc;
+    pc.sensor_pose = Pose::fromYaw(c, 0.0);
+    pc.stamp_s = stamp;
+    const double step = 0.04 / R;  // about 4 cm between points on the shell
+    for (double el = -0.5 * M_PI; el <= 0.5 * M_PI + 1e-9; el += step) {
+      const int n = std::max(1, static_cast<int>(std::ceil(2.0 * M_PI * std::cos(el) / step)));
+      for (int k = 0; k < n; ++k) {
+        const double az = 2.0 * M_PI * k / n;
+        const Vec3d q = c + R * Vec3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+        bool clear = true;
+        for (double u = 0.0; u <= R && clear; u += 0.03) clear = !ex->grid().isOccupied(c + (q - c) * (u / R));
+        if (clear) pc.points.push_back(q.cast<float>());
+      }
+    }
+    // Four scans: a cell that was known free needs three hits to turn
+    // occupied (log-odds from the clamp at 0.12 with prob_hit 0.7).
+    for (int k = 0; k < 4; ++k) {
+      pc.stamp_s = stamp - 0.01 * (3 - k);
+      ASSERT_TRUE(ex->addScan(pc));
+    }
+  }
+};
+
+/// Smallest distance from the samples of `tr` on [t0, T] to `c`, and largest.
+std::pair<double, double> distanceRange(const trajectory::Trajectory& tr, double t0, const Vec3d& c) {
+  double lo = 1e9, hi = 0.0;
+  for (double t = t0; t <= tr.duration() + 1e-9; t += 0.01) {
+    const double d = (tr.position(std::min(t, tr.duration())) - c).norm();
+    lo = std::min(lo, d);
+    hi = std::max(hi, d);
+  }
+  return {lo, hi};
+}
+
+}  // namespace
+
+TEST(Explorer, NoViewpointReachableWhileMovingKeepsAHoldingTrajectoryOrBrakesInsideTheObstacles) {
+  int kept = 0, braked = 0;
+  for (int which = 0; which < 2; ++which) {
+    for (int trial = 0; trial < 6; ++trial) {
+      Flight f(which == 0 ? test_scenes::smallPillars() : test_scenes::smallRoom());
+      ASSERT_EQ(f.first.status, PlanStatus::Exploring) << f.first.message;
+      ASSERT_TRUE(f.first.hasTrajectory());
+      const ExplorerParams& p = f.ex->params();
+      const double T = f.first.trajectory.duration();
+      const bool keep_case = trial % 2 == 0;
+      // Keep: late on the trajectory, still moving; brake: early on it.
+      // Trials differ in where along it.
+      double tau = -1.0;
+      if (keep_case) {
+        for (double t = T - 0.15 - 0.1 * (trial / 2); t > 0.0; t -= 0.05)
+          if (f.first.trajectory.velocity(t).norm() >= 0.3) {
+            tau = t;
+            break;
+          }
+      } else {
+        // Accelerating, at 0.5-0.9 m/s (a small shell holds the brake).
+        const double v_want = 0.5 + 0.2 * (trial / 2);
+        for (double t = 0.02; t <= 0.5 * T; t += 0.02)
+          if (f.first.trajectory.velocity(t).norm() >= v_want) {
+            tau = t;
+            break;
+          }
+      }
+      ASSERT_GT(tau, 0.0) << "the first trajectory never reaches the test speed";
+      VehicleState s = f.at(tau);
+      const double v = s.velocity.norm();
+      ASSERT_GE(v, 0.2);
+      if (!keep_case) {
+        // The vehicle 0.6 m beside its trajectory (a gust, a tracking
+        // error): the trajectory no longer holds. A clear, free spot.
+        const Vec3d side = s.velocity.cross(Vec3d::UnitZ()).normalized();
+        bool placed = false;
+        for (double sign : {1.0, -1.0}) {
+          const Vec3d q = s.position + sign * 0.6 * side;
+          const auto d = f.ex->obstacles().nearestDistance(q);
+          if (f.ex->grid().isFree(q) && (!d || *d > p.vehicle_radius_m + 0.5)) {
+            s.position = q;
+            placed = true;
+            break;
+          }
+        }
+        if (!placed) continue;
+      }
+      // The shell: beyond what is left of the trajectory (keep) or beyond
+      // the braking distance (brake).
+      const auto left = distanceRange(f.first.trajectory, tau, s.position);
+      const double stop_m = v * v / (2.0 * 0.8 * p.a_max_mps2) + 0.2;
+      const double R = keep_case ? left.second + p.vehicle_radius_m + 0.6 : stop_m + p.vehicle_radius_m + 0.6;
+      f.shell(s.position, R, s.stamp_s - 0.01);
+
+      const auto r = f.ex->plan(s);
+      SCOPED_TRACE(std::string(keep_case ? "keep" : "brake") + " case, scene " + std::to_string(which) +
+                   ", trial " + std::to_string(trial) + ": " + r.message);
+      ASSERT_EQ(r.status, PlanStatus::NoReachableFrontier)
+          << "R " << R << " at " << s.position.transpose()
+          << (r.tour.empty() ? std::string(" no tour")
+                             : " target " + std::to_string((r.tour.front().position - s.position).norm()) + " m away, prefix " + std::to_string(r.stats.known_prefix) + " path " + std::to_string(r.stats.path_length_m) + " traj reach " + std::to_string(r.hasTrajectory() ? distanceRange(r.trajectory, 0.0, s.position).second : -1.0));
+      if (keep_case) {
+        // Nothing new to fly, and the explorer still holds the first
+        // trajectory, which keeps the vehicle radius from the shell.
+        EXPECT_FALSE(r.hasTrajectory());
+        EXPECT_EQ(f.ex->lastPlan().start_time_s, f.first.start_time_s);
+        EXPECT_EQ(f.ex->lastPlan().trajectory.duration(), T);
+        for (double t = tau; t <= T; t += 0.02) {
+          const auto d = f.ex->obstacles().nearestDistance(f.first.trajectory.position(t));
+          ASSERT_TRUE(d.has_value());
+          EXPECT_GT(*d - 0.87 * p.map_resolution_m, p.vehicle_radius_m - 0.12) << "t=" << t;
+        }
+        ++kept;
+      } else {
+        // A brake from the vehicle's state to rest, inside the shell, clear
+        // of it, within the limits, in known free space; and it is the
+        // explorer's trajectory now.
+        ASSERT_TRUE(r.hasTrajectory());
+        const auto& tr = r.trajectory;
+        EXPECT_LT((tr.position(0.0) - s.position).norm(), 1e-6);
+        EXPECT_LT((tr.velocity(0.0) - s.velocity).norm(), 1e-6);
+        EXPECT_LT(tr.velocity(tr.duration()).norm(), 1e-3);
+        EXPECT_LE(tr.maxSpeed(0.01), std::max(v, p.v_max_mps) * 1.02);
+        EXPECT_LE(tr.maxAcceleration(0.01), p.a_max_mps2 * 1.05);
+        EXPECT_LT(distanceRange(tr, 0.0, s.position).second, R - p.vehicle_radius_m);
+        for (double t = 0.0; t <= tr.duration() + 1e-9; t += 0.02) {
+          const Vec3d q = tr.position(std::min(t, tr.duration()));
+          EXPECT_TRUE(f.ex->grid().isFree(q)) << "t=" << t;
+          const auto d = f.ex->obstacles().nearestDistance(q);
+          ASSERT_TRUE(d.has_value());
+          EXPECT_GT(*d - 0.87 * p.map_resolution_m, p.vehicle_radius_m - 0.12) << "t=" << t;
+        }
+        EXPECT_EQ(f.ex->lastPlan().start_time_s, s.stamp_s);
+        ++braked;
+      }
+    }
+  }
+  std::printf("kept %d, braked %d\n", kept, braked);
+  // Both rules were exercised (the test cannot pass on set-ups it skipped).
+  EXPECT_GE(kept, 4);
+  EXPECT_GE(braked, 2);
+}
