@@ -163,8 +163,7 @@ FrontierExtractor::Mask* FrontierExtractor::storedMask(std::uint64_t packed, boo
   if (i == map::detail::ChunkTable::kNone) {
     if (!create) return nullptr;
     i = static_cast<std::uint32_t>(masks_.size());
-    masks_.emplace_back();
-    masks_.back().fill(0);
+    masks_.pushZero();
     mask_keys_.push_back(packed);
     mask_table_.insert(packed, i);
   }
@@ -363,11 +362,16 @@ void FrontierExtractor::update(const map::MapChange& change) {
       }
     }
   };
+  // Prefetch distance in chunks: a chunk's detection is short next to the
+  // latency of its ~30 cold state lines, so one chunk ahead left most of
+  // the latency exposed.
+  constexpr std::size_t kAhead = 3;
+  for (std::size_t di = 1; di < kAhead && di < dcs.size(); ++di) prefetchChunk(dcs[di]);
   Mask fresh;
   dirty_blocks_.clear();
   changed_masks_.clear();
   for (std::size_t di = 0; di < dcs.size(); ++di) {
-    if (di + 1 < dcs.size()) prefetchChunk(dcs[di + 1]);
+    if (di + kAhead < dcs.size()) prefetchChunk(dcs[di + kAhead]);
     const DirtyChunk& d = dcs[di];
     const std::uint64_t packed = d.packed;
     const std::int32_t cx = d.cx, cy = d.cy, cz = d.cz;
@@ -451,7 +455,9 @@ void FrontierExtractor::update(const map::MapChange& change) {
     // after.
     staging_ = true;
     if (staged_.capacity() < 1024) staged_.reserve(1024);
+    pending_emit_.clear();
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    emitPending();
     std::sort(changed_masks_.begin(), changed_masks_.end());
     resolveSmallPieces(dirty_blocks_, true, dead_ids);
     staging_ = false;
@@ -532,7 +538,10 @@ void FrontierExtractor::dropClusters(std::vector<std::uint64_t>& dead_ids) {
   if (!staged_.empty()) {
     // Staged clusters have larger ids than every cluster in clusters_, so
     // appending them keeps clusters_ sorted by id.
-    clusters_.reserve(clusters_.size() + staged_.size());
+    // Geometric growth: an exact reserve would move every cluster whenever
+    // the count grows.
+    const std::size_t need = clusters_.size() + staged_.size();
+    if (clusters_.capacity() < need) clusters_.reserve(std::max(need, 2 * clusters_.capacity()));
     for (FrontierCluster& c : staged_)
       if (!std::binary_search(dead_ids.begin(), dead_ids.end(), c.id)) clusters_.push_back(std::move(c));
     staged_.clear();
@@ -584,7 +593,9 @@ void FrontierExtractor::recomputeAll() {
     std::sort(dirty_blocks_.begin(), dirty_blocks_.end());
     dirty_blocks_.erase(std::unique(dirty_blocks_.begin(), dirty_blocks_.end()), dirty_blocks_.end());
     std::vector<std::uint64_t> dead_ids;
+    pending_emit_.clear();
     for (const std::uint64_t b : dirty_blocks_) clusterBlock(b, dead_ids);
+    emitPending();
     resolveSmallPieces(dirty_blocks_, false, dead_ids);
   } else {
     rebuildFrom(seeds);
@@ -1107,19 +1118,16 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     if (must_cut || (have_extent && (pmax - pmin) * r > params_.max_cluster_extent_m)) {
       // Partition into the arena's end: side a at [E, E + na),
       // side b at [E + len, E + len + nb) (parts need not be adjacent).
+      // A lean loop (side test and records only: no moment accumulators,
+      // which spilled to the stack); side a's moments and both sides'
+      // bounds are summed afterwards by tight passes over the written
+      // records (exact integer sums: the same values in any order).
       const std::size_t E = top;
       if (arena.size() < E + 2 * len) arena.resize(2 * (E + 2 * len));
       ArenaCol* ac = arena.data();
       ArenaCol* outa = ac + E;
       ArenaCol* outb = ac + E + len;
       std::size_t na = 0, nb = 0;
-      // Side a's moments (side b's are the difference) and both sides' y/z
-      // bounds, summed in the same pass.
-      std::int64_t sn = 0, sx = 0, sy = 0, szs = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
-      std::int32_t bnd[8] = {std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
-                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
-                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min(),
-                             std::numeric_limits<std::int32_t>::max(), std::numeric_limits<std::int32_t>::min()};
       // Threshold estimate by the reciprocal (no division per crossed
       // column); the check and steps below on the very doubles the side
       // test forms make it exact (A + az z is monotone in z, so the result
@@ -1127,25 +1135,17 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       const double inv_az = 1.0 / az;
       for (std::size_t i = part.begin; i < part.end; ++i) {
         const ArenaCol c = ac[i];
-        const std::int32_t cxi = c.x, cyi = c.y;
-        const double A = px[cxi] + py[cyi] - c0;
+        const double A = px[c.x] + py[c.y] - c0;
         const std::int64_t zl = c.zl, zh = c.zh;
         const double p1 = A + pz[zl], p2 = A + pz[zh];
-        if (p1 < 0.0 && p2 < 0.0) {  // wholly on side a
-          const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
-          const std::int64_t x = cxi, y = cyi;
-          const std::int64_t xn = x * nc, yn = y * nc;
-          sn += nc, sx += xn, sy += yn, szs += sc;
-          xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
-          bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
-          bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
-          outa[na++] = c;
-          continue;
-        }
-        if (p1 >= 0.0 && p2 >= 0.0) {  // wholly on side b
-          bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
-          bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(zl)), bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(zh));
-          outb[nb++] = c;
+        const bool a1 = p1 < 0.0;
+        if (a1 == (p2 < 0.0)) {
+          // Wholly on one side (most columns), branch-free: the record goes
+          // to both outputs, only that side's count advances.
+          outa[na] = c;
+          outb[nb] = c;
+          na += static_cast<std::size_t>(a1);
+          nb += static_cast<std::size_t>(!a1);
           continue;
         }
         const std::uint64_t w = c.bits;
@@ -1178,20 +1178,10 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         // halves hold cells: ma holds the end with p < 0, mb the other
         // (guarded all the same).
         if (ma == 0 || mb == 0) {
-          if (ma) {
-            const std::int64_t nc = c.n, sc = c.sz, scc = c.szz;
-            const std::int64_t x = cxi, y = cyi;
-            const std::int64_t xn = x * nc, yn = y * nc;
-            sn += nc, sx += xn, sy += yn, szs += sc;
-            xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
-            bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
-            bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(zh));
+          if (ma)
             outa[na++] = c;
-          } else {
-            bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
-            bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(zl)), bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(zh));
+          else
             outb[nb++] = c;
-          }
           continue;
         }
         std::int64_t n1, s1, q1;
@@ -1202,32 +1192,25 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
         a.zl = static_cast<std::uint8_t>(__builtin_ctzll(ma)), a.zh = static_cast<std::uint8_t>(63 - __builtin_clzll(ma));
         b.bits = mb, b.n = c.n - a.n, b.sz = c.sz - a.sz, b.szz = c.szz - a.szz;
         b.zl = static_cast<std::uint8_t>(__builtin_ctzll(mb)), b.zh = static_cast<std::uint8_t>(63 - __builtin_clzll(mb));
-        {
-          const std::int64_t nc = a.n, sc = a.sz, scc = a.szz;
-          const std::int64_t x = cxi, y = cyi;
-          const std::int64_t xn = x * nc, yn = y * nc;
-          sn += nc, sx += xn, sy += yn, szs += sc;
-          xx += x * xn, xy += y * xn, xz += x * sc, yy += y * yn, yz += y * sc, zz += scc;
-        }
-        bnd[0] = std::min(bnd[0], cyi), bnd[1] = std::max(bnd[1], cyi);
-        bnd[2] = std::min(bnd[2], static_cast<std::int32_t>(a.zl)), bnd[3] = std::max(bnd[3], static_cast<std::int32_t>(a.zh));
-        bnd[4] = std::min(bnd[4], cyi), bnd[5] = std::max(bnd[5], cyi);
-        bnd[6] = std::min(bnd[6], static_cast<std::int32_t>(b.zl)), bnd[7] = std::max(bnd[7], static_cast<std::int32_t>(b.zh));
         outa[na++] = a;
         outb[nb++] = b;
       }
       if (na > 0 && nb > 0) {
         top = E + len + nb;  // side b stays where it was written (no move)
-        Moments ma_m;
-        ma_m.n = static_cast<double>(sn);
-        ma_m.s[0] = static_cast<double>(sx), ma_m.s[1] = static_cast<double>(sy), ma_m.s[2] = static_cast<double>(szs);
-        ma_m.ss[0] = static_cast<double>(xx), ma_m.ss[1] = static_cast<double>(xy), ma_m.ss[2] = static_cast<double>(xz);
-        ma_m.ss[3] = static_cast<double>(yy), ma_m.ss[4] = static_cast<double>(yz), ma_m.ss[5] = static_cast<double>(zz);
+        const Moments ma_m = sums(E, E + na);
         Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
-        ma_m.lo[0] = ac[E].x, ma_m.hi[0] = ac[E + na - 1].x;
-        ma_m.lo[1] = bnd[0], ma_m.hi[1] = bnd[1], ma_m.lo[2] = bnd[2], ma_m.hi[2] = bnd[3];
-        mb_m.lo[0] = ac[E + len].x, mb_m.hi[0] = ac[E + len + nb - 1].x;
-        mb_m.lo[1] = bnd[4], mb_m.hi[1] = bnd[5], mb_m.lo[2] = bnd[6], mb_m.hi[2] = bnd[7];
+        {
+          std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
+          std::int32_t zlo = ylo, zhi = yhi;
+          for (std::size_t i = E + len; i < E + len + nb; ++i) {
+            const std::int32_t y = ac[i].y;
+            ylo = std::min(ylo, y), yhi = std::max(yhi, y);
+            zlo = std::min(zlo, static_cast<std::int32_t>(ac[i].zl));
+            zhi = std::max(zhi, static_cast<std::int32_t>(ac[i].zh));
+          }
+          mb_m.lo[0] = ac[E + len].x, mb_m.hi[0] = ac[E + len + nb - 1].x;
+          mb_m.lo[1] = ylo, mb_m.hi[1] = yhi, mb_m.lo[2] = zlo, mb_m.hi[2] = zhi;
+        }
         // Push b first so a (lower side) is emitted first: deterministic order.
         work.push_back(Part{E + len, E + len + nb, mb_m});
         work.push_back(Part{E, E + na, ma_m});
@@ -1247,26 +1230,45 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     fc.resolution_m = r;
     const ArenaCol* ac = arena.data();
     const bool measure = !have_extent;
-    const auto writeKeys = [&](auto&& put) {
-      for (std::size_t i = part.begin; i < part.end; ++i) {
-        if (measure) {
-          const double A = px[ac[i].x] + py[ac[i].y] - c0;
-          const double p1 = A + pz[ac[i].zl];
-          const double p2 = A + pz[ac[i].zh];
-          pmin = std::min(pmin, std::min(p1, p2));
-          pmax = std::max(pmax, std::max(p1, p2));
-        }
-        const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
-        for (std::uint64_t v = ac[i].bits; v; v &= v - 1) put(CellKey(x, y, oz + __builtin_ctzll(v)));
-      }
-    };
     // Pooled storage: no allocation (initialises only what the old size
     // lacks). Fresh storage: allocated and zeroed in one block fill before
     // the keys go in (cheaper than appending key by key to cold memory).
     if (fc.keys.capacity() < n) fc.keys = std::vector<CellKey>();
     fc.keys.resize(n);
     CellKey* kd = fc.keys.data();
-    writeKeys([&](const CellKey& k) { *kd++ = k; });
+    CellKey* const kend = kd + n;
+    if (measure) {
+      for (std::size_t i = part.begin; i < part.end; ++i) {
+        const double A = px[ac[i].x] + py[ac[i].y] - c0;
+        const double p1 = A + pz[ac[i].zl];
+        const double p2 = A + pz[ac[i].zh];
+        pmin = std::min(pmin, std::min(p1, p2));
+        pmax = std::max(pmax, std::max(p1, p2));
+      }
+    }
+    // Keys per column: the first four slots are written unconditionally
+    // (slots past the column's cells are overwritten by the next column's)
+    // and the pointer advances by the cell count, the rest, if any, one by
+    // one: a loop per cell ended in a mispredicted branch at most columns
+    // (frontier columns hold 1 to 8 cells, about evenly). Near the end of
+    // the vector, where four slots may not fit, cell by cell.
+    std::size_t i = part.begin;
+    for (; i < part.end && kend - kd >= 4; ++i) {
+      const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
+      const std::uint64_t v0 = ac[i].bits;
+      const std::uint64_t v1 = v0 & (v0 - 1), v2 = v1 & (v1 - 1), v3 = v2 & (v2 - 1);
+      constexpr std::uint64_t kTop = 1ull << 63;  // ctz of an empty word: a harmless 63
+      kd[0] = CellKey(x, y, oz + __builtin_ctzll(v0 | kTop));
+      kd[1] = CellKey(x, y, oz + __builtin_ctzll(v1 | kTop));
+      kd[2] = CellKey(x, y, oz + __builtin_ctzll(v2 | kTop));
+      kd[3] = CellKey(x, y, oz + __builtin_ctzll(v3 | kTop));
+      kd += ac[i].n < 4 ? ac[i].n : 4;
+      for (std::uint64_t v = v3 & (v3 - 1); v; v &= v - 1) *kd++ = CellKey(x, y, oz + __builtin_ctzll(v));
+    }
+    for (; i < part.end; ++i) {
+      const std::int32_t x = ox + ac[i].x, y = oy + ac[i].y;
+      for (std::uint64_t v = ac[i].bits; v; v &= v - 1) *kd++ = CellKey(x, y, oz + __builtin_ctzll(v));
+    }
     const std::int32_t* lo = part.m.lo;
     const std::int32_t* hi = part.m.hi;
     fc.bbox = Aabb(Vec3d((ox + lo[0]) * r, (oy + lo[1]) * r, (oz + lo[2]) * r),
@@ -1421,21 +1423,18 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
         comp_bits_[ci] |= g;
         if (count < need) count += static_cast<std::size_t>(popcount64(g));  // only "small?" is asked
         const std::uint64_t d = (g | (g << 1) | (g >> 1)) & zmask;
-        // The 8 neighbour columns' hits first (independent loads); the
-        // queue and the words are updated only for the columns hit.
+        // The 8 neighbour columns' hits first (independent loads), then all
+        // 8 updated branch-free (a miss changes nothing and queues nothing):
+        // a loop over the hit columns ended in a mispredicted branch at
+        // most columns.
         const std::uint64_t* cn = cols + ci;
         std::uint64_t hits[8];
-        unsigned hm = 0;
+        for (int j = 0; j < 8; ++j) hits[j] = cn[off[j]] & d;
         for (int j = 0; j < 8; ++j) {
-          hits[j] = cn[off[j]] & d;
-          hm |= static_cast<unsigned>(hits[j] != 0) << j;
-        }
-        for (; hm; hm &= hm - 1) {
-          const int j = __builtin_ctz(hm);
           const std::size_t nc = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(ci) + off[j]);
           cols[nc] &= ~hits[j];
           q[tail & qmask] = static_cast<std::uint32_t>(nc);
-          tail += pend[nc] == 0;
+          tail += static_cast<std::size_t>((pend[nc] == 0) & (hits[j] != 0));
           pend[nc] |= hits[j];
         }
       }
@@ -1508,15 +1507,32 @@ void FrontierExtractor::clusterBlock(std::uint64_t packed_block, std::vector<std
   // the block that is gone has been retired: the new clusters then reuse
   // the storage of the ones they replace (similar sizes), not fresh memory.
   // Same order as the components, so the same ids.
-  for (const std::uint32_t k : emit)
-    emitColumns(now[k].col.data(), now[k].bits.data(), now[k].col.size(), ox, oy, oz, now[k].cluster_ids);
+  // The changed components are split only after every dirty block has
+  // retired what is gone (emitPending): the new clusters then reuse the
+  // storage of all the clusters this update removed, not only of those in
+  // their own block (a block whose frontier grew took fresh memory, ~30 % of
+  // the emitted cells, while another block's retired storage lay unused).
+  // Same order as before (blocks, then components), so the same ids.
+  std::vector<BlockComp>* stored = nullptr;
   if (now.empty()) {
     if (it != block_comps_.end()) block_comps_.erase(it);
   } else if (it != block_comps_.end()) {
     it->second.swap(now);
+    stored = &it->second;
   } else {
-    block_comps_.emplace(packed_block, std::move(now));
+    stored = &block_comps_.emplace(packed_block, std::move(now)).first->second;
   }
+  // (Elements of an unordered_map keep their address when it rehashes, and
+  // a block is clustered once per update, so `stored` stays valid.)
+  for (const std::uint32_t k : emit) pending_emit_.push_back(PendingEmit{stored, k, ox, oy, oz});
+}
+
+void FrontierExtractor::emitPending() {
+  for (const PendingEmit& e : pending_emit_) {
+    BlockComp& c = (*e.comps)[e.index];
+    emitColumns(c.col.data(), c.bits.data(), c.col.size(), e.ox, e.oy, e.oz, c.cluster_ids);
+  }
+  pending_emit_.clear();
 }
 
 bool FrontierExtractor::componentReaches(std::uint64_t packed_block, BlockComp& piece) {

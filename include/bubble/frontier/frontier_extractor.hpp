@@ -245,6 +245,16 @@ class FrontierExtractor {
     std::int32_t watch_lo[3] = {0, 0, 0}, watch_hi[3] = {0, 0, 0};
     bool fresh = false;  ///< small piece not resolved yet
   };
+  /// clusterBlock: a changed component to split once every dirty block has
+  /// been regrown (so all the storage retired by the update is pooled).
+  struct PendingEmit {
+    std::vector<BlockComp>* comps;  ///< the block's stored components
+    std::uint32_t index;
+    std::int32_t ox, oy, oz;  ///< key of padded column (0, 0), bit 0
+  };
+  std::vector<PendingEmit> pending_emit_;
+  /// Splits the pending components, in order, and forgets them.
+  void emitPending();
   /// Whether the piece's unbounded 26-component holds >= min_cluster_size
   /// cells; sets the piece's watch box.
   bool componentReaches(std::uint64_t packed_block, BlockComp& piece);
@@ -262,8 +272,56 @@ class FrontierExtractor {
   std::vector<Component> components_;
   std::vector<std::uint32_t> free_slots_;
   std::vector<std::uint32_t> affected_;
+  /// Stored masks in pages of kPage masks, each page allocated once at its
+  /// full size: adding a mask never moves the others (a plain vector of
+  /// ~5e3 masks of 512 bytes copied 2.5 MB whenever it grew, e.g. on the
+  /// first new mask after a copy of the extractor, whose capacity is its size).
+  class MaskStore {
+   public:
+    static constexpr std::size_t kPage = 256;
+    MaskStore() = default;
+    MaskStore(const MaskStore& o) : n_(o.n_) { copyPages(o); }
+    MaskStore& operator=(const MaskStore& o) {
+      if (this != &o) {
+        n_ = o.n_;
+        copyPages(o);
+      }
+      return *this;
+    }
+    MaskStore(MaskStore&&) = default;
+    MaskStore& operator=(MaskStore&&) = default;
+    std::size_t size() const { return n_; }
+    Mask& operator[](std::size_t i) { return pages_[i / kPage][i % kPage]; }
+    const Mask& operator[](std::size_t i) const { return pages_[i / kPage][i % kPage]; }
+    /// Appends an all-zero mask.
+    void pushZero() {
+      if (n_ / kPage == pages_.size()) {
+        pages_.emplace_back();
+        pages_.back().reserve(kPage);
+      }
+      pages_[n_ / kPage].emplace_back();
+      pages_[n_ / kPage].back().fill(0);
+      ++n_;
+    }
+    void clear() {
+      pages_.clear();
+      n_ = 0;
+    }
+
+   private:
+    void copyPages(const MaskStore& o) {
+      pages_.clear();
+      pages_.resize(o.pages_.size());
+      for (std::size_t p = 0; p < o.pages_.size(); ++p) {
+        pages_[p].reserve(kPage);
+        pages_[p].assign(o.pages_[p].begin(), o.pages_[p].end());
+      }
+    }
+    std::vector<std::vector<Mask>> pages_;
+    std::size_t n_ = 0;
+  };
   map::detail::ChunkTable mask_table_;  ///< chunk -> index into masks_
-  std::vector<Mask> masks_;             ///< stored frontier bits per chunk
+  MaskStore masks_;                     ///< stored frontier bits per chunk
   std::vector<std::uint64_t> mask_keys_;  ///< packed chunk of each masks_ entry
   std::unordered_map<std::uint64_t, std::vector<BlockComp>> block_comps_;  ///< column path
   std::vector<std::uint64_t> dirty_blocks_;
