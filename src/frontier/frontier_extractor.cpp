@@ -1197,19 +1197,30 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
       }
       if (na > 0 && nb > 0) {
         top = E + len + nb;  // side b stays where it was written (no move)
-        const Moments ma_m = sums(E, E + na);
-        Moments mb_m = part.m.minus(ma_m);  // exact: integer-valued doubles
-        {
+        // The smaller side's moments are summed, the other's are the
+        // difference (exact: integer-valued doubles, so the same values as
+        // summing it); the larger side gets a pass for its bounds only.
+        const auto boundsOf = [&](std::size_t b0, std::size_t e0, Moments& m) {
           std::int32_t ylo = std::numeric_limits<std::int32_t>::max(), yhi = std::numeric_limits<std::int32_t>::min();
           std::int32_t zlo = ylo, zhi = yhi;
-          for (std::size_t i = E + len; i < E + len + nb; ++i) {
+          for (std::size_t i = b0; i < e0; ++i) {
             const std::int32_t y = ac[i].y;
             ylo = std::min(ylo, y), yhi = std::max(yhi, y);
             zlo = std::min(zlo, static_cast<std::int32_t>(ac[i].zl));
             zhi = std::max(zhi, static_cast<std::int32_t>(ac[i].zh));
           }
-          mb_m.lo[0] = ac[E + len].x, mb_m.hi[0] = ac[E + len + nb - 1].x;
-          mb_m.lo[1] = ylo, mb_m.hi[1] = yhi, mb_m.lo[2] = zlo, mb_m.hi[2] = zhi;
+          m.lo[0] = ac[b0].x, m.hi[0] = ac[e0 - 1].x;
+          m.lo[1] = ylo, m.hi[1] = yhi, m.lo[2] = zlo, m.hi[2] = zhi;
+        };
+        Moments ma_m, mb_m;
+        if (na <= nb) {
+          ma_m = sums(E, E + na);
+          mb_m = part.m.minus(ma_m);
+          boundsOf(E + len, E + len + nb, mb_m);
+        } else {
+          mb_m = sums(E + len, E + len + nb);
+          ma_m = part.m.minus(mb_m);
+          boundsOf(E, E + na, ma_m);
         }
         // Push b first so a (lower side) is emitted first: deterministic order.
         work.push_back(Part{E + len, E + len + nb, mb_m});
