@@ -10,7 +10,7 @@
 //
 //   BUBBLE_REPLAY_TRAJ=DIR/trajectory.csv [BUBBLE_REPLAY_SCENE=forest]
 //   [BUBBLE_REPLAY_SENSOR=mid360] [BUBBLE_REPLAY_T=300] [BUBBLE_REPLAY_PLAN_EVERY=6]
-//   [BUBBLE_REPLAY_NO_RETURN=45]
+//   [BUBBLE_REPLAY_NO_RETURN=45] [BUBBLE_REPLAY_MODE=reuse|skip]
 //   build/benchmarks/viewpoint/bench_reuse_replay
 //
 // Counters: thread-CPU of plan() per call [ms] (mean) off and on and their
@@ -85,15 +85,25 @@ void BM_ReuseReplay(benchmark::State& state) {
   p.a_max_mps2 = 0.8 * vehicle.a_max_mps2;
   p.yaw_rate_max_rps = 0.9 * vehicle.yaw_rate_max_rps;
   p.seed = 1;
+  // BUBBLE_REPLAY_MODE=skip: both explorers reuse; [0] re-casts every ray
+  // (SphereViewpointParams::reuse_skip_unchanged = false), [1] skips those
+  // no newly occupied cell can lie on; every plan's viewpoints and goal are
+  // compared (they must be the same).
+  const bool skip_mode = std::string(env("BUBBLE_REPLAY_MODE", "reuse")) == "skip";
   for (auto _ : state) {
     // [0]: reuse off (the old behaviour), [1]: on (the default 0.5); the
     // plan() calls alternate, so both see the same load.
     std::unique_ptr<bubble::explorer::Explorer> ex[2];
     for (int m = 0; m < 2; ++m) {
       bubble::explorer::ExplorerParams q = p;
-      q.sphere.reuse_min_live_fraction = m == 0 ? 0.0 : 0.5;
+      if (skip_mode) {
+        q.sphere.reuse_skip_unchanged = m == 1;
+      } else {
+        q.sphere.reuse_min_live_fraction = m == 0 ? 0.0 : 0.5;
+      }
       ex[m] = std::make_unique<bubble::explorer::Explorer>(q);
     }
+    std::size_t differing = 0;
     double cpu[2] = {0, 0}, vps[2] = {0, 0};
     std::size_t plans = 0, exploring[2] = {0, 0};
     for (std::size_t i = 0; i < rows.size() && rows[i].t <= t_max + 1e-9; ++i) {
@@ -109,6 +119,7 @@ void BM_ReuseReplay(benchmark::State& state) {
       s.yaw_rad = r.yaw;
       s.stamp_s = r.t;
       ++plans;
+      std::vector<bubble::Vec3d> targets[2];
       for (int k = 0; k < 2; ++k) {
         const int m = static_cast<int>((plans + static_cast<std::size_t>(k)) % 2);  // alternate who goes first
         const double c0 = threadCpuS();
@@ -116,9 +127,23 @@ void BM_ReuseReplay(benchmark::State& state) {
         cpu[m] += threadCpuS() - c0;
         exploring[m] += res.status == bubble::explorer::PlanStatus::Exploring ? 1 : 0;
         vps[m] += static_cast<double>(ex[m]->viewpoints().size());
+        for (const auto& v : ex[m]->viewpoints()) targets[m].push_back(v.position);
+        for (const auto& v : res.tour) targets[m].push_back(v.position);
       }
+      differing += targets[0] != targets[1] ? 1 : 0;
     }
     const double n = plans ? static_cast<double>(plans) : 1.0;
+    if (skip_mode) {
+      // [0] casts every ray, [1] skips the unchanged ones: the same plans.
+      state.counters["cast_plan_cpu_ms"] = 1e3 * cpu[0] / n;
+      state.counters["skip_plan_cpu_ms"] = 1e3 * cpu[1] / n;
+      state.counters["skip_over_cast"] = cpu[0] > 0 ? cpu[1] / cpu[0] : 0.0;
+      state.counters["plans_differing"] = static_cast<double>(differing);
+      state.counters["viewpoints"] = vps[1] / n;
+      state.counters["plans"] = static_cast<double>(plans);
+      if (differing > 0) state.SkipWithError("skipping rays changed a plan");
+      continue;
+    }
     state.counters["off_plan_cpu_ms"] = 1e3 * cpu[0] / n;
     state.counters["on_plan_cpu_ms"] = 1e3 * cpu[1] / n;
     state.counters["on_over_off"] = cpu[0] > 0 ? cpu[1] / cpu[0] : 0.0;

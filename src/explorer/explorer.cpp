@@ -303,6 +303,10 @@ bool Explorer::Impl::addScan(const PointCloud& scan) {
     pts.reserve(ch.newly_occupied.size());
     for (const Vec3d& c : ch.newly_occupied) pts.push_back(c.cast<float>());
     kd.insert(pts);
+    // The reuse log (refreshViewpoints): which cells became occupied when.
+    ++map_epoch;
+    for (const Vec3d& c : ch.newly_occupied) occupied_log.add(grid.coordToKey(c), map_epoch);
+    occupied_log.limit(kOccupiedLogMax);
     gate.addOccupied(ch.newly_occupied);
     noteNewObstacles(ch.newly_occupied, scan.stamp_s);
   }

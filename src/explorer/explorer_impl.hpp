@@ -90,6 +90,10 @@ struct CachedViewpoint {
   /// the newly dead cells it covers (a box test, then a binary search).
   std::vector<map::CellKey> keys;
   map::CellKey key_lo, key_hi;
+  /// What the last SphereViewpointGenerator::reuse that kept it established
+  /// (default: fresh from the generator, nothing): handed back with it, so
+  /// reuse does not re-cast rays no newly occupied cell can lie on.
+  viewpoint::ReuseCheck reuse_check;
 };
 
 struct PairHash {
@@ -304,6 +308,14 @@ struct Explorer::Impl {
   /// dead once and stays dead: the count never passes the threshold twice):
   /// refreshViewpoints updates CachedViewpoint::dead from them.
   std::vector<map::CellKey> newly_dead;
+  /// The cells that became Occupied, with the map epoch of the scan
+  /// (viewpoint::ReuseHistory's log): map_epoch counts the scans that
+  /// occupied a cell. Entries no cached viewpoint's reuse check predates
+  /// are dropped in refreshViewpoints, the oldest epochs when it exceeds
+  /// kOccupiedLogMax entries.
+  static constexpr std::size_t kOccupiedLogMax = std::size_t{1} << 18;
+  std::uint64_t map_epoch = 0;
+  viewpoint::OccupiedLog occupied_log;
   bool isDead(const map::CellKey& k) const {
     const SeenBlock* b = seen_count.find(seenBlockKey(k));
     return b && b->n[seenBlockIndex(k)] >= p.frontier_dead_after_scans;

@@ -345,11 +345,18 @@ void Explorer::Impl::refreshViewpoints() {
     std::vector<std::size_t> prev_coverage;
     prev.reserve(gone.size());
     prev_coverage.reserve(gone.size());
+    // The map's history since their checks: rays no newly occupied cell can
+    // lie on are not cast again (the same result).
+    viewpoint::ReuseHistory history;
+    history.epoch = map_epoch;
+    history.checks.reserve(gone.size());
+    history.log = &occupied_log;
     for (auto& cv : gone) {
       prev.push_back(std::move(cv.vp));
       prev_coverage.push_back(cv.generated_coverage);
+      history.checks.push_back(cv.reuse_check);
     }
-    reused = sphere_gen.reuse(prev, prev_coverage, fresh, kd, grid);
+    reused = sphere_gen.reuse(prev, prev_coverage, fresh, kd, grid, history);
     kept.reserve(reused.kept.size());
     for (auto& rv : reused.kept) {
       const CachedViewpoint& old = gone[rv.source];
@@ -358,6 +365,7 @@ void Explorer::Impl::refreshViewpoints() {
       cv.uid = old.uid;
       cv.revision = old.revision + 1;
       cv.generated_coverage = old.generated_coverage;
+      cv.reuse_check = rv.check;
       // Its cells are cells of `fresh` (no dead one): the count starts at 0.
       cv.keys.reserve(cv.vp.covered_cells.size());
       for (const Vec3d& cc : cv.vp.covered_cells) cv.keys.push_back(grid.coordToKey(cc));
@@ -367,6 +375,15 @@ void Explorer::Impl::refreshViewpoints() {
     }
   }
   for (std::uint64_t u : dead_uids) skip.erase(u);
+  // The reuse log: only the entries after the oldest check held are needed.
+  if (occupied_log.size() > 0) {
+    std::uint64_t oldest = map_epoch;
+    for (const auto& kv : vp_by_cluster)
+      for (const auto& cv : kv.second)
+        if (cv.reuse_check.epoch != viewpoint::ReuseCheck::kNever) oldest = std::min(oldest, cv.reuse_check.epoch);
+    for (const auto& cv : kept) oldest = std::min(oldest, cv.reuse_check.epoch);
+    occupied_log.trim(oldest);
+  }
   if (plan_count % 16 == 0) {
     for (auto it = pair_cost.begin(); it != pair_cost.end();) {
       if (plan_count - it->second.used > p.cost_cache_max_age_plans)

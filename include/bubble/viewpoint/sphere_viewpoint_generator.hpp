@@ -63,7 +63,10 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <functional>
+#include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "bubble/core/sensor_model.hpp"
@@ -148,6 +151,12 @@ struct SphereViewpointParams {
   /// viewpoint once half of its cells are dead: 0.5 is the same rule).
   /// Range [0, 1].
   double reuse_min_live_fraction = 0.5;
+  /// reuse() with a ReuseHistory: skip the tests whose answer cannot have
+  /// changed since the viewpoint's last check (a ray no newly occupied cell
+  /// can lie on, an obstacle distance no new obstacle point is near). The
+  /// result is the same either way; false runs every test (the baseline of
+  /// bench_reuse_replay).
+  bool reuse_skip_unchanged = true;
   /// Seed of the per-sphere azimuth phase.
   std::uint64_t seed = 1;
 
@@ -160,6 +169,110 @@ struct SphereViewpointParams {
 /// for "no obstacle"). E.g. a bounded kd-tree 1-NN search.
 using ObstacleDistance = std::function<double(const Vec3d& q, double max_distance_m)>;
 
+/// What SphereViewpointGenerator::reuse established about a viewpoint it
+/// kept (ReusedViewpoint::check). Handed back with the viewpoint in a later
+/// call (ReuseHistory::checks), it lets reuse() skip the tests whose answer
+/// cannot have changed since. A default ReuseCheck (epoch kNever) claims
+/// nothing: every test is run (a viewpoint fresh from generate()).
+struct ReuseCheck {
+  static constexpr std::uint64_t kNever = ~std::uint64_t{0};
+  /// ReuseHistory::epoch of the call that kept the viewpoint (0 for the
+  /// overloads without a history); kNever: not checked by reuse().
+  std::uint64_t epoch = kNever;
+  /// At that call its sphere was known to meet no obstacle (the radius from
+  /// the obstacle distance was not below sphere_radius_m).
+  bool sphere_clear = false;
+  /// Some of its first coverage - leftover_cells cells (inside the sphere)
+  /// were kept at that call without a ray or a proof that their ray is
+  /// clear (the sphere argument), so they are not known ray-clear.
+  bool sphere_cells_unrayed = true;
+};
+
+/// The cells that became occupied, with the epoch of the map update that
+/// occupied them (the caller's counter of updates: the map state of epoch e
+/// is the state after every update tagged <= e), bucketed by blocks of
+/// 32 x 32 x 32 cells, each block's entries in epoch order: "which cells
+/// occupied after epoch c lie in this key box" reads only those entries of
+/// the blocks the box meets. Kept by the caller across reuse() calls
+/// (ReuseHistory::log); a cell may appear more than once.
+class OccupiedLog {
+ public:
+  struct Entry {
+    map::CellKey key;
+    std::uint64_t epoch;
+  };
+  /// Records that `key` became occupied in the update of `epoch`. Throws
+  /// InvalidArgument (nothing recorded) when epoch < latestEpoch() or
+  /// epoch <= completeAfter(), or the key is outside the grid's key range.
+  void add(const map::CellKey& key, std::uint64_t epoch);
+  /// Drops the entries of epoch <= keep_after: the log is then complete
+  /// after max(completeAfter(), keep_after).
+  void trim(std::uint64_t keep_after);
+  /// Drops the oldest epochs until at most max_entries entries are left.
+  void limit(std::size_t max_entries);
+  /// Every cell occupied in an update tagged > completeAfter() is in the log.
+  std::uint64_t completeAfter() const { return complete_after_; }
+  /// The largest epoch added (0 when none).
+  std::uint64_t latestEpoch() const { return latest_; }
+  std::size_t size() const { return size_; }
+  /// Calls f(entry) for every entry of epoch > `after` with its key in the
+  /// box [lo, hi] (latest first within a block).
+  template <class F>
+  void forEach(const map::CellKey& lo, const map::CellKey& hi, std::uint64_t after, F&& f) const {
+    if (size_ == 0) return;
+    for (std::int32_t bx = lo.x >> kShift; bx <= (hi.x >> kShift); ++bx)
+      for (std::int32_t by = lo.y >> kShift; by <= (hi.y >> kShift); ++by)
+        for (std::int32_t bz = lo.z >> kShift; bz <= (hi.z >> kShift); ++bz) {
+          const auto it = blocks_.find(packBlock(bx, by, bz));
+          if (it == blocks_.end()) continue;
+          const std::vector<Entry>& v = it->second;
+          for (std::size_t m = v.size(); m-- > 0 && v[m].epoch > after;) {
+            const map::CellKey& k = v[m].key;
+            if (k.x >= lo.x && k.x <= hi.x && k.y >= lo.y && k.y <= hi.y && k.z >= lo.z && k.z <= hi.z) f(v[m]);
+          }
+        }
+  }
+
+ private:
+  static constexpr int kShift = 5;
+  // Keys are within +-2^23 (map::detail::kKeyLimit), blocks within +-2^18:
+  // 21 bits per axis after the offset.
+  static std::uint64_t packBlock(std::int32_t bx, std::int32_t by, std::int32_t bz) {
+    constexpr std::int64_t kOff = std::int64_t{1} << 20;
+    constexpr std::uint64_t kMask = (std::uint64_t{1} << 21) - 1;
+    return ((static_cast<std::uint64_t>(bx + kOff) & kMask) << 42) |
+           ((static_cast<std::uint64_t>(by + kOff) & kMask) << 21) | (static_cast<std::uint64_t>(bz + kOff) & kMask);
+  }
+  std::unordered_map<std::uint64_t, std::vector<Entry>> blocks_;
+  std::deque<std::pair<std::uint64_t, std::size_t>> per_epoch_;  ///< (epoch, entries), increasing epochs
+  std::size_t size_ = 0;
+  std::uint64_t latest_ = 0, complete_after_ = 0;
+};
+
+/// What reuse() may use to skip the tests whose answer cannot have changed
+/// since a viewpoint's last check: no ray is re-cast on which no newly
+/// occupied cell can lie (RayTester / castRay block only on an occupied
+/// cell, and the ray was clear), no obstacle distance re-queried that no new
+/// obstacle point can have lowered.
+struct ReuseHistory {
+  /// Epoch of the map state of this call (the state `grid` and the
+  /// obstacles are in); the returned checks carry it.
+  std::uint64_t epoch = 0;
+  /// Per reuse()'s `previous[i]`: the check a former call returned with it
+  /// (ReusedViewpoint::check; the viewpoint passed back unchanged), or a
+  /// default ReuseCheck. Empty: no history, every test is run.
+  std::vector<ReuseCheck> checks;
+  /// The cells occupied since (not owned; must hold every point added to
+  /// the obstacle set, as the explorer's occupied cell centres). Null: no
+  /// history. A check older than log->completeAfter() claims nothing.
+  const OccupiedLog* log = nullptr;
+
+  /// Throws InvalidArgument naming the field when the history is
+  /// inconsistent (checks.size() neither 0 nor previous_size, a check or the
+  /// log after `epoch`).
+  void validate(std::size_t previous_size) const;
+};
+
 /// One viewpoint SphereViewpointGenerator::reuse kept.
 struct ReusedViewpoint {
   /// Index into reuse()'s `previous`.
@@ -171,6 +284,9 @@ struct ReusedViewpoint {
   /// their old order (coverage and leftover_cells follow) and cluster_id =
   /// fresh[cluster].id; position, yaw and sphere unchanged.
   Viewpoint viewpoint;
+  /// What this call established about it: pass it back with `viewpoint` in
+  /// ReuseHistory::checks of a later call.
+  ReuseCheck check;
 };
 
 /// What SphereViewpointGenerator::reuse returns.
@@ -182,7 +298,12 @@ struct ReuseResult {
   /// clusters left without a cell dropped. The input of generate().
   std::vector<frontier::FrontierCluster> residual;
   std::size_t cells_claimed = 0;        ///< sum of the kept viewpoints' coverage
-  std::size_t rays_cast = 0;            ///< castRay-equivalent tests
+  std::size_t rays_cast = 0;            ///< castRay-equivalent tests run
+  /// Rays not cast because no cell that became occupied since the
+  /// viewpoint's last check can lie on them (ReuseHistory).
+  std::size_t rays_skipped = 0;
+  std::size_t distance_queries = 0;          ///< obstacle-distance queries run
+  std::size_t distance_queries_skipped = 0;  ///< not run: the answer is known (ReuseHistory)
   std::size_t rejected_position = 0;    ///< position no longer known free with the clearance
   std::size_t rejected_coverage = 0;    ///< too few live, unclaimed, visible cells left
 };
@@ -229,6 +350,22 @@ class SphereViewpointGenerator {
   ReuseResult reuse(const std::vector<Viewpoint>& previous, const std::vector<std::size_t>& generated_coverage,
                     const std::vector<frontier::FrontierCluster>& fresh, const ObstacleDistance& obstacle_distance,
                     const map::OccupancyGrid& grid) const;
+  /// The same result, computed with `history` (reuse_skip_unchanged): a ray
+  /// of a viewpoint checked at epoch c (>= history.complete_after) is not
+  /// cast again when its cell was ray-clear then and no cell occupied after
+  /// c can lie on the segment (conservatively: within half a cell diagonal
+  /// plus a quarter cell of it); the clearance and sphere distance queries
+  /// are not run again when no such cell is within their search radius
+  /// (distances only fall by new obstacle points: the obstacle set must be
+  /// the occupied cell centres, as in the explorer). Throws InvalidArgument
+  /// (history.validate) before doing anything when the history is
+  /// inconsistent.
+  ReuseResult reuse(const std::vector<Viewpoint>& previous, const std::vector<std::size_t>& generated_coverage,
+                    const std::vector<frontier::FrontierCluster>& fresh, const kdtree::IkdTree<Vec3f>& obstacles,
+                    const map::OccupancyGrid& grid, const ReuseHistory& history) const;
+  ReuseResult reuse(const std::vector<Viewpoint>& previous, const std::vector<std::size_t>& generated_coverage,
+                    const std::vector<frontier::FrontierCluster>& fresh, const ObstacleDistance& obstacle_distance,
+                    const map::OccupancyGrid& grid, const ReuseHistory& history) const;
 
   /// Sphere radius for a centre given its nearest-obstacle distance (step 2).
   double sphereRadius(double nearest_obstacle_distance_m, double grid_resolution_m) const;
@@ -236,6 +373,9 @@ class SphereViewpointGenerator {
   double radiusCap() const;
 
  private:
+  ReuseResult reuseImpl(const std::vector<Viewpoint>& previous, const std::vector<std::size_t>& generated_coverage,
+                        const std::vector<frontier::FrontierCluster>& fresh, const ObstacleDistance& obstacle_distance,
+                        const map::OccupancyGrid& grid, const ReuseHistory* history) const;
   SphereViewpointParams params_;
   SensorModel sensor_;
   std::vector<double> yaw_inner_, yaw_outer_, yaw_sure_;  // FoV yaw half-widths per sin(elevation) bin
