@@ -5,6 +5,7 @@
 #include <numeric>
 #include <random>
 #include <set>
+#include <tuple>
 
 #include "bubble/viewpoint/sphere_viewpoint_generator.hpp"
 #include "test_helpers.hpp"
@@ -637,6 +638,328 @@ TEST(SphereViewpointReuse, BadInputIsNamed) {
   const auto none = gen.reuse(set.viewpoints, {}, {}, w->tree, w->grid);
   EXPECT_TRUE(none.kept.empty());
   EXPECT_TRUE(none.residual.empty());
+}
+
+// ------------------------------------------------- reuse() with a history
+
+namespace {
+
+using viewpoint::OccupiedLog;
+using viewpoint::ReuseCheck;
+using viewpoint::ReuseHistory;
+using viewpoint::ReuseResult;
+
+// Marks `k` occupied on the map, the kd-tree and the log (a no-op when it is
+// already occupied, as MapChange::newly_occupied lists only changes).
+void occupy(World& w, OccupiedLog& log, const map::CellKey& k, std::uint64_t epoch) {
+  if (w.grid.isOccupied(k)) return;
+  w.grid.setCellState(k, map::CellState::Occupied);
+  w.tree.insert({w.grid.keyToCoord(k).cast<float>()});
+  log.add(k, epoch);
+}
+
+// reuse() with and without the history give the same result, field by field.
+void expectSameResult(const ReuseResult& a, const ReuseResult& b) {
+  ASSERT_EQ(a.kept.size(), b.kept.size());
+  for (std::size_t i = 0; i < a.kept.size(); ++i) {
+    const auto& x = a.kept[i];
+    const auto& y = b.kept[i];
+    EXPECT_EQ(x.source, y.source);
+    EXPECT_EQ(x.cluster, y.cluster);
+    EXPECT_EQ(x.viewpoint.covered_cells, y.viewpoint.covered_cells);
+    EXPECT_EQ(x.viewpoint.coverage, y.viewpoint.coverage);
+    EXPECT_EQ(x.viewpoint.leftover_cells, y.viewpoint.leftover_cells);
+    EXPECT_EQ(x.viewpoint.cluster_id, y.viewpoint.cluster_id);
+    EXPECT_EQ(x.viewpoint.position, y.viewpoint.position);
+  }
+  ASSERT_EQ(a.residual.size(), b.residual.size());
+  for (std::size_t i = 0; i < a.residual.size(); ++i) {
+    EXPECT_EQ(a.residual[i].id, b.residual[i].id);
+    EXPECT_EQ(a.residual[i].keys, b.residual[i].keys);
+  }
+  EXPECT_EQ(a.cells_claimed, b.cells_claimed);
+  EXPECT_EQ(a.rejected_position, b.rejected_position);
+  EXPECT_EQ(a.rejected_coverage, b.rejected_coverage);
+}
+
+}  // namespace
+
+// Random scenes, random occupied insertions (most on the viewpoints' rays,
+// some near their positions and spheres, some anywhere) and removals over
+// several rounds, the kept viewpoints handed back with their checks: reuse()
+// with the history gives exactly what casting every ray gives, and what the
+// brute-force oracle gives; it does skip rays and queries.
+TEST(SphereViewpointReuse, HistorySkipsGiveTheCastResult) {
+  std::size_t skipped = 0, cast = 0, queries_skipped = 0;
+  for (unsigned seed : {31u, 32u}) {
+    SCOPED_TRACE(seed);
+    const bool forest = seed == 31u;
+    const auto scene = forest ? vptest::makeForest(16.0, 16.0, 4.0, 40, seed)
+                              : vptest::makeBuilding(14.0, 9.0, 3.0, 14, seed);
+    const std::vector<Vec3d> origins = forest ? std::vector<Vec3d>{Vec3d(4.0, 4.0, 1.3), Vec3d(10.0, 9.0, 1.7)}
+                                              : std::vector<Vec3d>{Vec3d(2.5, 2.0, 1.2), Vec3d(7.8, 6.5, 1.5)};
+    auto w = vptest::makeWorld(scene, origins, 5.0, 360, 90);
+    SphereViewpointParams p = testParams();
+    p.small_sphere_threshold_m = 0.8;  // fallback viewpoints: every cell a ray
+    const SphereViewpointGenerator gen(p);
+    SphereViewpointParams pc = p;
+    pc.reuse_skip_unchanged = false;
+    const SphereViewpointGenerator gen_cast(pc);
+    const auto set = gen.generate(w->clusters, w->tree, w->grid);
+    ASSERT_GT(set.viewpoints.size(), 5u);
+    std::vector<viewpoint::Viewpoint> prev = set.viewpoints;
+    std::vector<ReuseCheck> checks(prev.size());
+    OccupiedLog log;
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    std::uint64_t epoch = 0;
+    for (int round = 0; round < 5; ++round) {
+      SCOPED_TRACE(round);
+      if (round > 0) {
+        // Two updates per round (the history spans several).
+        for (int update = 0; update < 2; ++update) {
+          ++epoch;
+          const int n = round == 1 ? 0 : 12;  // round 1: a map without new cells
+          for (int m = 0; m < n && !prev.empty(); ++m) {
+            const auto& v = prev[rng() % prev.size()];
+            Vec3d q;
+            const double kind = u01(rng);
+            if (kind < 0.6 && !v.covered_cells.empty()) {  // on a ray
+              const Vec3d& c = v.covered_cells[rng() % v.covered_cells.size()];
+              q = v.position + (0.3 + 0.6 * u01(rng)) * (c - v.position);
+            } else if (kind < 0.75) {  // near the position
+              q = v.position + Vec3d(u01(rng) - 0.5, u01(rng) - 0.5, u01(rng) - 0.5) * 0.9;
+            } else if (kind < 0.9) {  // near the sphere
+              q = v.sphere_center + Vec3d(u01(rng) - 0.5, u01(rng) - 0.5, u01(rng) - 0.5) * (2.2 * v.sphere_radius_m + 0.2);
+            } else {  // anywhere
+              q = scene.bounds.min + Vec3d(u01(rng), u01(rng), u01(rng)).cwiseProduct(scene.bounds.max - scene.bounds.min);
+            }
+            occupy(*w, log, w->grid.coordToKey(q), epoch);
+          }
+          // A few occupied cells freed (only the kd-tree and the grid: no log).
+          for (int m = 0; m < 3 && log.size() > 0; ++m) {
+            std::vector<map::CellKey> occ;
+            log.forEach(map::CellKey(-100000, -100000, -100000), map::CellKey(100000, 100000, 100000), 0,
+                        [&](const OccupiedLog::Entry& e) { occ.push_back(e.key); });
+            ASSERT_EQ(occ.size(), log.size());
+            std::sort(occ.begin(), occ.end());  // forEach's order is unspecified
+            const map::CellKey k = occ[rng() % occ.size()];
+            if (!w->grid.isOccupied(k)) continue;
+            w->grid.setCellState(k, map::CellState::Free);
+            w->tree.remove({w->grid.keyToCoord(k).cast<float>()});
+          }
+        }
+      }
+      if (round == 3) log.trim(epoch - 1);  // too old: the checks of round 2 claim nothing
+      ReuseHistory h;
+      h.epoch = epoch;
+      h.checks = checks;
+      h.log = &log;
+      const auto r = gen.reuse(prev, {}, w->clusters, w->tree, w->grid, h);
+      const auto rc = gen_cast.reuse(prev, {}, w->clusters, w->tree, w->grid, h);
+      const auto rn = gen.reuse(prev, {}, w->clusters, w->tree, w->grid);  // no history
+      expectSameResult(r, rc);
+      expectSameResult(r, rn);
+      checkReuse(*w, prev, w->clusters, r, p);
+      EXPECT_EQ(rc.rays_skipped, 0u);
+      EXPECT_EQ(r.rays_cast + r.rays_skipped, rc.rays_cast);
+      EXPECT_EQ(r.distance_queries + r.distance_queries_skipped, rc.distance_queries);
+      if (round == 0 || round == 3) {
+        EXPECT_EQ(r.rays_skipped, 0u);  // no usable check yet / any more
+      }
+      if (round == 1) {
+        EXPECT_EQ(r.rays_cast, 0u) << "an unchanged map needs no ray";
+      }
+      skipped += r.rays_skipped;
+      cast += r.rays_cast;
+      queries_skipped += r.distance_queries_skipped;
+      // Next round: the kept viewpoints with their checks, and a few of the
+      // generator's (no check) to mix in.
+      std::vector<viewpoint::Viewpoint> next;
+      std::vector<ReuseCheck> next_checks;
+      for (const auto& k : r.kept) {
+        EXPECT_EQ(k.check.epoch, epoch);
+        next.push_back(k.viewpoint);
+        next_checks.push_back(k.check);
+      }
+      for (std::size_t i = 0; i < 3 && i < set.viewpoints.size(); ++i) {
+        next.push_back(set.viewpoints[(round * 3 + i) % set.viewpoints.size()]);
+        next_checks.emplace_back();
+      }
+      prev.swap(next);
+      checks.swap(next_checks);
+    }
+  }
+  EXPECT_GT(skipped, 0u);
+  EXPECT_GT(cast, 0u);
+  EXPECT_GT(queries_skipped, 0u);
+}
+
+// A cell occupied on a kept viewpoint's ray (to a ray-tested cell) makes it
+// lose that cell at the next call, though every other ray of it may be
+// skipped; a log that misses the cell would keep it (the test is sensitive).
+TEST(SphereViewpointReuse, NewOccupiedCellOnARayLosesThatCell) {
+  auto w = forestWorld(33);
+  SphereViewpointParams p = testParams();
+  p.small_sphere_threshold_m = 0.8;
+  const SphereViewpointGenerator gen(p);
+  SphereViewpointParams pc = p;
+  pc.reuse_skip_unchanged = false;
+  const SphereViewpointGenerator gen_cast(pc);
+  const auto set = gen.generate(w->clusters, w->tree, w->grid);
+  OccupiedLog log;
+  ReuseHistory h;
+  h.epoch = 1;
+  h.checks.assign(set.viewpoints.size(), ReuseCheck{});
+  h.log = &log;
+  const auto first = gen.reuse(set.viewpoints, {}, w->clusters, w->tree, w->grid, h);
+  ASSERT_EQ(first.kept.size(), set.viewpoints.size());  // unchanged map
+  std::vector<viewpoint::Viewpoint> prev;
+  std::vector<ReuseCheck> checks;
+  for (const auto& k : first.kept) {
+    prev.push_back(k.viewpoint);
+    checks.push_back(k.check);
+  }
+  // A fallback viewpoint (its cells are ray-tested) with a far cell, and
+  // room in its quota; the cell half-way is free and none of its cells.
+  const double res = w->grid.resolution();
+  std::size_t vi = prev.size(), cj = 0;
+  map::CellKey block;
+  for (std::size_t i = 0; i < prev.size() && vi == prev.size(); ++i) {
+    const auto& v = prev[i];
+    if (!v.from_fallback || v.coverage < 2 * p.min_coverage + 4) continue;
+    std::set<vptest::KeyT> own;
+    for (const Vec3d& q : v.covered_cells) own.insert(vptest::keyOf(w->grid, q));
+    for (std::size_t j = 0; j < v.covered_cells.size(); ++j) {
+      const Vec3d q = v.covered_cells[j];
+      if ((q - v.position).norm() < 1.2) continue;
+      const Vec3d mid = 0.5 * (v.position + q);
+      const map::CellKey k = w->grid.coordToKey(mid);
+      if (!w->grid.isFree(k) || own.count(vptest::KeyT(k.x, k.y, k.z))) continue;
+      if ((w->grid.keyToCoord(k) - v.position).norm() < p.min_clearance_m + 3 * res) continue;
+      vi = i;
+      cj = j;
+      block = k;
+      break;
+    }
+  }
+  ASSERT_LT(vi, prev.size()) << "no fallback viewpoint with a far ray-tested cell";
+  const Vec3d lost = prev[vi].covered_cells[cj];
+  ASSERT_TRUE(w->grid.castRay(prev[vi].position, lost, false).blocked == false);
+  OccupiedLog missing = log;  // the same log without the new cell
+  occupy(*w, log, block, 2);
+  ASSERT_TRUE(w->grid.castRay(prev[vi].position, lost, false).blocked);
+  h.epoch = 2;
+  h.checks = checks;
+  const auto r = gen.reuse(prev, {}, w->clusters, w->tree, w->grid, h);
+  const auto rc = gen_cast.reuse(prev, {}, w->clusters, w->tree, w->grid, h);
+  expectSameResult(r, rc);
+  checkReuse(*w, prev, w->clusters, r, p);
+  EXPECT_GT(r.rays_skipped, 0u);
+  EXPECT_GT(r.rays_cast, 0u);
+  EXPECT_LT(r.rays_cast, rc.rays_cast);
+  bool found = false;
+  for (const auto& k : r.kept) {
+    if (k.source != vi) continue;
+    found = true;
+    EXPECT_EQ(std::count(k.viewpoint.covered_cells.begin(), k.viewpoint.covered_cells.end(), lost), 0);
+    EXPECT_LT(k.viewpoint.coverage, prev[vi].coverage);
+  }
+  EXPECT_TRUE(found) << "the viewpoint should still be kept with its other cells";
+  // Sensitivity: with a log that misses the cell the skip keeps it (wrongly).
+  h.log = &missing;
+  const auto wrong = gen.reuse(prev, {}, w->clusters, w->tree, w->grid, h);
+  bool kept_lost = false;
+  for (const auto& k : wrong.kept)
+    if (k.source == vi)
+      kept_lost = std::count(k.viewpoint.covered_cells.begin(), k.viewpoint.covered_cells.end(), lost) > 0;
+  EXPECT_TRUE(kept_lost);
+}
+
+// OccupiedLog: forEach returns exactly the entries after an epoch in a box
+// (brute force over random entries), trim and limit keep it complete after
+// the dropped epochs; bad input throws without recording.
+TEST(SphereViewpointReuse, OccupiedLogQueriesAndBounds) {
+  OccupiedLog log;
+  std::vector<OccupiedLog::Entry> all;
+  std::mt19937 rng(5);
+  for (std::uint64_t e = 1; e <= 40; ++e)
+    for (int m = 0; m < 50; ++m) {
+      const map::CellKey k(static_cast<int>(rng() % 200) - 100, static_cast<int>(rng() % 200) - 100,
+                           static_cast<int>(rng() % 40) - 20);
+      log.add(k, e);
+      all.push_back({k, e});
+    }
+  EXPECT_EQ(log.size(), all.size());
+  EXPECT_EQ(log.latestEpoch(), 40u);
+  const auto check = [&](std::uint64_t after) {
+    for (int t = 0; t < 20; ++t) {
+      const map::CellKey lo(static_cast<int>(rng() % 200) - 100, static_cast<int>(rng() % 200) - 100,
+                            static_cast<int>(rng() % 40) - 20);
+      const map::CellKey hi(lo.x + static_cast<int>(rng() % 60), lo.y + static_cast<int>(rng() % 60),
+                            lo.z + static_cast<int>(rng() % 20));
+      std::multiset<std::tuple<int, int, int, std::uint64_t>> want, got;
+      for (const auto& x : all)
+        if (x.epoch > after && x.key.x >= lo.x && x.key.x <= hi.x && x.key.y >= lo.y && x.key.y <= hi.y &&
+            x.key.z >= lo.z && x.key.z <= hi.z)
+          want.emplace(x.key.x, x.key.y, x.key.z, x.epoch);
+      log.forEach(lo, hi, after, [&](const OccupiedLog::Entry& x) { got.emplace(x.key.x, x.key.y, x.key.z, x.epoch); });
+      EXPECT_EQ(got, want);
+    }
+  };
+  check(0);
+  check(17);
+  log.trim(10);
+  EXPECT_EQ(log.completeAfter(), 10u);
+  EXPECT_EQ(log.size(), 30u * 50u);
+  check(10);
+  check(25);
+  log.limit(1000);  // whole epochs dropped: 20 of 50 entries left
+  EXPECT_EQ(log.size(), 1000u);
+  EXPECT_EQ(log.completeAfter(), 20u);
+  check(20);
+  EXPECT_THROW(log.add(map::CellKey(0, 0, 0), 39), InvalidArgument);  // before the latest
+  EXPECT_THROW(log.add(map::CellKey(map::detail::kKeyLimit, 0, 0), 41), InvalidArgument);
+  EXPECT_EQ(log.size(), 1000u);
+  log.trim(40);
+  EXPECT_EQ(log.size(), 0u);
+  EXPECT_THROW(log.add(map::CellKey(0, 0, 0), 40), InvalidArgument);  // not after completeAfter()
+  log.add(map::CellKey(0, 0, 0), 41);
+  EXPECT_EQ(log.size(), 1u);
+}
+
+// An inconsistent history is named and nothing is computed.
+TEST(SphereViewpointReuse, BadHistoryIsNamed) {
+  const auto w = buildingWorld(34);
+  const SphereViewpointGenerator gen(testParams());
+  const auto set = gen.generate(w->clusters, w->tree, w->grid);
+  ASSERT_FALSE(set.viewpoints.empty());
+  OccupiedLog log;
+  log.add(map::CellKey(1, 2, 3), 5);
+  const auto expectNamed = [&](const ReuseHistory& h, const char* field) {
+    try {
+      gen.reuse(set.viewpoints, {}, w->clusters, w->tree, w->grid, h);
+      ADD_FAILURE() << "no throw for " << field;
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  ReuseHistory h;
+  h.epoch = 5;
+  h.log = &log;
+  h.checks.resize(set.viewpoints.size() + 1);
+  expectNamed(h, "ReuseHistory.checks.size()");
+  h.checks.assign(set.viewpoints.size(), ReuseCheck{});
+  h.checks.front().epoch = 6;
+  expectNamed(h, "ReuseHistory.checks[].epoch");
+  h.checks.front().epoch = 5;
+  h.epoch = 4;  // the log has an entry of epoch 5
+  expectNamed(h, "ReuseHistory.log");
+  // Empty checks: no history, the plain result.
+  h.epoch = 5;
+  h.checks.clear();
+  expectSameResult(gen.reuse(set.viewpoints, {}, w->clusters, w->tree, w->grid, h),
+                   gen.reuse(set.viewpoints, {}, w->clusters, w->tree, w->grid));
 }
 
 }  // namespace

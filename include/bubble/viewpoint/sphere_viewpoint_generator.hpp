@@ -216,20 +216,29 @@ class OccupiedLog {
   std::uint64_t latestEpoch() const { return latest_; }
   std::size_t size() const { return size_; }
   /// Calls f(entry) for every entry of epoch > `after` with its key in the
-  /// box [lo, hi] (latest first within a block).
+  /// box [lo, hi] (order unspecified). Looks up the blocks the box meets, or
+  /// walks every block when the box meets more blocks than the log holds.
   template <class F>
   void forEach(const map::CellKey& lo, const map::CellKey& hi, std::uint64_t after, F&& f) const {
-    if (size_ == 0) return;
+    if (size_ == 0 || lo.x > hi.x || lo.y > hi.y || lo.z > hi.z) return;
+    const auto visit = [&](const std::vector<Entry>& v) {
+      for (std::size_t m = v.size(); m-- > 0 && v[m].epoch > after;) {  // latest first
+        const map::CellKey& k = v[m].key;
+        if (k.x >= lo.x && k.x <= hi.x && k.y >= lo.y && k.y <= hi.y && k.z >= lo.z && k.z <= hi.z) f(v[m]);
+      }
+    };
+    const double span = (static_cast<double>(hi.x >> kShift) - (lo.x >> kShift) + 1.0) *
+                        (static_cast<double>(hi.y >> kShift) - (lo.y >> kShift) + 1.0) *
+                        (static_cast<double>(hi.z >> kShift) - (lo.z >> kShift) + 1.0);
+    if (span > static_cast<double>(blocks_.size())) {
+      for (const auto& b : blocks_) visit(b.second);
+      return;
+    }
     for (std::int32_t bx = lo.x >> kShift; bx <= (hi.x >> kShift); ++bx)
       for (std::int32_t by = lo.y >> kShift; by <= (hi.y >> kShift); ++by)
         for (std::int32_t bz = lo.z >> kShift; bz <= (hi.z >> kShift); ++bz) {
           const auto it = blocks_.find(packBlock(bx, by, bz));
-          if (it == blocks_.end()) continue;
-          const std::vector<Entry>& v = it->second;
-          for (std::size_t m = v.size(); m-- > 0 && v[m].epoch > after;) {
-            const map::CellKey& k = v[m].key;
-            if (k.x >= lo.x && k.x <= hi.x && k.y >= lo.y && k.y <= hi.y && k.z >= lo.z && k.z <= hi.z) f(v[m]);
-          }
+          if (it != blocks_.end()) visit(it->second);
         }
   }
 
