@@ -12,6 +12,8 @@
 //   [BUBBLE_REPLAY_SENSOR=mid360] [BUBBLE_REPLAY_T=300] [BUBBLE_REPLAY_PLAN_EVERY=6]
 //   [BUBBLE_REPLAY_NO_RETURN=45] [BUBBLE_REPLAY_MODE=reuse|skip]
 //   build/benchmarks/viewpoint/bench_reuse_replay
+// (skip: cast_plan_cpu_ms / skip_plan_cpu_ms, plans whose viewpoints or
+// tour differ: must be 0.)
 //
 // Counters: thread-CPU of plan() per call [ms] (mean) off and on and their
 // ratio, the mean viewpoint count, Exploring plans. Reports an error without
@@ -87,8 +89,8 @@ void BM_ReuseReplay(benchmark::State& state) {
   p.seed = 1;
   // BUBBLE_REPLAY_MODE=skip: both explorers reuse; [0] re-casts every ray
   // (SphereViewpointParams::reuse_skip_unchanged = false), [1] skips those
-  // no newly occupied cell can lie on; every plan's viewpoints and goal are
-  // compared (they must be the same).
+  // no newly occupied cell can lie on; every plan's viewpoints and tour are
+  // compared (they must be the same; the ATSP on its trial budget).
   const bool skip_mode = std::string(env("BUBBLE_REPLAY_MODE", "reuse")) == "skip";
   for (auto _ : state) {
     // [0]: reuse off (the old behaviour), [1]: on (the default 0.5); the
@@ -98,12 +100,15 @@ void BM_ReuseReplay(benchmark::State& state) {
       bubble::explorer::ExplorerParams q = p;
       if (skip_mode) {
         q.sphere.reuse_skip_unchanged = m == 1;
+        // The ATSP ends on its trial budget, not on the clock: the tours
+        // do not depend on the load (as bubble_sim --param tsp_time_limit_s=1000).
+        q.tsp_time_limit_s = 1000.0;
       } else {
         q.sphere.reuse_min_live_fraction = m == 0 ? 0.0 : 0.5;
       }
       ex[m] = std::make_unique<bubble::explorer::Explorer>(q);
     }
-    std::size_t differing = 0;
+    std::size_t differing = 0, tours_differing = 0;
     double cpu[2] = {0, 0}, vps[2] = {0, 0};
     std::size_t plans = 0, exploring[2] = {0, 0};
     for (std::size_t i = 0; i < rows.size() && rows[i].t <= t_max + 1e-9; ++i) {
@@ -119,7 +124,7 @@ void BM_ReuseReplay(benchmark::State& state) {
       s.yaw_rad = r.yaw;
       s.stamp_s = r.t;
       ++plans;
-      std::vector<bubble::Vec3d> targets[2];
+      std::vector<bubble::Vec3d> held[2], targets[2];
       for (int k = 0; k < 2; ++k) {
         const int m = static_cast<int>((plans + static_cast<std::size_t>(k)) % 2);  // alternate who goes first
         const double c0 = threadCpuS();
@@ -127,10 +132,11 @@ void BM_ReuseReplay(benchmark::State& state) {
         cpu[m] += threadCpuS() - c0;
         exploring[m] += res.status == bubble::explorer::PlanStatus::Exploring ? 1 : 0;
         vps[m] += static_cast<double>(ex[m]->viewpoints().size());
-        for (const auto& v : ex[m]->viewpoints()) targets[m].push_back(v.position);
+        for (const auto& v : ex[m]->viewpoints()) held[m].push_back(v.position);
         for (const auto& v : res.tour) targets[m].push_back(v.position);
       }
-      differing += targets[0] != targets[1] ? 1 : 0;
+      differing += held[0] != held[1] ? 1 : 0;
+      tours_differing += targets[0] != targets[1] ? 1 : 0;
     }
     const double n = plans ? static_cast<double>(plans) : 1.0;
     if (skip_mode) {
@@ -139,9 +145,10 @@ void BM_ReuseReplay(benchmark::State& state) {
       state.counters["skip_plan_cpu_ms"] = 1e3 * cpu[1] / n;
       state.counters["skip_over_cast"] = cpu[0] > 0 ? cpu[1] / cpu[0] : 0.0;
       state.counters["plans_differing"] = static_cast<double>(differing);
+      state.counters["tours_differing"] = static_cast<double>(tours_differing);
       state.counters["viewpoints"] = vps[1] / n;
       state.counters["plans"] = static_cast<double>(plans);
-      if (differing > 0) state.SkipWithError("skipping rays changed a plan");
+      if (differing + tours_differing > 0) state.SkipWithError("skipping rays changed a plan");
       continue;
     }
     state.counters["off_plan_cpu_ms"] = 1e3 * cpu[0] / n;
