@@ -28,6 +28,7 @@ const std::map<std::string, Setter>& setters() {
          if (v != 0.0 && v != 1.0 && v != 2.0) throw std::runtime_error("--param bubble_gain expects 0, 1 or 2");
          p.bubble_gain = static_cast<bubble::explorer::BubbleGain>(static_cast<int>(v));
        }},
+      {"bubble_unknown_weight", [](P& p, double v) { p.bubble_unknown_weight = v; }},
       {"bubble_time_cost", [](P& p, double v) { p.bubble_time_cost = v != 0.0; }},
       {"tsp_time_limit_s", [](P& p, double v) { p.tsp_time_limit_s = v; }},
       {"lambda_per_m", [](P& p, double v) { p.lambda_per_m = v; }},

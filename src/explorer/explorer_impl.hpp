@@ -245,6 +245,7 @@ struct Explorer::Impl {
   // Viewpoints per cluster id (regenerated only for new cluster ids).
   std::unordered_map<std::uint64_t, std::vector<CachedViewpoint>> vp_by_cluster;
   std::vector<CachedViewpoint> cands;             // flattened, cluster order
+  std::unordered_map<std::uint64_t, double> unknown_share;  // by cluster id (bubble_unknown_weight)
   std::vector<viewpoint::Viewpoint> viewpoints;   // same order (for the accessor)
   std::uint64_t next_uid = 1;
   viewpoint::GeneratorStats last_gen_stats;

@@ -1,6 +1,7 @@
 // bubble::explorer — plan(): viewpoint cache, the three strategies, the
 // local planner and its checks.
 #include <algorithm>
+#include <functional>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -613,6 +614,37 @@ double Explorer::Impl::pathCostEntry(const Vec3d& pa, const Vec3d& pb, PlanStats
 void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   // Gain (Sec. IV-C): g(v) = r(s) exp(-lambda c(v, xi)), c Euclidean (r(s)
   // or another weight, ExplorerParams::bubble_gain).
+  // The unknown share around a cluster (bubble_unknown_weight), once per
+  // cluster id: a cluster the map changed near gets a new id.
+  std::unordered_map<std::uint64_t, const frontier::FrontierCluster*> by_id;
+  if (p.bubble_unknown_weight > 0.0) {
+    by_id.reserve(fe.clusters().size());
+    for (const auto& c : fe.clusters()) by_id.emplace(c.id, &c);
+    for (auto it = unknown_share.begin(); it != unknown_share.end();)
+      it = by_id.count(it->first) ? std::next(it) : unknown_share.erase(it);
+  }
+  const auto unknownShare = [&](std::uint64_t id) {
+    const auto it = unknown_share.find(id);
+    if (it != unknown_share.end()) return it->second;
+    double u = 0.0;
+    const auto c = by_id.find(id);
+    if (c != by_id.end()) {
+      int n = 0, unk = 0;
+      const Vec3d o = c->second->centroid;
+      for (int dx = -5; dx <= 5; ++dx)
+        for (int dy = -5; dy <= 5; ++dy)
+          for (int dz = -5; dz <= 5; ++dz) {
+            if (dx * dx + dy * dy + dz * dz > 25) continue;
+            const Vec3d q = o + 0.3 * Vec3d(dx, dy, dz);
+            if (!p.box.contains(q)) continue;
+            ++n;
+            unk += grid.isUnknown(q) ? 1 : 0;
+          }
+      u = n > 0 ? static_cast<double>(unk) / n : 0.0;
+    }
+    unknown_share.emplace(id, u);
+    return u;
+  };
   std::vector<std::pair<double, std::size_t>> order;
   order.reserve(cands.size());
   for (std::size_t i = 0; i < cands.size(); ++i) {
@@ -627,6 +659,28 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   r.stats.viewpoints = order.size();
   std::stable_sort(order.begin(), order.end(),
                    [](const auto& x, const auto& y) { return x.first > y.first; });
+  if (p.bubble_unknown_weight > 0.0 && !order.empty()) {
+    // The factor is in [1, 1 + weight]: once a base gain times the largest
+    // factor falls below the n_q-th best weighted gain so far, no later
+    // viewpoint can enter the queue (only those are weighted; on
+    // Forest/MID360 thousands of clusters are new in every plan).
+    const double top = 1.0 + p.bubble_unknown_weight;
+    std::vector<double> best;  // min-heap of the n_q best weighted gains
+    std::size_t k = 0;
+    for (; k < order.size(); ++k) {
+      if (best.size() >= p.n_q && order[k].first * top < best.front()) break;
+      order[k].first *= 1.0 + p.bubble_unknown_weight * unknownShare(cands[order[k].second].vp.cluster_id);
+      best.push_back(order[k].first);
+      std::push_heap(best.begin(), best.end(), std::greater<double>());
+      if (best.size() > p.n_q) {
+        std::pop_heap(best.begin(), best.end(), std::greater<double>());
+        best.pop_back();
+      }
+    }
+    order.resize(k);  // the rest cannot be queued
+    std::stable_sort(order.begin(), order.end(),
+                     [](const auto& x, const auto& y) { return x.first > y.first; });
+  }
 
   // The queue: the n_q best (Sec. IV-C). Row 0 of the matrix: cost from the
   // vehicle, by the same cached optimistic A* as the other entries.

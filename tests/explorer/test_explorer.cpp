@@ -344,6 +344,69 @@ INSTANTIATE_TEST_SUITE_P(Strategies, PlanInvariants,
                          ::testing::Values(Strategy::Bubble, Strategy::Fuel, Strategy::Greedy),
                          [](const auto& info) { return std::string(explorer::toString(info.param)); });
 
+// bubble_unknown_weight: the gain of a viewpoint is multiplied by 1 + k u,
+// u the unknown share of a 0.3 m lattice in the 1.5 m ball around its
+// cluster's centroid (inside the box). Recomputed here from the map.
+TEST(Explorer, BubbleUnknownWeightFollowsItsDefinition) {
+  Warm w(test_scenes::smallPillars());
+  w.params.bubble_unknown_weight = 2.0;
+  w.ex = std::make_unique<Explorer>(w.params);
+  for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+  const auto r = w.ex->plan(w.state);
+  ASSERT_FALSE(r.queue.empty()) << r.message;
+  // (A first target whose trajectory failed is skipped by the next attempt:
+  // the check against every candidate below holds for the first attempt.)
+  ASSERT_EQ(r.stats.trajectory_attempts, 1u);
+  const ExplorerParams& p = w.ex->params();
+  std::map<std::uint64_t, Vec3d> centroid;
+  for (const auto& c : w.ex->clusters()) centroid[c.id] = c.centroid;
+  const auto share = [&](std::uint64_t id) {
+    const Vec3d o = centroid.at(id);
+    int n = 0, unk = 0;
+    for (int dx = -5; dx <= 5; ++dx)
+      for (int dy = -5; dy <= 5; ++dy)
+        for (int dz = -5; dz <= 5; ++dz) {
+          const Vec3d d = 0.3 * Vec3d(dx, dy, dz);
+          if (d.norm() > 1.5 + 1e-9 || !p.box.contains(o + d)) continue;
+          ++n;
+          unk += w.ex->grid().isUnknown(o + d) ? 1 : 0;
+        }
+    return n > 0 ? static_cast<double>(unk) / n : 0.0;
+  };
+  const auto gain = [&](const viewpoint::Viewpoint& v) {
+    return v.sphere_radius_m * static_cast<double>(v.coverage) * (1.0 + 2.0 * share(v.cluster_id)) *
+           std::exp(-p.lambda_per_m * (v.position - w.state.position).norm());
+  };
+  std::set<double> shares;
+  for (std::size_t i = 0; i < r.queue.size(); ++i) {
+    EXPECT_NEAR(r.queue_gains[i], gain(r.queue[i]), 1e-9 * r.queue_gains[i]) << i;
+    shares.insert(share(r.queue[i].cluster_id));
+    if (i > 0) {
+      EXPECT_GE(r.queue_gains[i - 1], r.queue_gains[i]);
+    }
+  }
+  EXPECT_GE(shares.size(), 2u) << "the weight makes no difference in this scene";
+  for (const auto& v : w.ex->viewpoints()) {
+    bool queued = false;
+    for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
+    if (!queued) {
+      EXPECT_LE(gain(v), r.queue_gains.back() * (1.0 + 1e-9));
+    }
+  }
+  // Off by default; a bad value is named.
+  EXPECT_EQ(ExplorerParams{}.bubble_unknown_weight, 0.0);
+  ExplorerParams bad = w.params;
+  bad.bubble_unknown_weight = -1.0;
+  EXPECT_THROW(Explorer{bad}, InvalidArgument);
+  bad.bubble_unknown_weight = kNaN;
+  try {
+    Explorer ex(bad);
+    ADD_FAILURE() << "no throw";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("ExplorerParams.bubble_unknown_weight"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Explorer, DeterministicForASeed) {
   Warm a(test_scenes::smallPillars());
   Warm b(test_scenes::smallPillars());

@@ -115,6 +115,12 @@ struct ExplorerParams {
   /// (radius alone 27.2 / 31.2%, coverage alone 26.8 / 30.8%), Forest
   /// 37.5 / 29.4% (15.0 / 34.7%, 20.5 / 16.9%).
   BubbleGain bubble_gain = BubbleGain::RadiusTimesCoverage;
+  /// Bubble: weight of the unknown space around a viewpoint's cluster, w *=
+  /// 1 + bubble_unknown_weight * u, with u the unknown share of a 0.3 m
+  /// lattice in the 1.5 m ball around the cluster centroid (inside the box):
+  /// a doorway to an unseen room over a strip beside a seen wall. 0 = off
+  /// (the default). [0, 100].
+  double bubble_unknown_weight = 0.0;
   /// Bubble tour costs in time, as FUEL's (eq. 3-4, Zhou et al. 2021):
   /// max(A* length / v_max, |yaw change| / yaw_rate_max), plus on the first
   /// leg fuel_w_consistency x the angle between the velocity and the
