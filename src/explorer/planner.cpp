@@ -1144,7 +1144,12 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // MID360 run touched an unseen ground cell between the shell points). (A forward-looking
     // cone like the AVIA's, down to -38.6 deg, sees the space under the
     // path ahead; it keeps the waiver, which hovering starts need.)
-    if (sensor_sees_little_below && (from_start > 1.2 || q.z() < start.z() - 0.05) && !belowKnown(q))
+    // "Lower" is 1 mm, not the 5 cm of sessions 5-8: a slack restarts with
+    // every replan, and a Forest/MID360 vehicle (session 9, seed 2) came
+    // down 0.25 m toward a low viewpoint in short replans and sank onto an
+    // unseen ground cell. A level trajectory from a level state keeps its
+    // height exactly (the optimiser's axes are separate).
+    if (sensor_sees_little_below && (from_start > 1.2 || q.z() < start.z() - 0.001) && !belowKnown(q))
       return false;
     if (tt >= T) break;
   }

@@ -16,6 +16,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <random>
 
 #include "bubble/explorer/explorer.hpp"
 #include "scenes.hpp"
@@ -199,4 +200,68 @@ TEST(Explorer, NoViewpointReachableWhileMovingKeepsAHoldingTrajectoryOrBrakesIns
   // Both rules were exercised (the test cannot pass on set-ups it skipped).
   EXPECT_GE(kept, 4);
   EXPECT_GE(braked, 2);
+}
+
+// A sensor blind below (MID360: nothing under -7 deg) never sees the floor
+// under a descending vehicle (see also SensorBlindBelowNeverDescendsIntoUnknownAtTheStart). A trajectory may go lower than its start only
+// over known cells: every cell the vehicle sphere touches below its centre
+// cell must be known wherever a sample is more than 1 mm under the start
+// (the 5 cm slack of sessions 5-8 restarted with every replan: a
+// Forest/MID360 vehicle crept down onto an unseen ground cell).
+TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
+  sim::Scene scene = test_scenes::smallPillars();
+  sim::LidarParams lp = sim::LidarParams::livoxMid360();
+  lp.points_per_scan = 8000;
+  const sim::LidarModel lidar(lp);
+  ExplorerParams params = test_scenes::explorerParamsFor(scene);
+  params.sensor = lp.fov;
+  const double res = params.map_resolution_m, rad = params.vehicle_radius_m;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int trajectories = 0, descending = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Explorer ex(params);
+    // Scans from where the vehicle is, low over the floor: the floor within
+    // a few metres stays unknown (the blind cone under -7 deg).
+    VehicleState st = scene.startState();
+    st.position += Vec3d(1.0 * u(rng), 1.0 * u(rng), 0.0);
+    st.position.z() = rad + 0.02 + 0.15 * (1.0 + u(rng));  // 2-32 cm above the floor's top
+    if (scene.occupancy.isOccupied(st.position)) continue;
+    for (int i = 0; i < 6; ++i) {
+      PointCloud pc;
+      lidar.scan(scene.occupancy, lidar.sensorPose(st.position, 0.5 * i), 0.1 * i, pc);
+      ex.addScan(pc);
+    }
+    st.stamp_s = 0.6;
+    const auto clear = ex.obstacles().nearestDistance(st.position);
+    if (!ex.grid().isFree(st.position) || (clear && *clear < rad + 0.1)) continue;
+    st.yaw_rad = M_PI * u(rng);
+    const double dir = M_PI * u(rng), vh = 0.4 * (1.0 + u(rng));
+    st.velocity = Vec3d(vh * std::cos(dir), vh * std::sin(dir), -0.1 * (1.0 + u(rng)));  // level or going down
+    const auto r = ex.plan(st);
+    if (!r.hasTrajectory()) continue;
+    ++trajectories;
+    const double T = r.trajectory.duration();
+    for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
+      const Vec3d q = r.trajectory.position(std::min(tt, T));
+      if (q.z() >= st.position.z() - 0.002) continue;
+      ++descending;
+      const map::CellKey c = ex.grid().coordToKey(q);
+      for (int dx = -4; dx <= 4; ++dx)
+        for (int dy = -4; dy <= 4; ++dy)
+          for (int dz = -4; dz < 0; ++dz) {
+            const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
+            const Vec3d cc = ex.grid().keyToCoord(k);
+            if ((((q - cc).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0)).matrix().norm() >= rad - 0.005) continue;
+            ASSERT_FALSE(ex.grid().isUnknown(k))
+                << "trial " << trial << " t " << tt << " of " << T << " at " << q.transpose() << " (start "
+                << st.position.transpose() << "): unknown cell " << cc.transpose() << " below the sphere";
+          }
+    }
+  }
+  std::printf("[blind below] %d trajectories from descending states, %d samples below their start\n",
+              trajectories, descending);
+  // (The session-8 rule fails this at trial 0: a sample 3.6 mm under its
+  // start touches an unseen floor cell.)
+  EXPECT_GT(trajectories, 5);
 }
