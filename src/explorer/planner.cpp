@@ -74,19 +74,28 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     if (st == PlanStatus::Exploring && r.hasTrajectory()) last_exploring_s = state.stamp_s;
     return r;
   };
-  // No viewpoint can be reached now. A moving vehicle gets the rule of a
-  // failed plan: the trajectory it flies is kept while it still holds
-  // (nothing new to fly), otherwise it brakes to rest. Before, the explorer
-  // dropped the trajectory while the vehicle flew on along it unmonitored.
-  const auto unreachable = [&](std::string msg) {
+  // Nothing new to fly (no viewpoint reachable, or no safe trajectory to
+  // one): a moving vehicle whose trajectory still holds (the new obstacles
+  // do not touch it, it passes the gate) flies on along it — stopping on
+  // every such plan would cost more than the plan could gain; otherwise it
+  // brakes to rest. None: at rest, or no brake passed the checks.
+  enum class Hold { Kept, Braked, None };
+  const auto keepOrBrake = [&]() {
     r.trajectory = trajectory::Trajectory();
-    if (state.velocity.norm() >= 0.2) {
-      if (currentTrajectoryHolds(state)) {
-        keep_current = true;
-        return finish(PlanStatus::NoReachableFrontier, msg + "; the current trajectory still holds");
-      }
-      if (brakeTrajectory(state, r)) return finish(PlanStatus::NoReachableFrontier, msg + "; braking to rest");
+    if (state.velocity.norm() < 0.2) return Hold::None;
+    if (currentTrajectoryHolds(state)) {
+      keep_current = true;
+      return Hold::Kept;
     }
+    return brakeTrajectory(state, r) ? Hold::Braked : Hold::None;
+  };
+  // No viewpoint can be reached now: the same rule (until session 9 the
+  // explorer dropped the trajectory while the vehicle flew on along it,
+  // unmonitored).
+  const auto unreachable = [&](std::string msg) {
+    const Hold h = keepOrBrake();
+    if (h == Hold::Kept) msg += "; the current trajectory still holds";
+    if (h == Hold::Braked) msg += "; braking to rest";
     return finish(PlanStatus::NoReachableFrontier, std::move(msg));
   };
 
@@ -217,17 +226,12 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     ScopedStageTimer t(r.timings, "trajectory");
     pass_yaws.clear();
     if (first_path.empty()) first_path = r.path;
-    // A moving vehicle whose trajectory still holds (the new obstacles do
-    // not touch it, it passes the gate) flies on along it: stopping on every
-    // failed plan would cost more than the plan could gain. Otherwise it
-    // brakes to rest (or, slow, turns to face its path).
-    if (state.velocity.norm() >= 0.2 && currentTrajectoryHolds(state)) {
-      keep_current = true;
-      r.trajectory = trajectory::Trajectory();
+    // Keep or brake (or, slow, turn to face the path).
+    const Hold h = keepOrBrake();
+    if (h == Hold::Kept)
       return finish(PlanStatus::Failed, "no safe trajectory to the target (" + r.message +
                                             "); the current trajectory still holds");
-    }
-    if (!brakeTrajectory(state, r) && turnToLook(state, first_path, r)) {
+    if (h == Hold::None && turnToLook(state, first_path, r)) {
       r.message = "turning in place to look along the path to the target (" + r.message + ")";
       return finish(PlanStatus::Exploring, r.message);
     }

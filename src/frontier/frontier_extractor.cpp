@@ -1248,15 +1248,7 @@ void FrontierExtractor::emitColumns(const std::uint16_t* col, const std::uint64_
     fc.keys.resize(n);
     CellKey* kd = fc.keys.data();
     CellKey* const kend = kd + n;
-    if (measure) {
-      for (std::size_t i = part.begin; i < part.end; ++i) {
-        const double A = px[ac[i].x] + py[ac[i].y] - c0;
-        const double p1 = A + pz[ac[i].zl];
-        const double p2 = A + pz[ac[i].zh];
-        pmin = std::min(pmin, std::min(p1, p2));
-        pmax = std::max(pmax, std::max(p1, p2));
-      }
-    }
+    if (measure) extentPass();
     // Keys per column: the first four slots are written unconditionally
     // (slots past the column's cells are overwritten by the next column's)
     // and the pointer advances by the cell count, the rest, if any, one by
