@@ -47,6 +47,9 @@ const std::map<std::string, Setter>& setters() {
       {"sphere.max_sphere_radius_m", [](P& p, double v) { p.sphere.max_sphere_radius_m = v; }},
       {"sphere.reuse_min_live_fraction", [](P& p, double v) { p.sphere.reuse_min_live_fraction = v; }},
       {"stagnation_window_s", [](P& p, double v) { p.stagnation_window_s = v; }},
+      {"stagnation_growth", [](P& p, double v) { p.stagnation_growth = v; }},
+      {"relocate_window_s", [](P& p, double v) { p.relocate_window_s = v; }},
+      {"relocate_lambda_factor", [](P& p, double v) { p.relocate_lambda_factor = v; }},
       {"optimizer.rho_time", [](P& p, double v) { p.optimizer.rho_time = v; }},
   };
   return m;

@@ -44,11 +44,11 @@ class ExplorerSimAgent : public bubble::sim::ExplorationAgent {
     if (debug_) {
       std::fprintf(stderr,
                    "plan t=%.2f %s clusters %zu vps %zu queue %zu astar %zu straight %zu cached %zu unreach %zu "
-                   "attempts %zu path %.1f pass %zu cut %d prefix %d | fr %.1f vp %.1f cm %.1f tsp %.1f traj %.1f ms %s\n",
+                   "attempts %zu path %.1f pass %zu cut %d prefix %d reloc %d | fr %.1f vp %.1f cm %.1f tsp %.1f traj %.1f ms %s\n",
                    state.stamp_s, bubble::explorer::toString(r->status), r->stats.clusters, r->stats.viewpoints,
                    r->stats.queue_size, r->stats.astar_calls, r->stats.straight_line_costs, r->stats.cached_costs,
                    r->stats.unreachable, r->stats.trajectory_attempts, r->stats.path_length_m, r->stats.passed_viewpoints,
-                   int(r->stats.horizon_cut), int(r->stats.known_prefix), 1e3 * r->timings.get("frontier"), 1e3 * r->timings.get("viewpoints"),
+                   int(r->stats.horizon_cut), int(r->stats.known_prefix), int(r->stats.relocating), 1e3 * r->timings.get("frontier"), 1e3 * r->timings.get("viewpoints"),
                    1e3 * r->timings.get("cost_matrix"), 1e3 * r->timings.get("tsp"),
                    1e3 * r->timings.get("trajectory"), r->message.c_str());
       if (!r->tour.empty())

@@ -93,6 +93,10 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(std::isfinite(stagnation_window_s), "ExplorerParams.stagnation_window_s", stagnation_window_s);
   BUBBLE_CHECK_PARAM(std::isfinite(stagnation_growth) && stagnation_growth >= 0.0, "ExplorerParams.stagnation_growth",
                      stagnation_growth);
+  BUBBLE_CHECK_PARAM(relocate_window_s == 0.0 || (relocate_window_s >= 1.0 && relocate_window_s <= 1.0e4),
+                     "ExplorerParams.relocate_window_s", relocate_window_s);
+  BUBBLE_CHECK_PARAM(relocate_lambda_factor >= 0.0 && relocate_lambda_factor <= 1.0,
+                     "ExplorerParams.relocate_lambda_factor", relocate_lambda_factor);
   BUBBLE_CHECK_PARAM(astar_max_expansions >= 1, "ExplorerParams.astar_max_expansions", astar_max_expansions);
   BUBBLE_CHECK_PARAM(matrix_astar_calls_per_plan >= 1, "ExplorerParams.matrix_astar_calls_per_plan",
                      matrix_astar_calls_per_plan);

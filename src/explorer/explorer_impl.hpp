@@ -285,6 +285,10 @@ struct Explorer::Impl {
   };
   std::size_t dead_plans = 0;
   std::deque<std::pair<double, std::size_t>> known_history;  ///< (stamp, known cells) per plan
+  /// The same over ExplorerParams::relocate_window_s (relocating: this
+  /// plan ranks the queue with the weaker decay).
+  std::deque<std::pair<double, std::size_t>> relocate_history;
+  bool relocating = false;
   /// Stamp of the last plan that returned an Exploring trajectory (or of the first plan).
   double last_exploring_s = 0.0;
   // Frontier cells looked at from close range, unoccluded, in many scans but

@@ -153,6 +153,17 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
       stagnation_window_s > 0.0 && state.stamp_s - known_history.front().first >= stagnation_window_s &&
       static_cast<double>(grid.knownCellCount()) <
           (1.0 + p.stagnation_growth) * static_cast<double>(known_history.front().second);
+  // Relocation (Bubble): too little growth over the shorter window.
+  relocating = false;
+  if (p.strategy == Strategy::Bubble && p.relocate_window_s > 0.0) {
+    relocate_history.emplace_back(state.stamp_s, grid.knownCellCount());
+    while (relocate_history.size() > 2 && state.stamp_s - relocate_history[1].first >= p.relocate_window_s)
+      relocate_history.pop_front();
+    relocating = state.stamp_s - relocate_history.front().first >= p.relocate_window_s &&
+                 static_cast<double>(grid.knownCellCount()) <
+                     (1.0 + p.stagnation_growth) * static_cast<double>(relocate_history.front().second);
+  }
+  r.stats.relocating = relocating;
   pass_yaws.clear();
   // Stagnant because no plan found a safe trajectory over the whole window
   // (the vehicle hovered): that is not the end of the exploration.
@@ -651,6 +662,7 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   };
   std::vector<std::pair<double, std::size_t>> order;
   order.reserve(cands.size());
+  const double lambda = relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m;
   for (std::size_t i = 0; i < cands.size(); ++i) {
     if (skipped(cands[i].uid)) continue;
     const double c = (cands[i].vp.position - s.position).norm();
@@ -658,7 +670,7 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
     const double w = p.bubble_gain == BubbleGain::SphereRadius ? rad
                      : p.bubble_gain == BubbleGain::Coverage   ? cov
                                                                : rad * cov;
-    order.emplace_back(w * std::exp(-p.lambda_per_m * c), i);
+    order.emplace_back(w * std::exp(-lambda * c), i);
   }
   r.stats.viewpoints = order.size();
   std::stable_sort(order.begin(), order.end(),

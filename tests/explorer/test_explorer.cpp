@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <random>
 #include <map>
@@ -405,6 +406,82 @@ TEST(Explorer, BubbleUnknownWeightFollowsItsDefinition) {
   } catch (const InvalidArgument& e) {
     EXPECT_NE(std::string(e.what()).find("ExplorerParams.bubble_unknown_weight"), std::string::npos) << e.what();
   }
+}
+
+// Relocation: once the map grew by less than stagnation_growth over
+// relocate_window_s, the Bubble queue is ranked with the decay
+// lambda_per_m * relocate_lambda_factor (and flagged), until it grows again.
+TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
+  Warm w(test_scenes::smallPillars());
+  w.params.relocate_window_s = 3.0;
+  w.params.relocate_lambda_factor = 0.1;
+  w.params.stagnation_window_s = 1000.0;  // no Finished in this test
+  w.ex = std::make_unique<Explorer>(w.params);
+  for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+  const ExplorerParams& p = w.ex->params();
+  // The queue holds the best gains by the decay in force, in order.
+  const auto checkQueue = [&](const explorer::PlanResult& r, double lambda) {
+    ASSERT_FALSE(r.queue.empty()) << r.message;
+    for (std::size_t i = 0; i < r.queue.size(); ++i) {
+      const auto& v = r.queue[i];
+      const double g = v.sphere_radius_m * static_cast<double>(v.coverage) *
+                       std::exp(-lambda * (v.position - w.state.position).norm());
+      EXPECT_NEAR(r.queue_gains[i], g, 1e-9 * g) << i;
+      if (i > 0) {
+        EXPECT_GE(r.queue_gains[i - 1], r.queue_gains[i]);
+      }
+    }
+  };
+  double far_normal = 0.0, far_relocating = 0.0;
+  bool seen_relocating = false;
+  // No scan between the plans: the map does not grow. The vehicle holds
+  // its position (a hovering vehicle whose trajectories all fail).
+  for (int k = 0; k < 7; ++k) {
+    w.state.stamp_s = 1.2 + 1.0 * k;
+    const auto r = w.ex->plan(w.state);
+    const bool expect = w.state.stamp_s - 1.2 >= 3.0 - 1e-9;
+    SCOPED_TRACE("plan " + std::to_string(k) + ": " + r.message);
+    EXPECT_EQ(r.stats.relocating, expect);
+    checkQueue(r, expect ? p.lambda_per_m * 0.1 : p.lambda_per_m);
+    double far = 0.0;  // the queue's mean distance
+    for (const auto& v : r.queue) far += (v.position - w.state.position).norm() / static_cast<double>(r.queue.size());
+    (expect ? far_relocating : far_normal) = std::max(expect ? far_relocating : far_normal, far);
+    seen_relocating = seen_relocating || r.stats.relocating;
+  }
+  ASSERT_TRUE(seen_relocating);
+  std::printf("queue mean distance %.2f m, relocating %.2f m\n", far_normal, far_relocating);
+  // The weaker decay queues farther viewpoints (on average) in this scene.
+  EXPECT_GT(far_relocating, far_normal);
+  // New cells (a scan from 3 m away) end it at the next plan.
+  w.scanAt(w.state.position + Vec3d(3.0, 0.0, 0.0), w.scene.start_yaw_rad, 7.3);
+  w.state.stamp_s = 8.2;
+  const auto r = w.ex->plan(w.state);
+  EXPECT_FALSE(r.stats.relocating) << r.message;
+  // Other strategies never relocate; bad values are named.
+  Warm g(test_scenes::smallPillars(), Strategy::Greedy);
+  for (int k = 0; k < 6; ++k) {
+    g.state.stamp_s = 1.2 + 1.0 * k;
+    EXPECT_FALSE(g.ex->plan(g.state).stats.relocating);
+  }
+  EXPECT_EQ(ExplorerParams{}.relocate_window_s, 40.0);
+  for (double bad : {-1.0, 0.5, 2.0e4, kNaN}) {
+    ExplorerParams b = w.params;
+    b.relocate_window_s = bad;
+    try {
+      Explorer ex(b);
+      ADD_FAILURE() << "no throw for relocate_window_s " << bad;
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("ExplorerParams.relocate_window_s"), std::string::npos) << e.what();
+    }
+  }
+  for (double bad : {-0.1, 1.5, kNaN}) {
+    ExplorerParams b = w.params;
+    b.relocate_lambda_factor = bad;
+    EXPECT_THROW(Explorer{b}, InvalidArgument) << bad;
+  }
+  ExplorerParams off = w.params;
+  off.relocate_window_s = 0.0;
+  EXPECT_NO_THROW(Explorer{off});
 }
 
 TEST(Explorer, DeterministicForASeed) {

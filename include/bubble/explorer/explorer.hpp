@@ -245,6 +245,20 @@ struct ExplorerParams {
   /// returns NoReachableFrontier, and planning goes on.
   double stagnation_window_s = -1.0;
   double stagnation_growth = 0.002;
+  /// Bubble: when the known cells grew by less than stagnation_growth over
+  /// the last relocate_window_s of plan stamps, the queue's distance decay
+  /// is lambda_per_m * relocate_lambda_factor until the map grows again: the
+  /// vehicle leaves the leftovers around it (slivers that barely resolve)
+  /// for the best viewpoints anywhere, e.g. an unseen corner of the map 50 m
+  /// away (exp(-0.15 * 50) = 5e-4 kept that out of the queue). Without it a
+  /// Forest/MID360 run wandered 125 s among leftovers until the stagnation
+  /// rule ended it at 97.7 %, with a 600 m^3 corner never entered.
+  /// relocate_window_s: 0 = off, else [1, 10^4] (and, to act before the
+  /// stagnation rule, below stagnation_window_s); 30 s made the Pillars
+  /// runs 5 % slower (relocating in their last leftovers), 40 s left them
+  /// unchanged. relocate_lambda_factor: [0, 1].
+  double relocate_window_s = 40.0;
+  double relocate_lambda_factor = 0.1;
 
   /// When Finished, fly back to the position of the first plan().
   bool return_home = false;
@@ -299,6 +313,9 @@ struct PlanStats {
   /// flies it slowly to the nearest clear point, never closer to an obstacle
   /// than it was (checked on the explorer's own map, not by the gate).
   bool escape = false;
+  /// Bubble: the map grew too little over ExplorerParams::relocate_window_s;
+  /// the queue was ranked with the weaker distance decay.
+  bool relocating = false;
 };
 
 struct PlanResult {
