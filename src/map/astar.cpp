@@ -157,6 +157,7 @@ struct PathPlanner::Impl {
   std::uint32_t gen = 0;
   std::vector<detail::OpenEntry> heap;
   std::vector<std::uint64_t> occ_scratch, dil_scratch;
+  std::vector<std::uint64_t> occ_changed_scratch;  // invalidate(MapChange)
 
   Impl(const OccupancyGrid& g, const AStarParams& params) : grid(&g), p(params) {
     p.validate();
@@ -325,6 +326,48 @@ struct PathPlanner::Impl {
                                  static_cast<std::size_t>((lx + pad + o.dx) * W + (ly + pad + o.dy))];
         c.trav[col] = static_cast<std::uint16_t>(c.trav[col] & ~(blocked >> pad));
       }
+  }
+
+  /// `k` became Occupied: clears, in every current mask (trav_valid), the
+  /// bits of the cells within the inflation offsets of k (fast path: per
+  /// (dx, dy) the z interval of half-height h; the offsets are symmetric),
+  /// i.e. computeMask's result with k occupied (traversability only falls).
+  void clearAround(const CellKey& k) {
+    // The chunks the offsets reach: up to 4 per axis (2 * kMaxFastPad + 1
+    // cells), mostly 1.
+    Chunk* near[64];
+    const std::int32_t kk[3] = {k.x, k.y, k.z};
+    std::int32_t base[3];
+    int n[3];
+    for (int a = 0; a < 3; ++a) {
+      base[a] = (kk[a] - pad) >> detail::kChunkBits;
+      n[a] = ((kk[a] + pad) >> detail::kChunkBits) - base[a] + 1;
+    }
+    bool any = false;
+    for (int ix = 0; ix < n[0]; ++ix)
+      for (int iy = 0; iy < n[1]; ++iy)
+        for (int iz = 0; iz < n[2]; ++iz) {
+          const std::uint32_t i = table.find(detail::packChunk(base[0] + ix, base[1] + iy, base[2] + iz));
+          Chunk* c = i == detail::ChunkTable::kNone ? nullptr : chunks[i].get();
+          if (c && !c->trav_valid) c = nullptr;
+          near[(ix * 4 + iy) * 4 + iz] = c;
+          any = any || c != nullptr;
+        }
+    if (!any) return;
+    for (const XyOff& o : xy_offsets) {
+      const std::int32_t x = k.x + o.dx, y = k.y + o.dy;
+      const int ix = (x >> detail::kChunkBits) - base[0], iy = (y >> detail::kChunkBits) - base[1];
+      const int col = ((x & detail::kChunkMask) << detail::kChunkBits) | (y & detail::kChunkMask);
+      const std::int32_t z0 = k.z - o.h, z1 = k.z + o.h;
+      for (std::int32_t cz = z0 >> detail::kChunkBits; cz <= (z1 >> detail::kChunkBits); ++cz) {
+        Chunk* c = near[(ix * 4 + iy) * 4 + (cz - base[2])];
+        if (!c) continue;
+        const std::int32_t b = cz * detail::kChunkDim;
+        const int lo = std::max(z0, b) - b, hi = std::min(z1, b + detail::kChunkMask) - b;
+        const std::uint32_t bits = ((2u << hi) - 1u) & ~((1u << lo) - 1u);
+        c->trav[col] = static_cast<std::uint16_t>(c->trav[col] & ~bits);
+      }
+    }
   }
 
   // Occupied bits per z column of grid chunks (read once per chunk, shared
@@ -842,18 +885,64 @@ void PathPlanner::invalidate(const MapChange& change) {
     return;
   }
   Impl& m = *impl_;
-  // Chunks within the inflation pad of a changed chunk (the pad is < a
-  // chunk for any practical radius, so usually the 27 neighbours).
-  const std::int32_t reach = (m.pad + 1 + detail::kChunkDim - 1) / detail::kChunkDim;
-  for (const std::uint64_t packed : change.changed_chunks) {
-    std::int32_t cx, cy, cz;
-    detail::unpackChunk(packed, cx, cy, cz);
-    for (std::int32_t x = cx - reach; x <= cx + reach; ++x)
-      for (std::int32_t y = cy - reach; y <= cy + reach; ++y)
-        for (std::int32_t z = cz - reach; z <= cz + reach; ++z) {
-          const std::uint32_t i = m.table.find(detail::packChunk(x, y, z));
-          if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
-        }
+  // A cell's traversability depends on its own state (Free, or Unknown when
+  // unknown_is_free) and on the Occupied cells within the inflation pad
+  // (computeMask). So a chunk whose cells only went Unknown -> Free (most
+  // of a long-range scan's chunks) changes its own mask, and no mask at all
+  // when unknown_is_free (Free and Unknown are both candidates); only the
+  // chunks of cells that became or stopped being Occupied (newly_occupied,
+  // newly_freed: every such change) reach their neighbours' masks.
+  const auto drop = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
+    const std::uint32_t i = m.table.find(detail::packChunk(x, y, z));
+    if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
+  };
+  if (!m.p.unknown_is_free) {
+    for (const std::uint64_t packed : change.changed_chunks) {
+      std::int32_t cx, cy, cz;
+      detail::unpackChunk(packed, cx, cy, cz);
+      drop(cx, cy, cz);
+    }
+  }
+  // The chunks within the inflation pad of a cell that stopped being
+  // Occupied (a cell's mask bit reads the Occupied cells within `pad` cells
+  // per axis: mostly only the cell's own chunk), each once: recomputed.
+  // A cell that became Occupied only removes traversability: the cells
+  // within its inflation offsets lose their bit in the masks that are
+  // current (Impl::clearAround; the same bits computeMask would give), the
+  // others are recomputed when next read. Without the column fast path
+  // (pad > kMaxFastPad) they are invalidated as the freed ones.
+  std::vector<std::uint64_t>& occ = m.occ_changed_scratch;
+  occ.clear();
+  const std::int32_t pad = m.pad;
+  const auto addBox = [&](const CellKey& k) {
+    const std::int32_t x0 = (k.x - pad) >> detail::kChunkBits, x1 = (k.x + pad) >> detail::kChunkBits;
+    const std::int32_t y0 = (k.y - pad) >> detail::kChunkBits, y1 = (k.y + pad) >> detail::kChunkBits;
+    const std::int32_t z0 = (k.z - pad) >> detail::kChunkBits, z1 = (k.z + pad) >> detail::kChunkBits;
+    for (std::int32_t x = x0; x <= x1; ++x)
+      for (std::int32_t y = y0; y <= y1; ++y)
+        for (std::int32_t z = z0; z <= z1; ++z) occ.push_back(detail::packChunk(x, y, z));
+  };
+  for (const Vec3d& c : change.newly_freed) addBox(m.grid->coordToKey(c));  // cell centres
+  if (!m.fast)
+    for (const Vec3d& c : change.newly_occupied) addBox(m.grid->coordToKey(c));
+  std::sort(occ.begin(), occ.end());
+  occ.erase(std::unique(occ.begin(), occ.end()), occ.end());
+  for (const std::uint64_t packed : occ) {
+    const std::uint32_t i = m.table.find(packed);
+    if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
+  }
+  // After the invalidations: only masks that are still current are edited.
+  if (m.fast)
+    for (const Vec3d& c : change.newly_occupied) m.clearAround(m.grid->coordToKey(c));
+  const bool occupancy_changed = !change.newly_occupied.empty() || !change.newly_freed.empty();
+  if (!occupancy_changed && m.p.unknown_is_free) return;  // no mask changed
+  if (!occupancy_changed) {
+    // Only Unknown -> Free: the occupied columns still hold.
+    m.last_packed = ~0ull;
+    m.last_chunk = nullptr;
+    m.pocket_of.clear();
+    m.large_component.clear();
+    return;
   }
   m.dropDerivedCaches();
 }

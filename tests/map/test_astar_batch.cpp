@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <memory>
 #include <queue>
 #include <random>
 #include <vector>
@@ -520,4 +521,111 @@ TEST(PathPlanner, TraversabilityMatchesCellStatesAfterLongRangeScans) {
   });
   EXPECT_GT(n, 100000u);
   EXPECT_EQ(mismatches, 0u);
+}
+
+TEST(PathPlanner, IncrementalInvalidationMatchesFreshPlanner) {
+  // invalidate(MapChange) recomputes only the masks an occupancy change can
+  // reach, edits the current masks for newly occupied cells and, with
+  // unknown_is_free, ignores Unknown -> Free changes. Checked against a
+  // fresh planner, cell by cell, for both unknown modes and three radii
+  // (pad 0 to 5 cells), after scans of boxes that also move (Occupied ->
+  // Free; recomputed within the pad, as every change off the column fast
+  // path) — every kept mask computed before each scan.
+  bubble::map::OccupancyGridParams gp;
+  gp.max_range_m = 7.0;
+  OccupancyGrid g(gp);
+  std::mt19937 rng(23);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const Aabb region(Vec3d(-3.55, -3.55, -0.75), Vec3d(3.55, 3.55, 1.55));
+  std::vector<AStarParams> ps;
+  for (const double radius : {0.0, 0.25, 0.45})
+    for (const bool unknown_free : {false, true}) {
+      AStarParams p;
+      p.vehicle_radius_m = radius;
+      p.unknown_is_free = unknown_free;
+      p.max_expansions = 20000;
+      ps.push_back(p);
+    }
+  std::vector<std::unique_ptr<PathPlanner>> kept;
+  for (const AStarParams& p : ps) kept.push_back(std::make_unique<PathPlanner>(g, p));
+  std::vector<Aabb> boxes;
+  for (int i = 0; i < 6; ++i) {
+    const Vec3d c(3.0 * u(rng), 3.0 * u(rng), 0.4);
+    boxes.emplace_back(c - Vec3d(0.3, 0.3, 1.2), c + Vec3d(0.3, 0.3, 1.2));
+  }
+  const auto firstHit = [&](const Vec3d& o, const Vec3d& d) {
+    double best = 6.0;
+    for (const Aabb& b : boxes) {
+      double t0 = 0.0, t1 = best;
+      bool hit = true;
+      for (int a = 0; a < 3 && hit; ++a) {
+        if (std::abs(d[a]) < 1e-12) {
+          hit = o[a] >= b.min[a] && o[a] <= b.max[a];
+          continue;
+        }
+        double ta = (b.min[a] - o[a]) / d[a], tb = (b.max[a] - o[a]) / d[a];
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+        hit = t0 <= t1;
+      }
+      if (hit && t0 < best) best = t0;
+    }
+    return o + best * d;
+  };
+  const CellKey lo = g.coordToKey(region.min), hi = g.coordToKey(region.max);
+  std::size_t freed = 0, occupied = 0, compared = 0, blocked = 0;
+  for (int scan = 0; scan < 10; ++scan) {
+    // Every kept mask current before the change (so that it is edited, not recomputed).
+    for (auto& pl : kept)
+      for (std::int32_t x = lo.x; x <= hi.x; x += 4)
+        for (std::int32_t y = lo.y; y <= hi.y; y += 4)
+          for (std::int32_t z = lo.z; z <= hi.z; z += 4) (void)pl->traversable(CellKey(x, y, z));
+    if (scan % 3 == 2) {  // a box moves: its old cells are seen free
+      Aabb& b = boxes[static_cast<std::size_t>(scan) % boxes.size()];
+      const Vec3d shift(0.8 * u(rng), 0.8 * u(rng), 0.0);
+      b = Aabb(b.min + shift, b.max + shift);
+    }
+    bubble::PointCloud pc;
+    pc.sensor_pose.position = Vec3d(2.5 * u(rng), 2.5 * u(rng), 0.3 + 0.3 * u(rng));
+    bool inside = false;
+    for (const Aabb& b : boxes) inside = inside || b.inflated(0.2).contains(pc.sensor_pose.position);
+    if (inside) continue;
+    for (int i = 0; i < 4000; ++i) {
+      Vec3d d(u(rng), u(rng), 0.5 * u(rng));
+      if (d.norm() < 1e-3) continue;
+      d.normalize();
+      pc.points.push_back(firstHit(pc.sensor_pose.position, d).cast<float>());
+    }
+    const bubble::map::MapChange ch = g.integrate(pc);
+    ASSERT_FALSE(ch.changed_chunks.empty());
+    freed += ch.newly_freed.size();
+    occupied += ch.newly_occupied.size();
+    for (std::size_t m = 0; m < ps.size(); ++m) {
+      kept[m]->invalidate(ch);
+      PathPlanner fresh(g, ps[m]);
+      for (std::int32_t x = lo.x; x <= hi.x; ++x)
+        for (std::int32_t y = lo.y; y <= hi.y; ++y)
+          for (std::int32_t z = lo.z; z <= hi.z; ++z) {
+            const CellKey k(x, y, z);
+            const bool t = fresh.traversable(k);
+            ASSERT_EQ(kept[m]->traversable(k), t)
+                << "scan " << scan << " planner " << m << " cell " << x << " " << y << " " << z;
+            ++compared;
+            blocked += t ? 0 : 1;
+          }
+      for (int q = 0; q < 4; ++q) {
+        const Vec3d a(3.0 * u(rng), 3.0 * u(rng), 0.4), b(3.0 * u(rng), 3.0 * u(rng), 0.4);
+        const PathResult rk = kept[m]->findPath(a, b), rf = fresh.findPath(a, b);
+        ASSERT_EQ(rk.status, rf.status) << "scan " << scan << " planner " << m << " query " << q;
+        if (rk) {
+          EXPECT_EQ(rk.length_m, rf.length_m);
+        }
+      }
+    }
+  }
+  EXPECT_GT(freed, 20u);  // the moved boxes were seen through
+  EXPECT_GT(occupied, 500u);
+  EXPECT_GT(blocked, compared / 20);
+  EXPECT_LT(blocked, compared);
 }

@@ -138,9 +138,14 @@ class PathPlanner {
   /// Drops cached traversability of chunks whose cells may depend on cells
   /// in `box` (grown by the inflation radius). Empty box: no-op.
   void invalidate(const Aabb& box);
-  /// Same, from what OccupancyGrid::integrate() returned: only the chunks
-  /// next to change.changed_chunks (much less than the change's box after a
-  /// long-range scan); falls back to change.bbox when changed_chunks is empty.
+  /// Same, from what OccupancyGrid::integrate() returned (much less than the
+  /// change's box after a long-range scan): the chunks next to those holding
+  /// a cell of change.newly_occupied / newly_freed (these must list every
+  /// cell that became or stopped being Occupied, as integrate() returns
+  /// them), and, unless unknown_is_free, the chunks of
+  /// change.changed_chunks themselves (an Unknown -> Free cell changes only
+  /// its own traversability; with unknown_is_free none). Falls back to
+  /// change.bbox when changed_chunks is empty.
   void invalidate(const MapChange& change);
   void invalidateAll();
   /// Chunks with a cached traversability mask (for tests / memory reports).
