@@ -371,7 +371,8 @@ struct PathPlanner::Impl {
   }
 
   // Occupied bits per z column of grid chunks (read once per chunk, shared
-  // by the masks of its up to 27 neighbours). Dropped on any invalidate.
+  // by the masks of its up to 27 neighbours). Dropped on any invalidate
+  // that may change occupancy (invalidate(MapChange): only when it did).
   detail::ChunkTable occ_table;
   std::vector<std::array<std::uint16_t, 256>> occ_cols;
   static constexpr std::uint32_t kNoOccupied = 0xfffffffeu;
