@@ -165,6 +165,29 @@ CellKey randomCell(std::mt19937& rng) {
   return CellKey(ux(rng), uy(rng), uz(rng));
 }
 
+/// The first point of the ray o + t d, t in [0, range], on one of
+/// the boxes; o + range d when it meets none (slab test).
+Vec3d firstBoxHit(const std::vector<Aabb>& boxes, const Vec3d& o, const Vec3d& d, double range) {
+  double best = range;
+  for (const Aabb& b : boxes) {
+    double t0 = 0.0, t1 = best;
+    bool hit = true;
+    for (int a = 0; a < 3 && hit; ++a) {
+      if (std::abs(d[a]) < 1e-12) {
+        hit = o[a] >= b.min[a] && o[a] <= b.max[a];
+        continue;
+      }
+      double ta = (b.min[a] - o[a]) / d[a], tb = (b.max[a] - o[a]) / d[a];
+      if (ta > tb) std::swap(ta, tb);
+      t0 = std::max(t0, ta);
+      t1 = std::min(t1, tb);
+      hit = t0 <= t1;
+    }
+    if (hit && t0 < best) best = t0;
+  }
+  return o + best * d;
+}
+
 }  // namespace
 
 TEST(PathPlanner, TraversabilityMatchesBruteForce) {
@@ -441,26 +464,7 @@ TEST(PathPlanner, InvalidateByMapChangeMatchesFreshPlannerAfterScans) {
     const Vec3d c(4.5 * u(rng), 4.5 * u(rng), 0.5);
     boxes.emplace_back(c - Vec3d(0.4, 0.4, 1.6), c + Vec3d(0.4, 0.4, 1.6));
   }
-  const auto firstHit = [&](const Vec3d& o, const Vec3d& d) {
-    double best = 7.0;
-    for (const Aabb& b : boxes) {
-      double t0 = 0.0, t1 = best;
-      bool hit = true;
-      for (int a = 0; a < 3 && hit; ++a) {
-        if (std::abs(d[a]) < 1e-12) {
-          hit = o[a] >= b.min[a] && o[a] <= b.max[a];
-          continue;
-        }
-        double ta = (b.min[a] - o[a]) / d[a], tb = (b.max[a] - o[a]) / d[a];
-        if (ta > tb) std::swap(ta, tb);
-        t0 = std::max(t0, ta);
-        t1 = std::min(t1, tb);
-        hit = t0 <= t1;
-      }
-      if (hit && t0 < best) best = t0;
-    }
-    return o + best * d;
-  };
+  const auto firstHit = [&](const Vec3d& o, const Vec3d& d) { return firstBoxHit(boxes, o, d, 7.0); };
   int checked = 0;
   for (int scan = 0; scan < 12; ++scan) {
     bubble::PointCloud pc;
@@ -553,26 +557,7 @@ TEST(PathPlanner, IncrementalInvalidationMatchesFreshPlanner) {
     const Vec3d c(3.0 * u(rng), 3.0 * u(rng), 0.4);
     boxes.emplace_back(c - Vec3d(0.3, 0.3, 1.2), c + Vec3d(0.3, 0.3, 1.2));
   }
-  const auto firstHit = [&](const Vec3d& o, const Vec3d& d) {
-    double best = 6.0;
-    for (const Aabb& b : boxes) {
-      double t0 = 0.0, t1 = best;
-      bool hit = true;
-      for (int a = 0; a < 3 && hit; ++a) {
-        if (std::abs(d[a]) < 1e-12) {
-          hit = o[a] >= b.min[a] && o[a] <= b.max[a];
-          continue;
-        }
-        double ta = (b.min[a] - o[a]) / d[a], tb = (b.max[a] - o[a]) / d[a];
-        if (ta > tb) std::swap(ta, tb);
-        t0 = std::max(t0, ta);
-        t1 = std::min(t1, tb);
-        hit = t0 <= t1;
-      }
-      if (hit && t0 < best) best = t0;
-    }
-    return o + best * d;
-  };
+  const auto firstHit = [&](const Vec3d& o, const Vec3d& d) { return firstBoxHit(boxes, o, d, 6.0); };
   const CellKey lo = g.coordToKey(region.min), hi = g.coordToKey(region.max);
   std::size_t freed = 0, occupied = 0, compared = 0, blocked = 0;
   for (int scan = 0; scan < 10; ++scan) {
