@@ -284,10 +284,21 @@ struct Explorer::Impl {
     std::size_t visits = 0;  ///< arrivals while its cells stayed frontier
   };
   std::size_t dead_plans = 0;
-  std::deque<std::pair<double, std::size_t>> known_history;  ///< (stamp, known cells) per plan
-  /// The same over ExplorerParams::relocate_window_s (relocating: this
-  /// plan ranks the queue with the weaker decay).
-  std::deque<std::pair<double, std::size_t>> relocate_history;
+  /// Known-cell counts per plan stamp over a sliding window.
+  struct GrowthWindow {
+    std::deque<std::pair<double, std::size_t>> history;  ///< (stamp, known cells)
+    /// Records (stamp, known); true when the history spans `window_s` (> 0)
+    /// and `known` grew by less than `growth` (relative) over it.
+    bool stalled(double stamp, std::size_t known, double window_s, double growth) {
+      history.emplace_back(stamp, known);
+      while (history.size() > 2 && stamp - history[1].first >= window_s) history.pop_front();
+      return window_s > 0.0 && stamp - history.front().first >= window_s &&
+             static_cast<double>(known) < (1.0 + growth) * static_cast<double>(history.front().second);
+    }
+  };
+  GrowthWindow stagnation_check;  ///< over stagnation_window_s (Finished)
+  GrowthWindow relocate_check;    ///< over ExplorerParams::relocate_window_s
+  /// This plan ranks the Bubble queue with the weaker decay (relocation).
   bool relocating = false;
   /// Stamp of the last plan that returned an Exploring trajectory (or of the first plan).
   double last_exploring_s = 0.0;

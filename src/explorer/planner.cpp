@@ -146,23 +146,11 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   r.stats.clusters = fe.clusters().size();
   // Safety net for termination: the map has stopped growing for a while
   // (whatever frontier is left is not being resolved by flying to it).
-  known_history.emplace_back(state.stamp_s, grid.knownCellCount());
-  while (known_history.size() > 2 && state.stamp_s - known_history[1].first >= stagnation_window_s)
-    known_history.pop_front();
   const bool stagnant =
-      stagnation_window_s > 0.0 && state.stamp_s - known_history.front().first >= stagnation_window_s &&
-      static_cast<double>(grid.knownCellCount()) <
-          (1.0 + p.stagnation_growth) * static_cast<double>(known_history.front().second);
+      stagnation_check.stalled(state.stamp_s, grid.knownCellCount(), stagnation_window_s, p.stagnation_growth);
   // Relocation (Bubble): too little growth over the shorter window.
-  relocating = false;
-  if (p.strategy == Strategy::Bubble && p.relocate_window_s > 0.0) {
-    relocate_history.emplace_back(state.stamp_s, grid.knownCellCount());
-    while (relocate_history.size() > 2 && state.stamp_s - relocate_history[1].first >= p.relocate_window_s)
-      relocate_history.pop_front();
-    relocating = state.stamp_s - relocate_history.front().first >= p.relocate_window_s &&
-                 static_cast<double>(grid.knownCellCount()) <
-                     (1.0 + p.stagnation_growth) * static_cast<double>(relocate_history.front().second);
-  }
+  relocating = p.strategy == Strategy::Bubble && p.relocate_window_s > 0.0 &&
+               relocate_check.stalled(state.stamp_s, grid.knownCellCount(), p.relocate_window_s, p.stagnation_growth);
   r.stats.relocating = relocating;
   pass_yaws.clear();
   // Stagnant because no plan found a safe trajectory over the whole window

@@ -409,11 +409,15 @@ struct PathPlanner::Impl {
   }
   /// After any invalidation: the chunk-pointer shortcut, the connectivity
   /// caches (connectivity may change anywhere) and the occupied columns.
-  void dropDerivedCaches() {
+  /// What is derived from the masks (the last-chunk cache, pockets).
+  void dropMaskDerivedCaches() {
     last_packed = ~0ull;
     last_chunk = nullptr;
     pocket_of.clear();
     large_component.clear();
+  }
+  void dropDerivedCaches() {
+    dropMaskDerivedCaches();
     dropOccupiedColumns();
   }
 
@@ -893,17 +897,12 @@ void PathPlanner::invalidate(const MapChange& change) {
   // when unknown_is_free (Free and Unknown are both candidates); only the
   // chunks of cells that became or stopped being Occupied (newly_occupied,
   // newly_freed: every such change) reach their neighbours' masks.
-  const auto drop = [&](std::int32_t x, std::int32_t y, std::int32_t z) {
-    const std::uint32_t i = m.table.find(detail::packChunk(x, y, z));
+  const auto drop = [&](std::uint64_t packed) {
+    const std::uint32_t i = m.table.find(packed);
     if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
   };
-  if (!m.p.unknown_is_free) {
-    for (const std::uint64_t packed : change.changed_chunks) {
-      std::int32_t cx, cy, cz;
-      detail::unpackChunk(packed, cx, cy, cz);
-      drop(cx, cy, cz);
-    }
-  }
+  if (!m.p.unknown_is_free)
+    for (const std::uint64_t packed : change.changed_chunks) drop(packed);
   // The chunks within the inflation pad of a cell that stopped being
   // Occupied (a cell's mask bit reads the Occupied cells within `pad` cells
   // per axis: mostly only the cell's own chunk), each once: recomputed.
@@ -928,24 +927,16 @@ void PathPlanner::invalidate(const MapChange& change) {
     for (const Vec3d& c : change.newly_occupied) addBox(m.grid->coordToKey(c));
   std::sort(occ.begin(), occ.end());
   occ.erase(std::unique(occ.begin(), occ.end()), occ.end());
-  for (const std::uint64_t packed : occ) {
-    const std::uint32_t i = m.table.find(packed);
-    if (i != detail::ChunkTable::kNone) m.chunks[i]->trav_valid = false;
-  }
+  for (const std::uint64_t packed : occ) drop(packed);
   // After the invalidations: only masks that are still current are edited.
   if (m.fast)
     for (const Vec3d& c : change.newly_occupied) m.clearAround(m.grid->coordToKey(c));
   const bool occupancy_changed = !change.newly_occupied.empty() || !change.newly_freed.empty();
   if (!occupancy_changed && m.p.unknown_is_free) return;  // no mask changed
-  if (!occupancy_changed) {
-    // Only Unknown -> Free: the occupied columns still hold.
-    m.last_packed = ~0ull;
-    m.last_chunk = nullptr;
-    m.pocket_of.clear();
-    m.large_component.clear();
-    return;
-  }
-  m.dropDerivedCaches();
+  if (!occupancy_changed)
+    m.dropMaskDerivedCaches();  // only Unknown -> Free: the occupied columns still hold
+  else
+    m.dropDerivedCaches();
 }
 void PathPlanner::invalidateAll() {
   for (auto& c : impl_->chunks) c->trav_valid = false;
