@@ -172,6 +172,10 @@ struct Explorer::Impl {
   std::vector<map::CellKey> sphere_offsets;
   /// No unknown cell among below_offsets around q's cell.
   bool belowKnown(const Vec3d& q) const;
+  /// The first `length_m` of `seed` break the below rule of
+  /// trajectoryKnownFree for a sensor blind below (a point lower than
+  /// `start`, or farther than 1.2 m from it, without known cells below).
+  bool seedOverUnseenGround(const std::vector<Vec3d>& seed, const Vec3d& start, double length_m) const;
   /// Cells below (dz < 0) within vehicle_radius_m + a half cell diagonal of
   /// a cell centre: every cell of the layers below q's that the vehicle
   /// sphere touches, q anywhere in its cell.

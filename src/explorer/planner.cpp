@@ -1319,6 +1319,20 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
     const double seed_len = map::pathLength(seed);
     const bool cut = cr.covered_path_length_m + 1e-6 < seed_len - 0.05;
     const Vec3d goal = cut ? cr.end_point : seed.back();
+    // A sensor blind below: when the seed itself goes over ground the
+    // vehicle has not seen, the optimised trajectory (which follows the
+    // seed inside its corridor) fails the below rule of the known-space test
+    // below. Measured (Forest/MID360 seed 1, 300 s): of 1,112 such seeds
+    // 1,100 were rejected after the optimiser (890 by that rule), 12
+    // accepted; those attempts were half of the trajectory stage's time.
+    // Rejected here as leaving known space (the known prefix is tried next).
+    if (sensor_sees_little_below &&
+        seedOverUnseenGround(seed, s.position, cut ? cr.covered_path_length_m : seed_len)) {
+      ++r.stats.seed_below_rejections;
+      r.message = "leaves known free space (the seed path goes over unseen ground)";
+      left_known = true;
+      return Outcome::NextVariant;
+    }
     trajectory::OptimizeResult opt;
     try {
       opt = optimizer.optimize(cr.corridor, start, trajectory::BoundaryState(goal));
@@ -1395,6 +1409,23 @@ bool Explorer::Impl::planTrajectory(const VehicleState& s, const std::vector<Vec
       }
       r.message = why + "; known prefix: " + r.message;
     }
+  }
+  return false;
+}
+
+bool Explorer::Impl::seedOverUnseenGround(const std::vector<Vec3d>& seed, const Vec3d& start,
+                                          double length_m) const {
+  // Half-cell steps, as trajectoryKnownFree samples; its rule, on the seed.
+  const double step = 0.5 * p.map_resolution_m;
+  double walked = 0.0;
+  for (std::size_t i = 1; i < seed.size() && walked < length_m; ++i) {
+    const Vec3d a = seed[i - 1], b = seed[i];
+    const double len = (b - a).norm();
+    for (double t = 0.0; t < len && walked + t < length_m; t += step) {
+      const Vec3d q = a + (b - a) * (t / len);
+      if (((q - start).norm() > 1.2 || q.z() < start.z() - 0.001) && !belowKnown(q)) return true;
+    }
+    walked += len;
   }
   return false;
 }

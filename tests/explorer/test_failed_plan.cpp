@@ -219,6 +219,7 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   int trajectories = 0, descending = 0;
+  std::size_t seed_rejections = 0;
   for (int trial = 0; trial < 40; ++trial) {
     Explorer ex(params);
     // Scans from where the vehicle is, low over the floor: the floor within
@@ -239,6 +240,7 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
     const double dir = M_PI * u(rng), vh = 0.4 * (1.0 + u(rng));
     st.velocity = Vec3d(vh * std::cos(dir), vh * std::sin(dir), -0.1 * (1.0 + u(rng)));  // level or going down
     const auto r = ex.plan(st);
+    seed_rejections += r.stats.seed_below_rejections;
     if (!r.hasTrajectory()) continue;
     ++trajectories;
     const double T = r.trajectory.duration();
@@ -259,8 +261,12 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
           }
     }
   }
-  std::printf("[blind below] %d trajectories from descending states, %d samples below their start\n",
-              trajectories, descending);
+  std::printf("[blind below] %d trajectories from descending states, %d samples below their start, "
+              "%zu seeds rejected before the optimiser\n",
+              trajectories, descending, seed_rejections);
+  // Seeds over the unseen floor are rejected before the optimiser (the
+  // trajectories above show that this keeps the rule).
+  EXPECT_GT(seed_rejections, 0u);
   // (The session-8 rule fails this at trial 0: a sample 3.6 mm under its
   // start touches an unseen floor cell.)
   EXPECT_GT(trajectories, 5);

@@ -298,6 +298,9 @@ struct PlanStats {
   std::size_t cached_costs = 0;        ///< entries reused from earlier plans
   std::size_t unreachable = 0;         ///< candidates dropped as unreachable
   std::size_t trajectory_attempts = 0;
+  /// Attempts rejected before the optimiser: a sensor blind below (MID360)
+  /// whose seed path goes over ground it has not seen (see planTrajectory).
+  std::size_t seed_below_rejections = 0;
   double path_length_m = 0.0;          ///< A* path to the target
   std::size_t passed_viewpoints = 0;   ///< tour viewpoints after tour[0] on the path (fly_through)
   bool horizon_cut = false;            ///< the trajectory ends at the horizon, not the target
