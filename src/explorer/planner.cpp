@@ -1659,8 +1659,14 @@ bool Explorer::Impl::escapeTrajectory(const VehicleState& s, PlanResult& r) {
   // cell centre than it is now (a little slack for the sampling), unless it
   // is already clear there.
   const double clear_m = p.vehicle_radius_m + 0.87 * p.map_resolution_m;
+  // A sensor blind below: no lower than the start without known cells below
+  // (the below rule of trajectoryKnownFree; all of an escape is within its
+  // 1.2 m). Without it a Forest/MID360 vehicle (seed 4, 480 s), descending
+  // when a cell beside it turned occupied, was flown down 0.8 m in 17
+  // successive escapes onto ground it had never seen.
   const auto safeAt = [&](const Vec3d& q) {
     if (!grid.isFree(q)) return false;
+    if (sensor_sees_little_below && q.z() < s.position.z() - 0.001 && !belowKnown(q)) return false;
     const auto d = kd.nearestDistance(q);
     return !d || *d >= clear_m || *d >= *d0 - 0.02;
   };

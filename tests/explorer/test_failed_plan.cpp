@@ -16,6 +16,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <optional>
 #include <random>
 
 #include "bubble/explorer/explorer.hpp"
@@ -94,6 +95,42 @@ std::pair<double, double> distanceRange(const trajectory::Trajectory& tr, double
     hi = std::max(hi, d);
   }
   return {lo, hi};
+}
+
+/// A cell under the lower half of the vehicle sphere at `q` (radius `rad`)
+/// that `grid` does not know, if any.
+std::optional<Vec3d> unknownBelow(const map::OccupancyGrid& grid, const Vec3d& q, double rad) {
+  const double res = grid.resolution();
+  const map::CellKey c = grid.coordToKey(q);
+  for (int dx = -4; dx <= 4; ++dx)
+    for (int dy = -4; dy <= 4; ++dy)
+      for (int dz = -4; dz < 0; ++dz) {
+        const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
+        const Vec3d cc = grid.keyToCoord(k);
+        if ((((q - cc).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0)).matrix().norm() >= rad - 0.005) continue;
+        if (grid.isUnknown(k)) return cc;
+      }
+  return std::nullopt;
+}
+
+/// Scans of a MID360 (blind below -7 deg) from a random spot low over the
+/// floor of the small pillar hall: the floor within a few metres stays
+/// unknown. False when the spot is not usable.
+bool scanLowOverTheFloor(const sim::Scene& scene, const sim::LidarModel& lidar, Explorer& ex, std::mt19937& rng,
+                         VehicleState& st) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const double rad = ex.params().vehicle_radius_m;
+  st = scene.startState();
+  st.position += Vec3d(1.0 * u(rng), 1.0 * u(rng), 0.0);
+  st.position.z() = rad + 0.02 + 0.15 * (1.0 + u(rng));  // 2-32 cm above the floor's top
+  if (scene.occupancy.isOccupied(st.position)) return false;
+  for (int i = 0; i < 6; ++i) {
+    PointCloud pc;
+    lidar.scan(scene.occupancy, lidar.sensorPose(st.position, 0.5 * i), 0.1 * i, pc);
+    ex.addScan(pc);
+  }
+  st.stamp_s = 0.6;
+  return true;
 }
 
 }  // namespace
@@ -215,7 +252,7 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
   const sim::LidarModel lidar(lp);
   ExplorerParams params = test_scenes::explorerParamsFor(scene);
   params.sensor = lp.fov;
-  const double res = params.map_resolution_m, rad = params.vehicle_radius_m;
+  const double rad = params.vehicle_radius_m;
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   int trajectories = 0, descending = 0;
@@ -224,16 +261,8 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
     Explorer ex(params);
     // Scans from where the vehicle is, low over the floor: the floor within
     // a few metres stays unknown (the blind cone under -7 deg).
-    VehicleState st = scene.startState();
-    st.position += Vec3d(1.0 * u(rng), 1.0 * u(rng), 0.0);
-    st.position.z() = rad + 0.02 + 0.15 * (1.0 + u(rng));  // 2-32 cm above the floor's top
-    if (scene.occupancy.isOccupied(st.position)) continue;
-    for (int i = 0; i < 6; ++i) {
-      PointCloud pc;
-      lidar.scan(scene.occupancy, lidar.sensorPose(st.position, 0.5 * i), 0.1 * i, pc);
-      ex.addScan(pc);
-    }
-    st.stamp_s = 0.6;
+    VehicleState st;
+    if (!scanLowOverTheFloor(scene, lidar, ex, rng, st)) continue;
     const auto clear = ex.obstacles().nearestDistance(st.position);
     if (!ex.grid().isFree(st.position) || (clear && *clear < rad + 0.1)) continue;
     st.yaw_rad = M_PI * u(rng);
@@ -248,17 +277,9 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
       const Vec3d q = r.trajectory.position(std::min(tt, T));
       if (q.z() >= st.position.z() - 0.002) continue;
       ++descending;
-      const map::CellKey c = ex.grid().coordToKey(q);
-      for (int dx = -4; dx <= 4; ++dx)
-        for (int dy = -4; dy <= 4; ++dy)
-          for (int dz = -4; dz < 0; ++dz) {
-            const map::CellKey k(c.x + dx, c.y + dy, c.z + dz);
-            const Vec3d cc = ex.grid().keyToCoord(k);
-            if ((((q - cc).cwiseAbs().array() - 0.5 * res).cwiseMax(0.0)).matrix().norm() >= rad - 0.005) continue;
-            ASSERT_FALSE(ex.grid().isUnknown(k))
-                << "trial " << trial << " t " << tt << " of " << T << " at " << q.transpose() << " (start "
-                << st.position.transpose() << "): unknown cell " << cc.transpose() << " below the sphere";
-          }
+      const auto cc = unknownBelow(ex.grid(), q, rad);
+      ASSERT_FALSE(cc) << "trial " << trial << " t " << tt << " of " << T << " at " << q.transpose() << " (start "
+                       << st.position.transpose() << "): unknown cell " << cc->transpose() << " below the sphere";
     }
   }
   std::printf("[blind below] %d trajectories from descending states, %d samples below their start, "
@@ -270,4 +291,59 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
   // (The session-8 rule fails this at trial 0: a sample 3.6 mm under its
   // start touches an unseen floor cell.)
   EXPECT_GT(trajectories, 5);
+}
+
+TEST(Explorer, BlindBelowSensorEscapesNoLowerOverUnseenCells) {
+  // A blocked start (the sphere overlaps an occupied cell) of a descending
+  // MID360 vehicle low over a floor it has not seen: the escape may not go
+  // lower than the start where the cells below are unknown (a Forest/MID360
+  // run, seed 4, was flown down 0.8 m in 17 successive escapes onto unseen
+  // ground).
+  sim::Scene scene = test_scenes::smallPillars();
+  sim::LidarParams lp = sim::LidarParams::livoxMid360();
+  lp.points_per_scan = 8000;
+  const sim::LidarModel lidar(lp);
+  ExplorerParams params = test_scenes::explorerParamsFor(scene);
+  params.sensor = lp.fov;
+  const double rad = params.vehicle_radius_m;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int blocked = 0, escapes = 0, descending = 0;
+  for (int trial = 0; trial < 60 && blocked < 20; ++trial) {
+    Explorer ex(params);
+    VehicleState st;
+    if (!scanLowOverTheFloor(scene, lidar, ex, rng, st)) continue;
+    // A blocked spot near the scan position: nearest occupied cell centre
+    // 0.12-0.2 m away, at or above the scan height.
+    bool found = false;
+    for (int k = 0; k < 4000 && !found; ++k) {
+      const Vec3d q = st.position + Vec3d(1.5 * u(rng), 1.5 * u(rng), 0.4 * (1.0 + u(rng)));
+      if (!ex.grid().isFree(q)) continue;
+      const auto d = ex.obstacles().nearestDistance(q);
+      if (!d || *d < 0.12 || *d > 0.2) continue;
+      st.position = q;
+      found = true;
+    }
+    if (!found) continue;
+    ++blocked;
+    const double dir = M_PI * u(rng);
+    st.velocity = Vec3d(0.2 * std::cos(dir), 0.2 * std::sin(dir), -0.1 - 0.1 * (1.0 + u(rng)));
+    const auto r = ex.plan(st);
+    ASSERT_EQ(r.status, PlanStatus::StartBlocked) << r.message;
+    if (!r.hasTrajectory()) continue;
+    ++escapes;
+    const double T = r.trajectory.duration();
+    for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
+      const Vec3d q = r.trajectory.position(std::min(tt, T));
+      if (q.z() >= st.position.z() - 0.002) continue;
+      ++descending;
+      const auto cc = unknownBelow(ex.grid(), q, rad);
+      ASSERT_FALSE(cc) << "trial " << trial << " t " << tt << " of " << T << " at " << q.transpose()
+                       << " (start " << st.position.transpose() << "): unknown cell " << cc->transpose()
+                       << " below the sphere";
+    }
+  }
+  std::printf("[blind below, escape] %d blocked starts, %d escapes, %d samples below their start\n", blocked,
+              escapes, descending);
+  EXPECT_GE(blocked, 10);
 }
