@@ -1660,8 +1660,9 @@ bool Explorer::Impl::escapeTrajectory(const VehicleState& s, PlanResult& r) {
   // is already clear there.
   const double clear_m = p.vehicle_radius_m + 0.87 * p.map_resolution_m;
   // A sensor blind below: no lower than the start without known cells below
-  // (the below rule of trajectoryKnownFree; all of an escape is within its
-  // 1.2 m). Without it a Forest/MID360 vehicle (seed 4, 480 s), descending
+  // (trajectoryKnownFree's below rule near the start; its rule beyond 1.2 m,
+  // known cells below even when level, is not applied to an escape, which
+  // ends within 1.5 m). Without it a Forest/MID360 vehicle (seed 4, 480 s), descending
   // when a cell beside it turned occupied, was flown down 0.8 m in 17
   // successive escapes onto ground it had never seen.
   const auto safeAt = [&](const Vec3d& q) {
