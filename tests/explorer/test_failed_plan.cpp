@@ -113,6 +113,38 @@ std::optional<Vec3d> unknownBelow(const map::OccupancyGrid& grid, const Vec3d& q
   return std::nullopt;
 }
 
+/// The small pillar hall seen by a MID360 (8,000 points per scan).
+struct BlindBelowHall {
+  sim::Scene scene = test_scenes::smallPillars();
+  sim::LidarModel lidar = [] {
+    sim::LidarParams lp = sim::LidarParams::livoxMid360();
+    lp.points_per_scan = 8000;
+    return sim::LidarModel(lp);
+  }();
+  ExplorerParams params = [this] {
+    ExplorerParams p = test_scenes::explorerParamsFor(scene);
+    p.sensor = sim::LidarParams::livoxMid360().fov;
+    return p;
+  }();
+};
+
+/// Every sample (0.01 s) of `tr` more than 2 mm below `start` has every
+/// cell under the lower half of the vehicle sphere known; counts them.
+::testing::AssertionResult descendsOverKnownCells(const trajectory::Trajectory& tr, const Vec3d& start,
+                                                  const map::OccupancyGrid& grid, double rad, int& descending) {
+  const double T = tr.duration();
+  for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
+    const Vec3d q = tr.position(std::min(tt, T));
+    if (q.z() >= start.z() - 0.002) continue;
+    ++descending;
+    if (const auto cc = unknownBelow(grid, q, rad))
+      return ::testing::AssertionFailure() << "t " << tt << " of " << T << " at " << q.transpose() << " (start "
+                                           << start.transpose() << "): unknown cell " << cc->transpose()
+                                           << " below the sphere";
+  }
+  return ::testing::AssertionSuccess();
+}
+
 /// Scans of a MID360 (blind below -7 deg) from a random spot low over the
 /// floor of the small pillar hall: the floor within a few metres stays
 /// unknown. False when the spot is not usable.
@@ -246,12 +278,10 @@ TEST(Explorer, NoViewpointReachableWhileMovingKeepsAHoldingTrajectoryOrBrakesIns
 // (the 5 cm slack of sessions 5-8 restarted with every replan: a
 // Forest/MID360 vehicle crept down onto an unseen ground cell).
 TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
-  sim::Scene scene = test_scenes::smallPillars();
-  sim::LidarParams lp = sim::LidarParams::livoxMid360();
-  lp.points_per_scan = 8000;
-  const sim::LidarModel lidar(lp);
-  ExplorerParams params = test_scenes::explorerParamsFor(scene);
-  params.sensor = lp.fov;
+  const BlindBelowHall hall;
+  const sim::Scene& scene = hall.scene;
+  const sim::LidarModel& lidar = hall.lidar;
+  const ExplorerParams& params = hall.params;
   const double rad = params.vehicle_radius_m;
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
@@ -272,15 +302,7 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
     seed_rejections += r.stats.seed_below_rejections;
     if (!r.hasTrajectory()) continue;
     ++trajectories;
-    const double T = r.trajectory.duration();
-    for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
-      const Vec3d q = r.trajectory.position(std::min(tt, T));
-      if (q.z() >= st.position.z() - 0.002) continue;
-      ++descending;
-      const auto cc = unknownBelow(ex.grid(), q, rad);
-      ASSERT_FALSE(cc) << "trial " << trial << " t " << tt << " of " << T << " at " << q.transpose() << " (start "
-                       << st.position.transpose() << "): unknown cell " << cc->transpose() << " below the sphere";
-    }
+    ASSERT_TRUE(descendsOverKnownCells(r.trajectory, st.position, ex.grid(), rad, descending)) << "trial " << trial;
   }
   std::printf("[blind below] %d trajectories from descending states, %d samples below their start, "
               "%zu seeds rejected before the optimiser\n",
@@ -299,12 +321,10 @@ TEST(Explorer, BlindBelowSensorEscapesNoLowerOverUnseenCells) {
   // lower than the start where the cells below are unknown (a Forest/MID360
   // run, seed 4, was flown down 0.8 m in 17 successive escapes onto unseen
   // ground).
-  sim::Scene scene = test_scenes::smallPillars();
-  sim::LidarParams lp = sim::LidarParams::livoxMid360();
-  lp.points_per_scan = 8000;
-  const sim::LidarModel lidar(lp);
-  ExplorerParams params = test_scenes::explorerParamsFor(scene);
-  params.sensor = lp.fov;
+  const BlindBelowHall hall;
+  const sim::Scene& scene = hall.scene;
+  const sim::LidarModel& lidar = hall.lidar;
+  const ExplorerParams& params = hall.params;
   const double rad = params.vehicle_radius_m;
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
@@ -332,16 +352,7 @@ TEST(Explorer, BlindBelowSensorEscapesNoLowerOverUnseenCells) {
     ASSERT_EQ(r.status, PlanStatus::StartBlocked) << r.message;
     if (!r.hasTrajectory()) continue;
     ++escapes;
-    const double T = r.trajectory.duration();
-    for (double tt = 0.0; tt <= T + 1e-9; tt += 0.01) {
-      const Vec3d q = r.trajectory.position(std::min(tt, T));
-      if (q.z() >= st.position.z() - 0.002) continue;
-      ++descending;
-      const auto cc = unknownBelow(ex.grid(), q, rad);
-      ASSERT_FALSE(cc) << "trial " << trial << " t " << tt << " of " << T << " at " << q.transpose()
-                       << " (start " << st.position.transpose() << "): unknown cell " << cc->transpose()
-                       << " below the sphere";
-    }
+    ASSERT_TRUE(descendsOverKnownCells(r.trajectory, st.position, ex.grid(), rad, descending)) << "trial " << trial;
   }
   std::printf("[blind below, escape] %d blocked starts, %d escapes, %d samples below their start\n", blocked,
               escapes, descending);
