@@ -7,7 +7,12 @@ aggregates the run folders into Markdown tables and explored-volume plots.
 
   benchmarks/scenarios                 # full suite: Building/AVIA, Forest/AVIA, Forest/MID360 x bubble,fuel,greedy x 4 seeds
   benchmarks/scenarios --quick         # one seed, pillars scene (AVIA, MID360), 300 s: a few minutes
+  benchmarks/scenarios --planners bubble,greedy   # leave fuel out (~2 h of wall time per 1,200 s big-scene run)
   benchmarks/scenarios --aggregate-only --out results/scenarios   # re-aggregate existing runs
+
+Besides Tables I/II and the efficiency table, the report compares bubble with
+fuel and greedy at equal coverage (time and distance to reach 25/50/75/90/98 %),
+which also ranks runs that were stopped before they finished.
 
 Finished runs (a summary.json in their folder) are not run again, so an
 interrupted suite resumes. Results: OUT/report.md, OUT/volume_<scene>_<sensor>.png;
@@ -81,6 +86,18 @@ def coverage_at(r, t):
         if row["t_s"] <= t + 1e-9:
             c = row["coverage"]
     return c
+
+
+def reach(r, level):
+    """(time, distance) at which run r first reached coverage `level`, or None."""
+    for row in r["_timeline"]:
+        if row["coverage"] >= level - 1e-12:
+            return row["t_s"], row["distance_m"]
+    return None
+
+
+# Coverage levels of the equal-coverage comparison.
+LEVELS = [0.25, 0.5, 0.75, 0.9, 0.98]
 
 
 def mean(xs):
@@ -231,6 +248,34 @@ def aggregate(out, combos, seeds, cmdline):
         L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / {pv('planner_time', False)} | {100 * dd:.0f}% / {pv('distance', True)} | "
                  f"{100 * ct:.0f}% / {pv('completion', True)} |")
     L.append("")
+    L.append("### Bubble vs the baselines at equal coverage")
+    L.append("")
+    L.append("Simulated time and flight distance bubble needs to reach a coverage level, divided by the "
+             "baseline's, over the seeds where both runs reached it (mean, min–max over seeds; n seeds). "
+             "It compares runs that did not finish, or were stopped early (status cancelled), up to the "
+             "coverage they reached. Targets of #10 at completion: time ≤ 0.7×, distance ≤ 0.8× fuel's.")
+    L.append("")
+    L.append("| scene / sensor | baseline | coverage | seeds | time ÷ baseline | distance ÷ baseline |")
+    L.append("|---|---|---|---|---|---|")
+    for key, g in runs.items():
+        seed_of = lambda r: int(os.path.basename(r["_folder"]).rsplit("_s", 1)[1])
+        b = {seed_of(r): r for r in g.get("bubble", [])}
+        for base in ("fuel", "greedy"):
+            o = {seed_of(r): r for r in g.get(base, [])}
+            common = sorted(set(b) & set(o))
+            for lv in LEVELS if common else []:
+                tr, dr = [], []
+                for sd in common:
+                    rb, ro = reach(b[sd], lv), reach(o[sd], lv)
+                    if rb and ro and ro[0] > 0 and ro[1] > 0:
+                        tr.append(rb[0] / ro[0])
+                        dr.append(rb[1] / ro[1])
+                if not tr:
+                    L.append(f"| {key[0]} / {key[1]} | {base} | {100 * lv:.0f} % | 0 of {len(common)} reached it | – | – |")
+                    break
+                L.append(f"| {key[0]} / {key[1]} | {base} | {100 * lv:.0f} % | {len(tr)} of {len(common)} | "
+                         f"{mmr(tr, 2)} | {mmr(dr, 2)} |")
+    L.append("")
     pngs = []
     for key, g in runs.items():
         png = os.path.join(out, f"volume_{key[0]}_{key[1]}.png")
@@ -246,6 +291,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seeds", type=int, default=None)
+    ap.add_argument("--planners", default=",".join(PLANNERS),
+                    help="comma-separated subset of " + ",".join(PLANNERS) + " to run (aggregation reads every "
+                         "planner's finished runs); e.g. bubble,greedy to leave out fuel, ~2 h of wall time per "
+                         "1,200 s run on the big scenes")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--time-limit", type=float, default=None,
                     help="simulated seconds per run (default 1200; --quick: 300, which the Pillars bubble run "
@@ -259,6 +308,10 @@ def main():
     ap.add_argument("--aggregate-only", action="store_true")
     ap.add_argument("--update-docs", action="store_true")
     a = ap.parse_args()
+    planners = [p.strip() for p in a.planners.split(",") if p.strip()]
+    bad = [p for p in planners if p not in PLANNERS]
+    if bad or not planners:
+        sys.exit(f"scenarios: --planners: unknown planner(s) {bad} (choose from {PLANNERS})")
     if a.time_limit is None:
         a.time_limit = 300.0 if a.quick else 1200.0
     combos = QUICK if a.quick else FULL
@@ -271,7 +324,7 @@ def main():
         if not os.access(exe, os.X_OK):
             sys.exit(f"scenarios: {exe} not found; build first (cmake --build build -j2)")
         jobs = [(exe, sc, se, p, s, out, a.time_limit, a.v_max, a.no_return_range)
-                for sc, se in combos for s in seeds for p in PLANNERS]
+                for sc, se in combos for s in seeds for p in planners]
         t0 = time.time()
         with cf.ThreadPoolExecutor(max_workers=a.jobs) as ex:
             for folder, st, dt in ex.map(lambda j: run_one(*j), jobs):
