@@ -200,8 +200,12 @@ struct Explorer::Impl {
   std::vector<Vec3d> brakingSeed(const Vec3d& pos, const Vec3d& v0, const std::vector<Vec3d>& path);
   /// Known-free test of a trajectory; `yaw_ref` (or null) holds the planned
   /// yaw reference along it (buildYaw), which decides the unknown cells the
-  /// vehicle may touch near the end (see the .cpp).
-  bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const PlanResult* yaw_ref) const;
+  /// vehicle may touch near the end (see the .cpp). `below_slack_m`: how far
+  /// under the start a sample may go before the below rule of a sensor
+  /// blind below applies within 1.2 m of the start (only a brake from a
+  /// descending state widens it, to the sink no stop can avoid).
+  bool trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start, const PlanResult* yaw_ref,
+                           double below_slack_m = 0.001) const;
   void buildYaw(const VehicleState& s, double target_yaw, bool turn_at_end, PlanResult& r) const;
   /// fly_through: appends to r.path known-free legs (straight, or a small
   /// A*) along r.tour while the path is shorter than horizon_m; fills

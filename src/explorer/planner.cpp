@@ -51,6 +51,34 @@ trajectory::Trajectory quinticToRest(const Vec3d& p0, const Vec3d& v0, const Vec
   for (int k = 0; k < 3; ++k) c.col(3 + k) = x.row(k).transpose();
   return trajectory::Trajectory({T}, {c});
 }
+
+/// Coefficients of p(t + h) for p with coefficients c (powers of t).
+trajectory::Trajectory::Coefficients shifted(const trajectory::Trajectory::Coefficients& c, double h) {
+  trajectory::Trajectory::Coefficients out = trajectory::Trajectory::Coefficients::Zero();
+  const int n = static_cast<int>(c.cols());
+  for (int k = 0; k < n; ++k) {
+    double binom = 1.0;  // C(k, j), j from 0
+    for (int j = 0; j <= k; ++j) {
+      out.col(j) += c.col(k) * (binom * std::pow(h, k - j));
+      binom = binom * (k - j) / (j + 1);
+    }
+  }
+  return out;
+}
+
+/// A stop that keeps the height: horizontally quinticToRest over T to
+/// p0 + v0_h T / 2; vertically a quintic over Tz (< T) back to p0's height at
+/// rest, then holding it (two pieces).
+trajectory::Trajectory levelStop(const Vec3d& p0, const Vec3d& v0, const Vec3d& a0, double T, double Tz) {
+  const Vec3d vh(v0.x(), v0.y(), 0.0), ah(a0.x(), a0.y(), 0.0);
+  const auto hor = quinticToRest(p0, vh, ah, p0 + vh * (0.5 * T), T).coefficients()[0];
+  const auto ver = quinticToRest(p0, Vec3d(0.0, 0.0, v0.z()), Vec3d(0.0, 0.0, a0.z()), p0, Tz).coefficients()[0];
+  trajectory::Trajectory::Coefficients c1 = hor, c2 = shifted(hor, Tz);
+  c1.row(2) = ver.row(2);
+  c2.row(2).setZero();
+  c2(2, 0) = p0.z();
+  return trajectory::Trajectory({Tz, T - Tz}, {c1, c2});
+}
 }  // namespace
 
 // ---------------------------------------------------------------- plan()
@@ -1088,7 +1116,7 @@ double Explorer::Impl::firstInView(const trajectory::Trajectory& traj, const Pla
 }
 
 bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, const Vec3d& start,
-                                         const PlanResult* yaw_ref) const {
+                                         const PlanResult* yaw_ref, double below_slack_m) const {
   // The corridor only knows obstacles that were seen; the trajectory must
   // also stay in space known to be free (unknown may hide an obstacle).
   // Within a cell of the start the vehicle already is.
@@ -1153,7 +1181,7 @@ bool Explorer::Impl::trajectoryKnownFree(const trajectory::Trajectory& traj, con
     // down 0.25 m toward a low viewpoint in short replans and sank onto an
     // unseen ground cell. A level trajectory from a level state keeps its
     // height exactly (the optimiser's axes are separate).
-    if (sensor_sees_little_below && (from_start > 1.2 || q.z() < start.z() - 0.001) && !belowKnown(q))
+    if (sensor_sees_little_below && (from_start > 1.2 || q.z() < start.z() - below_slack_m) && !belowKnown(q))
       return false;
     if (tt >= T) break;
   }
@@ -1633,12 +1661,42 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
     const Vec3d end = s.position + s.velocity * (0.5 * T);  // decelerating from v to rest: mean speed v/2
     trajectory::Trajectory tr = quinticToRest(s.position, s.velocity, a0, end, T);
     if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
-    if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr)) return false;
+    if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr)) break;
     r.trajectory = std::move(tr);
     r.corridor = trajectory::Corridor();
     r.goal = end;
     buildYaw(s, s.yaw_rad, false, r);
     return true;
+  }
+  // A sensor blind below, descending over cells it has not seen: every stop
+  // sinks below the start, and the below rule (no lower than the start
+  // without known cells below) rejects each stop above. Without a brake the
+  // plan would leave the vehicle moving with nothing to fly (a Failed plan
+  // of a vehicle pushed off its trajectory while descending, in the
+  // blind-below test). The stop that sinks least: back to the start's
+  // height at rest within Tz, as short as a_max allows, while the
+  // horizontal motion stops along its line over T (levelStop); the sink is
+  // allowed up to vz^2 / a_max + 2 cm (braking the vertical speed at half
+  // a_max), and every other check holds.
+  if (sensor_sees_little_below && s.velocity.z() < -0.05) {
+    const double vz = -s.velocity.z();
+    const double slack = vz * vz / p.a_max_mps2 + 0.02;
+    const double vh = std::hypot(s.velocity.x(), s.velocity.y());
+    for (double T = 1.5 * vh / p.a_max_mps2 + 0.3; T < 4.0 * v / p.a_max_mps2 + 2.0; T *= 1.2) {
+      // Per T the shortest Tz within a_max sinks least; a longer T leaves
+      // more of a_max to the vertical stop.
+      for (double Tz = 1.5 * vz / p.a_max_mps2 + 0.1; Tz < T; Tz *= 1.2) {
+        trajectory::Trajectory tr = levelStop(s.position, s.velocity, a0, T, Tz);
+        if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
+        if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr, slack)) break;
+        r.trajectory = std::move(tr);
+        r.corridor = trajectory::Corridor();
+        r.goal = r.trajectory.position(r.trajectory.duration());
+        r.stats.level_brake = true;
+        buildYaw(s, s.yaw_rad, false, r);
+        return true;
+      }
+    }
   }
   return false;
 }

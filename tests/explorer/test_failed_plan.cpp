@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <memory>
 #include <optional>
 #include <random>
@@ -285,7 +286,7 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
   const double rad = params.vehicle_radius_m;
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  int trajectories = 0, descending = 0;
+  int trajectories = 0, descending = 0, level_brakes = 0;
   std::size_t seed_rejections = 0;
   for (int trial = 0; trial < 40; ++trial) {
     Explorer ex(params);
@@ -301,12 +302,23 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
     const auto r = ex.plan(st);
     seed_rejections += r.stats.seed_below_rejections;
     if (!r.hasTrajectory()) continue;
+    if (r.stats.level_brake) {
+      // The one exception (no trajectory to a target, and no stop keeps the
+      // height): a brake that sinks no more than stopping the vertical speed
+      // needs (FailedPlanWhileDescendingKeepsAHoldingTrajectoryOrBrakesLevel).
+      ++level_brakes;
+      const double vz = -st.velocity.z();
+      for (double t = 0.0; t <= r.trajectory.duration(); t += 0.01)
+        ASSERT_GE(r.trajectory.position(t).z(), st.position.z() - (vz * vz / params.a_max_mps2 + 0.02) - 1e-6)
+            << "trial " << trial << " t " << t;
+      continue;
+    }
     ++trajectories;
     ASSERT_TRUE(descendsOverKnownCells(r.trajectory, st.position, ex.grid(), rad, descending)) << "trial " << trial;
   }
   std::printf("[blind below] %d trajectories from descending states, %d samples below their start, "
-              "%zu seeds rejected before the optimiser\n",
-              trajectories, descending, seed_rejections);
+              "%zu seeds rejected before the optimiser, %d level brakes\n",
+              trajectories, descending, seed_rejections, level_brakes);
   // Seeds over the unseen floor are rejected before the optimiser (the
   // trajectories above show that this keeps the rule).
   EXPECT_GT(seed_rejections, 0u);
@@ -357,4 +369,85 @@ TEST(Explorer, BlindBelowSensorEscapesNoLowerOverUnseenCells) {
   std::printf("[blind below, escape] %d blocked starts, %d escapes, %d samples below their start\n", blocked,
               escapes, descending);
   EXPECT_GE(blocked, 10);
+}
+
+TEST(Explorer, FailedPlanWhileDescendingKeepsAHoldingTrajectoryOrBrakesLevel) {
+  // A sensor blind below (MID360) low over a floor it has not seen: the
+  // vehicle flies its first trajectory and, at tau, sinks (a downdraft): no
+  // trajectory from the sinking state passes the below rule, so the plan is
+  // Failed. On its trajectory, the trajectory still holds: kept. Pushed
+  // 0.6 m off it as well: a brake to rest at the start's height, sinking no
+  // more than braking the vertical speed needs (without one, before session
+  // 12, the plan left the moving vehicle with nothing to fly).
+  const BlindBelowHall hall;
+  const double rad = hall.params.vehicle_radius_m, a_max = hall.params.a_max_mps2;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int kept = 0, braked = 0, unbraked = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    Explorer ex(hall.params);
+    VehicleState st;
+    if (!scanLowOverTheFloor(hall.scene, hall.lidar, ex, rng, st)) continue;
+    st.yaw_rad = M_PI * u(rng);
+    const auto first = ex.plan(st);
+    if (first.status != PlanStatus::Exploring || !first.hasTrajectory()) continue;
+    const double T = first.trajectory.duration();
+    const double tau = (0.5 + 0.3 * u(rng)) * T;
+    VehicleState s;
+    s.position = first.trajectory.position(tau);
+    s.velocity = first.trajectory.velocity(tau);
+    s.yaw_rad = first.yawAt(tau);
+    s.stamp_s = first.start_time_s + tau;
+    s.velocity.z() -= 0.3 + 0.15 * u(rng);
+    const bool brake_case = trial % 2 == 1;
+    if (brake_case) s.position.x() += u(rng) > 0.0 ? 0.6 : -0.6;
+    const auto clear = ex.obstacles().nearestDistance(s.position);
+    if (!ex.grid().isFree(s.position) || (clear && *clear < rad + 0.1)) continue;
+    const auto r = ex.plan(s);
+    SCOPED_TRACE("trial " + std::to_string(trial) + (brake_case ? " (off the trajectory)" : "") + ": " + r.message);
+    if (r.status != PlanStatus::Failed) continue;
+    if (!brake_case) {
+      // Nothing new to fly; the first trajectory is still the explorer's.
+      EXPECT_FALSE(r.hasTrajectory());
+      EXPECT_EQ(ex.lastPlan().start_time_s, first.start_time_s);
+      EXPECT_EQ(ex.lastPlan().trajectory.duration(), T);
+      ++kept;
+      continue;
+    }
+    // A brake from its state to rest, within the limits, clear of the
+    // obstacles, in known free cells, at most the unavoidable sink below the
+    // start. None when no stop passes the other checks (the push moved the
+    // vehicle next to unknown space, which every stop ahead enters).
+    if (!r.hasTrajectory()) {
+      ++unbraked;
+      continue;
+    }
+    const auto& tr = r.trajectory;
+    EXPECT_LT((tr.position(0.0) - s.position).norm(), 1e-6);
+    EXPECT_LT((tr.velocity(0.0) - s.velocity).norm(), 1e-6);
+    EXPECT_LT(tr.velocity(tr.duration()).norm(), 1e-3);
+    EXPECT_LE(tr.maxAcceleration(0.01), a_max * 1.05);
+    const double vz = -s.velocity.z();
+    double lowest = s.position.z();
+    for (double t = 0.0; t <= tr.duration() + 1e-9; t += 0.01) {
+      const Vec3d q = tr.position(std::min(t, tr.duration()));
+      lowest = std::min(lowest, q.z());
+      EXPECT_TRUE(ex.grid().isFree(q)) << "t=" << t;
+      const auto d = ex.obstacles().nearestDistance(q);
+      ASSERT_TRUE(d.has_value());
+      EXPECT_GT(*d - 0.87 * hall.params.map_resolution_m, rad - 0.12) << "t=" << t;
+    }
+    EXPECT_LE(s.position.z() - lowest, vz * vz / a_max + 0.02 + 1e-6);
+    // A sinking vehicle must sink a little before it stops (the brake is not
+    // a jump back up): at least what braking at a_max costs, with a margin.
+    EXPECT_GE(s.position.z() - lowest, 0.5 * vz * vz / (2.0 * a_max));
+    EXPECT_EQ(ex.lastPlan().start_time_s, s.stamp_s);
+    ++braked;
+  }
+  std::printf("[blind below, failed] kept %d, braked %d, no brake %d\n", kept, braked, unbraked);
+  // Both rules were exercised; without the level stop no pushed vehicle
+  // braked (every line-of-flight stop sinks over the unseen floor).
+  EXPECT_GE(kept, 4);
+  EXPECT_GE(braked, 4);
+  EXPECT_GE(braked, 2 * unbraked);
 }

@@ -311,6 +311,12 @@ struct PlanStats {
   /// turns in place to face the first target's path (the trajectory holds
   /// the position, the yaw turns). Status Exploring.
   bool turn_in_place = false;
+  /// The plan carries a brake to rest (Failed / NoReachableFrontier) of a
+  /// sensor blind below (MID360) descending over cells it has not seen: it
+  /// stops at the start's height and sinks on the way by no more than
+  /// braking the vertical speed requires (vz^2 / a_max + 2 cm), the one
+  /// exception to "no lower than the start over unseen cells".
+  bool level_brake = false;
   /// Status StartBlocked with a trajectory: the vehicle sphere overlapped
   /// occupied cells (or no traversable cell was near), and the trajectory
   /// flies it slowly to the nearest clear point, never closer to an obstacle
