@@ -164,6 +164,18 @@ def planner_time(r):
     return r.get("planner_cpu_time_mean_s", r["planner_time_mean_s"])
 
 
+def seed_of(r):
+    return int(os.path.basename(r["_folder"]).rsplit("_s", 1)[1])
+
+
+def paired(g, other):
+    """Bubble's and `other`'s runs of the seeds both have (the ratios compare like with like)."""
+    b = {seed_of(r): r for r in g.get("bubble", [])}
+    o = {seed_of(r): r for r in g.get(other, [])}
+    common = sorted(set(b) & set(o))
+    return [b[s] for s in common], [o[s] for s in common]
+
+
 def aggregate(out, combos, seeds, cmdline):
     runs = {}
     for scene, sensor in combos:
@@ -181,11 +193,13 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("Thread CPU time of plan() where the run recorded it (wall clock otherwise); the "
              "per-stage times of Table II are wall clock.")
     L.append("")
-    L.append("| scene / sensor | " + " | ".join(PLANNERS) + " | fuel ÷ bubble |")
+    L.append("| scene / sensor | " + " | ".join(PLANNERS) + " | fuel ÷ bubble (seeds both ran) |")
     L.append("|---|" + "---|" * (len(PLANNERS) + 1))
     for key, g in runs.items():
         vals = {p: mean([planner_time(r) for r in g.get(p, [])]) for p in PLANNERS}
-        ratio = vals["fuel"] / vals["bubble"] if vals["bubble"] and vals["bubble"] > 0 else float("nan")
+        pb, pf = paired(g, "fuel")
+        tb = mean([planner_time(r) for r in pb])
+        ratio = mean([planner_time(r) for r in pf]) / tb if pb and tb > 0 else float("nan")
         L.append(f"| {key[0]} / {key[1]} | " + " | ".join(fmt(vals[p], 4) for p in PLANNERS) +
                  f" | {fmt(ratio, 2)}× |")
     L.append("")
@@ -231,8 +245,8 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("| scene / sensor | planner-time speed-up (ours / paper) | distance shorter (ours / paper) | completion time less (ours / paper) |")
     L.append("|---|---|---|---|")
     for key, g in runs.items():
-        b, f = g.get("bubble", []), g.get("fuel", [])
-        if not b or not f:
+        b, f = paired(g, "fuel")
+        if not b:
             continue
         sp = mean([planner_time(r) for r in f]) / max(1e-12, mean([planner_time(r) for r in b]))
         dd = 1 - mean([r["flight_distance_m"] for r in b]) / max(1e-12, mean([r["flight_distance_m"] for r in f]))
@@ -258,7 +272,6 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("| scene / sensor | baseline | coverage | seeds | time ÷ baseline | distance ÷ baseline |")
     L.append("|---|---|---|---|---|---|")
     for key, g in runs.items():
-        seed_of = lambda r: int(os.path.basename(r["_folder"]).rsplit("_s", 1)[1])
         b = {seed_of(r): r for r in g.get("bubble", [])}
         for base in ("fuel", "greedy"):
             o = {seed_of(r): r for r in g.get(base, [])}
