@@ -49,6 +49,7 @@ const std::map<std::string, Setter>& setters() {
       {"stagnation_window_s", [](P& p, double v) { p.stagnation_window_s = v; }},
       {"stagnation_growth", [](P& p, double v) { p.stagnation_growth = v; }},
       {"relocate_window_s", [](P& p, double v) { p.relocate_window_s = v; }},
+      {"stagnation_far_target_m", [](P& p, double v) { p.stagnation_far_target_m = v; }},
       {"relocate_lambda_factor", [](P& p, double v) { p.relocate_lambda_factor = v; }},
       {"optimizer.rho_time", [](P& p, double v) { p.optimizer.rho_time = v; }},
   };

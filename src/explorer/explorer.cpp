@@ -93,6 +93,8 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(std::isfinite(stagnation_window_s), "ExplorerParams.stagnation_window_s", stagnation_window_s);
   BUBBLE_CHECK_PARAM(std::isfinite(stagnation_growth) && stagnation_growth >= 0.0, "ExplorerParams.stagnation_growth",
                      stagnation_growth);
+  BUBBLE_CHECK_PARAM(std::isfinite(stagnation_far_target_m) && stagnation_far_target_m >= 0.0,
+                     "ExplorerParams.stagnation_far_target_m", stagnation_far_target_m);
   BUBBLE_CHECK_PARAM(relocate_window_s == 0.0 || (relocate_window_s >= 1.0 && relocate_window_s <= 1.0e4),
                      "ExplorerParams.relocate_window_s", relocate_window_s);
   BUBBLE_CHECK_PARAM(relocate_lambda_factor >= 0.0 && relocate_lambda_factor <= 1.0,

@@ -186,7 +186,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   if (stagnant && !fe.clusters().empty() && state.stamp_s - last_exploring_s >= stagnation_window_s)
     return unreachable(
                   "stuck: no safe trajectory to any viewpoint since t = " + std::to_string(last_exploring_s) + " s");
-  if (fe.clusters().empty() || stagnant) {
+  const auto finishExploration = [&](const char* why) {
     if (p.return_home && (state.position - home).norm() > 0.5) {
       StartPath sp = pathFromStart(home, true, r.stats);
       if (pathOk(sp.status)) {
@@ -195,8 +195,12 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
         planTrajectory(state, sp.path, state.yaw_rad, false, r);
       }
     }
-    return finish(PlanStatus::Finished, stagnant ? "the map stopped growing" : "no frontier left in the box");
-  }
+    return finish(PlanStatus::Finished, why);
+  };
+  if (fe.clusters().empty()) return finishExploration("no frontier left in the box");
+  // Stagnant: Finished, unless the plan below crosses to a far target.
+  const bool cross_if_far = stagnant && p.stagnation_far_target_m > 0.0;
+  if (stagnant && !cross_if_far) return finishExploration("the map stopped growing");
   std::size_t live = 0;
   for (const auto& cv : cands) {
     auto it = skip.find(cv.uid);
@@ -248,6 +252,26 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     }
     // Do not insist on a target we cannot fly to now.
     if (!ok) markUnreachable(target_uid);
+  }
+  if (cross_if_far) {
+    if (!ok || !(r.stats.path_length_m > p.stagnation_far_target_m)) {
+      // Nothing far to cross to: Finished, with nothing of this plan's.
+      r.queue.clear();
+      r.queue_gains.clear();
+      r.tour.clear();
+      r.path.clear();
+      r.corridor = trajectory::Corridor();
+      r.trajectory = trajectory::Trajectory();
+      r.yaw_rad.clear();
+      r.stats.passed_viewpoints = 0;
+      pass_yaws.clear();
+      keep_current = false;
+      return finishExploration("the map stopped growing");
+    }
+    r.stats.crossing = true;
+    return finish(PlanStatus::Exploring, "the map stopped growing; crossing " +
+                                             std::to_string(static_cast<int>(r.stats.path_length_m)) +
+                                             " m to a far frontier");
   }
   if (!ok) {
     ScopedStageTimer t(r.timings, "trajectory");

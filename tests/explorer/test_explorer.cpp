@@ -484,6 +484,70 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   EXPECT_NO_THROW(Explorer{off});
 }
 
+// Stagnation: once the map grew by less than stagnation_growth over the
+// window, the plan is Finished unless its target lies farther than
+// stagnation_far_target_m along the path: then the vehicle crosses to it
+// (Building runs were declared Finished at 56-64 % while flying to
+// unexplored rooms). Same map and plans for every threshold; only the
+// decision differs.
+TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTarget) {
+  double path_m = -1.0;
+  for (const double far : {0.0, 1.0e3, -1.0}) {
+    // -1: just under the first target's path length (found with 1e3).
+    Warm w(test_scenes::smallPillars());
+    w.params.stagnation_window_s = 3.0;
+    w.params.relocate_window_s = 0.0;
+    w.params.stagnation_far_target_m = far < 0.0 ? 0.5 * path_m : far;
+    w.ex = std::make_unique<Explorer>(w.params);
+    for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+    SCOPED_TRACE("stagnation_far_target_m " + std::to_string(w.params.stagnation_far_target_m));
+    // No scan between the plans: the map does not grow; the vehicle holds
+    // its position.
+    for (int k = 0; k < 5; ++k) {
+      w.state.stamp_s = 1.2 + 1.0 * k;
+      const auto r = w.ex->plan(w.state);
+      SCOPED_TRACE("plan " + std::to_string(k) + ": " + r.message);
+      const bool stagnant = w.state.stamp_s - 1.2 >= 3.0 - 1e-9;
+      if (!stagnant) {
+        EXPECT_EQ(r.status, PlanStatus::Exploring);
+        EXPECT_FALSE(r.stats.crossing);
+        if (k == 0) path_m = std::max(path_m, r.stats.path_length_m);
+        continue;
+      }
+      if (far < 0.0) {
+        // The target is farther than the threshold: cross to it.
+        ASSERT_EQ(r.status, PlanStatus::Exploring);
+        EXPECT_TRUE(r.stats.crossing);
+        EXPECT_TRUE(r.hasTrajectory());
+        EXPECT_GT(r.stats.path_length_m, w.params.stagnation_far_target_m);
+        EXPECT_NE(r.message.find("crossing"), std::string::npos);
+      } else {
+        // Off (0), or every target nearer than the threshold: Finished, with
+        // nothing of the plan's to fly.
+        ASSERT_EQ(r.status, PlanStatus::Finished);
+        EXPECT_EQ(r.message, "the map stopped growing");
+        EXPECT_FALSE(r.stats.crossing);
+        EXPECT_FALSE(r.hasTrajectory());
+        EXPECT_TRUE(r.tour.empty());
+        EXPECT_TRUE(r.path.empty());
+        EXPECT_FALSE(w.ex->lastPlan().hasTrajectory());
+      }
+    }
+    ASSERT_GT(path_m, 1.0) << "the first target is too near for the test";
+  }
+  EXPECT_EQ(ExplorerParams{}.stagnation_far_target_m, 10.0);
+  for (double bad : {-0.1, kNaN, std::numeric_limits<double>::infinity()}) {
+    ExplorerParams b = test_scenes::explorerParamsFor(test_scenes::smallPillars());
+    b.stagnation_far_target_m = bad;
+    try {
+      Explorer ex(b);
+      ADD_FAILURE() << "no throw for stagnation_far_target_m " << bad;
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("ExplorerParams.stagnation_far_target_m"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(Explorer, DeterministicForASeed) {
   Warm a(test_scenes::smallPillars());
   Warm b(test_scenes::smallPillars());

@@ -245,6 +245,16 @@ struct ExplorerParams {
   /// returns NoReachableFrontier, and planning goes on.
   double stagnation_window_s = -1.0;
   double stagnation_growth = 0.002;
+  /// ... except while the vehicle crosses explored space to a frontier: when
+  /// the plan's target lies more than stagnation_far_target_m along the A*
+  /// path, the plan flies there (PlanStats::crossing) and Finished waits for
+  /// the map to stop growing with a target nearer than that. Relocation
+  /// (below) picks such far targets once the map stalls, and the window can
+  /// be shorter than the trip: Building runs ended "Finished" at 56 % and
+  /// 64 % of the building while flying to unexplored rooms. A target that
+  /// gains nothing when reached is skipped (at most twice), so this ends.
+  /// 0 = off (Finished on stagnation wherever the target is); >= 0.
+  double stagnation_far_target_m = 10.0;
   /// Bubble: when the known cells grew by less than stagnation_growth over
   /// the last relocate_window_s of plan stamps, the queue's distance decay
   /// is lambda_per_m * relocate_lambda_factor until the map grows again: the
@@ -311,6 +321,10 @@ struct PlanStats {
   /// turns in place to face the first target's path (the trajectory holds
   /// the position, the yaw turns). Status Exploring.
   bool turn_in_place = false;
+  /// The map stopped growing over the stagnation window, but the target is
+  /// farther than ExplorerParams::stagnation_far_target_m along the path:
+  /// the vehicle crosses explored space to it (Exploring, not Finished).
+  bool crossing = false;
   /// The plan carries a brake to rest (Failed / NoReachableFrontier) of a
   /// sensor blind below (MID360) descending over cells it has not seen: it
   /// stops at the start's height and sinks on the way by no more than
