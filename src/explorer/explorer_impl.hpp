@@ -308,6 +308,10 @@ struct Explorer::Impl {
   GrowthWindow relocate_check;    ///< over ExplorerParams::relocate_window_s
   /// This plan ranks the Bubble queue with the weaker decay (relocation).
   bool relocating = false;
+  /// Stamp of the first plan of the current relocation; < 0: not relocating.
+  double relocating_since_s = -1.0;
+  /// The current relocation chose a target beyond stagnation_far_target_m.
+  bool relocation_trip = false;
   /// Stamp of the last plan that returned an Exploring trajectory (or of the first plan).
   double last_exploring_s = 0.0;
   // Frontier cells looked at from close range, unoccluded, in many scans but

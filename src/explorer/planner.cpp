@@ -180,6 +180,12 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   relocating = p.strategy == Strategy::Bubble && p.relocate_window_s > 0.0 &&
                relocate_check.stalled(state.stamp_s, grid.knownCellCount(), p.relocate_window_s, p.stagnation_growth);
   r.stats.relocating = relocating;
+  if (!relocating) {
+    relocating_since_s = -1.0;
+    relocation_trip = false;
+  } else if (relocating_since_s < 0.0) {
+    relocating_since_s = state.stamp_s;
+  }
   pass_yaws.clear();
   // Stagnant because no plan found a safe trajectory over the whole window
   // (the vehicle hovered): that is not the end of the exploration.
@@ -198,9 +204,15 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     return finish(PlanStatus::Finished, why);
   };
   if (fe.clusters().empty()) return finishExploration("no frontier left in the box");
-  // Stagnant: Finished, unless the plan below crosses to a far target.
-  const bool cross_if_far = stagnant && p.stagnation_far_target_m > 0.0;
-  if (stagnant && !cross_if_far) return finishExploration("the map stopped growing");
+  // Stagnant: Finished, unless relocation is still young and has sent the
+  // vehicle on a trip (a target beyond stagnation_far_target_m: a Building
+  // run ended 3 m before the target relocation had flown it 37 m toward,
+  // 20 s after relocation began), or the plan below crosses to a far target.
+  const bool relocation_young =
+      relocating && relocation_trip && state.stamp_s - relocating_since_s < stagnation_window_s;
+  const bool stagnant_end = stagnant && !relocation_young;
+  const bool cross_if_far = stagnant_end && p.stagnation_far_target_m > 0.0;
+  if (stagnant_end && !cross_if_far) return finishExploration("the map stopped growing");
   std::size_t live = 0;
   for (const auto& cv : cands) {
     auto it = skip.find(cv.uid);
@@ -253,6 +265,8 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     // Do not insist on a target we cannot fly to now.
     if (!ok) markUnreachable(target_uid);
   }
+  if (relocating && ok && p.stagnation_far_target_m > 0.0 && r.stats.path_length_m > p.stagnation_far_target_m)
+    relocation_trip = true;
   if (cross_if_far) {
     if (!ok || !(r.stats.path_length_m > p.stagnation_far_target_m)) {
       // Nothing far to cross to: Finished, with nothing of this plan's.

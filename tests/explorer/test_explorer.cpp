@@ -488,33 +488,43 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
 // window, the plan is Finished unless its target lies farther than
 // stagnation_far_target_m along the path: then the vehicle crosses to it
 // (Building runs were declared Finished at 56-64 % while flying to
-// unexplored rooms). Same map and plans for every threshold; only the
-// decision differs.
-TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTarget) {
+// unexplored rooms); nor while relocation (which picks far targets once the
+// map stalls) is younger than the window. Same map and plans for every
+// set-up; only the decision differs.
+TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTargetOrRelocating) {
   double path_m = -1.0;
-  for (const double far : {0.0, 1.0e3, -1.0}) {
-    // -1: just under the first target's path length (found with 1e3).
+  struct Case {
+    double far;      // stagnation_far_target_m; -1: half the first target's path length (found before)
+    double reloc;    // relocate_window_s
+    double end_s;    // first stamp that may be Finished (or cross)
+  };
+  // Stamps 1.2 + k; the map stalls from 1.2. Stagnation window 3 s: stagnant
+  // from 4.2. Relocation window 2 s: relocating from 3.2, young until 6.2 —
+  // which delays the end only when relocation chose a target beyond the
+  // threshold (a trip; with 1e3 it never does).
+  for (const Case c : {Case{0.0, 0.0, 4.2}, Case{1.0e3, 0.0, 4.2}, Case{-1.0, 0.0, 4.2}, Case{1.0e3, 2.0, 4.2},
+                       Case{-1.0, 2.0, 6.2}}) {
     Warm w(test_scenes::smallPillars());
     w.params.stagnation_window_s = 3.0;
-    w.params.relocate_window_s = 0.0;
-    w.params.stagnation_far_target_m = far < 0.0 ? 0.5 * path_m : far;
+    w.params.relocate_window_s = c.reloc;
+    w.params.stagnation_far_target_m = c.far < 0.0 ? 0.5 * path_m : c.far;
     w.ex = std::make_unique<Explorer>(w.params);
     for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
-    SCOPED_TRACE("stagnation_far_target_m " + std::to_string(w.params.stagnation_far_target_m));
+    SCOPED_TRACE("stagnation_far_target_m " + std::to_string(w.params.stagnation_far_target_m) +
+                 ", relocate_window_s " + std::to_string(c.reloc));
     // No scan between the plans: the map does not grow; the vehicle holds
     // its position.
-    for (int k = 0; k < 5; ++k) {
+    for (int k = 0; k < 7; ++k) {
       w.state.stamp_s = 1.2 + 1.0 * k;
       const auto r = w.ex->plan(w.state);
       SCOPED_TRACE("plan " + std::to_string(k) + ": " + r.message);
-      const bool stagnant = w.state.stamp_s - 1.2 >= 3.0 - 1e-9;
-      if (!stagnant) {
+      if (w.state.stamp_s < c.end_s - 1e-9) {
         EXPECT_EQ(r.status, PlanStatus::Exploring);
         EXPECT_FALSE(r.stats.crossing);
         if (k == 0) path_m = std::max(path_m, r.stats.path_length_m);
         continue;
       }
-      if (far < 0.0) {
+      if (c.far < 0.0) {
         // The target is farther than the threshold: cross to it.
         ASSERT_EQ(r.status, PlanStatus::Exploring);
         EXPECT_TRUE(r.stats.crossing);
@@ -531,6 +541,7 @@ TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTarget) {
         EXPECT_TRUE(r.tour.empty());
         EXPECT_TRUE(r.path.empty());
         EXPECT_FALSE(w.ex->lastPlan().hasTrajectory());
+        break;
       }
     }
     ASSERT_GT(path_m, 1.0) << "the first target is too near for the test";

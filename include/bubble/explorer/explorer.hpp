@@ -253,7 +253,11 @@ struct ExplorerParams {
   /// be shorter than the trip: Building runs ended "Finished" at 56 % and
   /// 64 % of the building while flying to unexplored rooms. A target that
   /// gains nothing when reached is skipped (at most twice), so this ends.
-  /// 0 = off (Finished on stagnation wherever the target is); >= 0.
+  /// 0 = off (Finished on stagnation wherever the target is); >= 0. Nor is
+  /// it Finished while relocation (below) is younger than the stagnation
+  /// window and has chosen a target beyond this distance: a Building run
+  /// ended 3 m before the target relocation had flown it 37 m toward, 20 s
+  /// after relocation began.
   double stagnation_far_target_m = 10.0;
   /// Bubble: when the known cells grew by less than stagnation_growth over
   /// the last relocate_window_s of plan stamps, the queue's distance decay
