@@ -231,14 +231,15 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // again, a few times per plan (the cost matrix entries are cached).
   bool ok = false;
   std::vector<Vec3d> first_path;  // the first target's path (turnToLook)
+  const auto dropTour = [&]() {
+    r.queue.clear();
+    r.queue_gains.clear();
+    r.tour.clear();
+    r.path.clear();
+  };
   for (int attempt = 0; attempt < 3 && !ok; ++attempt) {
     if (attempt == 1) first_path = r.path;
-    if (attempt > 0) {
-      r.queue.clear();
-      r.queue_gains.clear();
-      r.tour.clear();
-      r.path.clear();
-    }
+    if (attempt > 0) dropTour();
     switch (p.strategy) {
       case Strategy::Bubble: planBubble(state, r); break;
       case Strategy::Fuel: planFuel(state, r); break;
@@ -270,10 +271,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   if (cross_if_far) {
     if (!ok || !(r.stats.path_length_m > p.stagnation_far_target_m)) {
       // Nothing far to cross to: Finished, with nothing of this plan's.
-      r.queue.clear();
-      r.queue_gains.clear();
-      r.tour.clear();
-      r.path.clear();
+      dropTour();
       r.corridor = trajectory::Corridor();
       r.trajectory = trajectory::Trajectory();
       r.yaw_rad.clear();
@@ -1674,6 +1672,14 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
     return kd.nearestDistance(q);
   };
   const trajectory::CorridorResult cr = corridor_builder.build(line, dist);
+  // The brake found: it is the plan's trajectory, holding the yaw.
+  const auto adopt = [&](trajectory::Trajectory tr, const trajectory::Corridor& corridor, const Vec3d& goal) {
+    r.trajectory = std::move(tr);
+    r.corridor = corridor;
+    r.goal = goal;
+    buildYaw(s, s.yaw_rad, false, r);
+    return true;
+  };
   if (cr) {
     trajectory::OptimizeResult opt;
     try {
@@ -1683,13 +1689,8 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
       opt.feasible = false;
     }
     if (opt.feasible && !gate.firstCollisionTime(opt.trajectory) &&
-        trajectoryKnownFree(opt.trajectory, s.position, nullptr)) {
-      r.trajectory = std::move(opt.trajectory);
-      r.corridor = cr.corridor;
-      r.goal = cr.end_point;
-      buildYaw(s, s.yaw_rad, false, r);
-      return true;
-    }
+        trajectoryKnownFree(opt.trajectory, s.position, nullptr))
+      return adopt(std::move(opt.trajectory), cr.corridor, cr.end_point);
   }
   // No corridor along the line of flight (the vehicle is close to an
   // obstacle): the shortest stop one quintic piece gives within a_max, with
@@ -1700,11 +1701,7 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
     trajectory::Trajectory tr = quinticToRest(s.position, s.velocity, a0, end, T);
     if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
     if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr)) break;
-    r.trajectory = std::move(tr);
-    r.corridor = trajectory::Corridor();
-    r.goal = end;
-    buildYaw(s, s.yaw_rad, false, r);
-    return true;
+    return adopt(std::move(tr), trajectory::Corridor(), end);
   }
   // A sensor blind below, descending over cells it has not seen: every stop
   // sinks below the start, and the below rule (no lower than the start
@@ -1727,12 +1724,9 @@ bool Explorer::Impl::brakeTrajectory(const VehicleState& s, PlanResult& r) {
         trajectory::Trajectory tr = levelStop(s.position, s.velocity, a0, T, Tz);
         if (tr.maxAcceleration(0.02) > p.a_max_mps2 * 1.02) continue;
         if (gate.firstCollisionTime(tr) || !trajectoryKnownFree(tr, s.position, nullptr, slack)) break;
-        r.trajectory = std::move(tr);
-        r.corridor = trajectory::Corridor();
-        r.goal = r.trajectory.position(r.trajectory.duration());
         r.stats.level_brake = true;
-        buildYaw(s, s.yaw_rad, false, r);
-        return true;
+        const Vec3d goal = tr.position(tr.duration());
+        return adopt(std::move(tr), trajectory::Corridor(), goal);
       }
     }
   }
