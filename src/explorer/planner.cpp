@@ -348,16 +348,34 @@ void sortKeysWithBox(std::vector<map::CellKey>& keys, map::CellKey& lo, map::Cel
 
 void Explorer::Impl::refreshViewpoints() {
   const auto& clusters = fe.clusters();
-  std::unordered_set<std::uint64_t> alive;
-  alive.reserve(clusters.size() * 2);
+  // The live cluster ids, ascending (FrontierExtractor::clusters() is
+  // sorted by id): a binary search, no hash node per cluster and plan.
+  std::vector<std::uint64_t> alive;
+  alive.reserve(clusters.size());
   std::vector<frontier::FrontierCluster> fresh;
+  // isDead through the last 4^3 block looked up: a cluster's sorted keys
+  // fall in a few blocks (nothing is inserted into seen_count here, so the
+  // pointer stays valid). No cell is dead before the first one died.
+  map::CellKey last_block;
+  const SeenBlock* last_seen = nullptr;
+  bool have_block = false;
+  const auto dead = [&](const map::CellKey& k) {
+    if (dead_cells == 0) return false;
+    const map::CellKey bk = seenBlockKey(k);
+    if (!have_block || !(bk == last_block)) {
+      last_seen = seen_count.find(bk);
+      last_block = bk;
+      have_block = true;
+    }
+    return last_seen && last_seen->n[seenBlockIndex(k)] >= p.frontier_dead_after_scans;
+  };
   for (const auto& c : clusters) {
-    alive.insert(c.id);
+    alive.push_back(c.id);
     if (vp_by_cluster.count(c.id)) continue;
     // Only the cells that can still be observed. Mostly none is dead: then
     // the cluster as it is (one copy, no filtering).
     std::size_t first_dead = 0;
-    while (first_dead < c.keys.size() && !isDead(c.keys[first_dead])) ++first_dead;
+    while (first_dead < c.keys.size() && !dead(c.keys[first_dead])) ++first_dead;
     if (first_dead == c.keys.size() && !c.keys.empty()) {
       fresh.push_back(c);
       continue;
@@ -365,7 +383,7 @@ void Explorer::Impl::refreshViewpoints() {
     frontier::FrontierCluster f = c;
     f.keys.resize(first_dead);
     for (std::size_t i = first_dead + 1; i < c.keys.size(); ++i) {
-      if (isDead(c.keys[i])) continue;
+      if (dead(c.keys[i])) continue;
       f.keys.push_back(c.keys[i]);
     }
     if (f.keys.size() * 2 < c.keys.size() || f.keys.empty()) {
@@ -374,6 +392,7 @@ void Explorer::Impl::refreshViewpoints() {
     }
     fresh.push_back(std::move(f));
   }
+  if (!std::is_sorted(alive.begin(), alive.end())) std::sort(alive.begin(), alive.end());
   // Forget the viewpoints (and their cached costs) of clusters that are gone.
   // Region-level reuse (Bubble; SphereViewpointParams::reuse_min_live_fraction
   // > 0): their viewpoints are first offered to the fresh clusters. With a
@@ -386,7 +405,7 @@ void Explorer::Impl::refreshViewpoints() {
   std::vector<CachedViewpoint> gone;
   std::unordered_set<std::uint64_t> dead_uids;
   for (auto it = vp_by_cluster.begin(); it != vp_by_cluster.end();) {
-    if (!alive.count(it->first)) {
+    if (!std::binary_search(alive.begin(), alive.end(), it->first)) {
       for (auto& cv : it->second) {
         dead_uids.insert(cv.uid);
         if (reuse && cv.dead * 2 <= cv.vp.covered_cells.size()) gone.push_back(std::move(cv));
@@ -725,8 +744,20 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
     order.emplace_back(w * std::exp(-lambda * c), i);
   }
   r.stats.viewpoints = order.size();
-  std::stable_sort(order.begin(), order.end(),
-                   [](const auto& x, const auto& y) { return x.first > y.first; });
+  if (p.bubble_unknown_weight > 0.0) {
+    std::stable_sort(order.begin(), order.end(),
+                     [](const auto& x, const auto& y) { return x.first > y.first; });
+  } else {
+    // Only the n_q best are queued: those, in the order a stable sort by
+    // gain would give them (equal gains by candidate index, as `order` was
+    // filled), without sorting the thousands of others.
+    const std::size_t k = std::min(p.n_q, order.size());
+    std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(k), order.end(),
+                      [](const auto& x, const auto& y) {
+                        return x.first > y.first || (x.first == y.first && x.second < y.second);
+                      });
+    order.resize(k);
+  }
   if (p.bubble_unknown_weight > 0.0 && !order.empty()) {
     // The factor is in [1, 1 + weight]: once a base gain times the largest
     // factor falls below the n_q-th best weighted gain so far, no later
