@@ -71,6 +71,45 @@ class CellTable {
   std::size_t mask_ = 0, full_ = 0;
 };
 
+/// uid -> index for one refreshViewpoints (open addressing, uid 0 = empty
+/// slot: uids start at 1); the first insertion of a uid wins.
+class UidIndex {
+ public:
+  explicit UidIndex(std::size_t n) {
+    std::size_t cap = 16;
+    while (cap < 2 * n) cap *= 2;
+    slots_.assign(cap, Slot{});
+    mask_ = cap - 1;
+  }
+  void insert(std::uint64_t uid, std::size_t index) {
+    for (std::size_t i = home(uid);; i = (i + 1) & mask_) {
+      Slot& s = slots_[i];
+      if (s.uid == 0) {
+        s.uid = uid;
+        s.index = index;
+        return;
+      }
+      if (s.uid == uid) return;
+    }
+  }
+  const std::size_t* find(std::uint64_t uid) const {
+    for (std::size_t i = home(uid);; i = (i + 1) & mask_) {
+      const Slot& s = slots_[i];
+      if (s.uid == 0) return nullptr;
+      if (s.uid == uid) return &s.index;
+    }
+  }
+
+ private:
+  struct Slot {
+    std::uint64_t uid = 0;
+    std::size_t index = 0;
+  };
+  std::size_t home(std::uint64_t uid) const { return static_cast<std::size_t>((uid * 0x9E3779B97F4A7C15ull) >> 17) & mask_; }
+  std::vector<Slot> slots_;
+  std::size_t mask_ = 0;
+};
+
 /// A viewpoint plus the explorer's id for it (stable while its cluster is,
 /// and, under Bubble, while region-level reuse keeps it: refreshViewpoints).
 struct CachedViewpoint {

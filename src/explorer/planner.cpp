@@ -403,11 +403,13 @@ void Explorer::Impl::refreshViewpoints() {
   // viewpoint claimed (docs/explorer.md).
   const bool reuse = p.strategy == Strategy::Bubble && p.sphere.reuse_min_live_fraction > 0.0 && !fresh.empty();
   std::vector<CachedViewpoint> gone;
-  std::unordered_set<std::uint64_t> dead_uids;
+  // The uids of the viewpoints dropped with their clusters (their skip
+  // records go, except for those reuse re-attaches below).
+  std::vector<std::uint64_t> dead_uids;
   for (auto it = vp_by_cluster.begin(); it != vp_by_cluster.end();) {
     if (!std::binary_search(alive.begin(), alive.end(), it->first)) {
       for (auto& cv : it->second) {
-        dead_uids.insert(cv.uid);
+        dead_uids.push_back(cv.uid);
         if (reuse && cv.dead * 2 <= cv.vp.covered_cells.size()) gone.push_back(std::move(cv));
       }
       it = vp_by_cluster.erase(it);
@@ -472,11 +474,17 @@ void Explorer::Impl::refreshViewpoints() {
       cv.keys.reserve(cv.vp.covered_cells.size());
       for (const Vec3d& cc : cv.vp.covered_cells) cv.keys.push_back(grid.coordToKey(cc));
       sortKeysWithBox(cv.keys, cv.key_lo, cv.key_hi);
-      dead_uids.erase(cv.uid);
       kept.push_back(std::move(cv));
     }
   }
-  for (std::uint64_t u : dead_uids) skip.erase(u);
+  if (!skip.empty() && !dead_uids.empty()) {
+    std::vector<std::uint64_t> kept_uids;
+    kept_uids.reserve(kept.size());
+    for (const auto& cv : kept) kept_uids.push_back(cv.uid);
+    std::sort(kept_uids.begin(), kept_uids.end());
+    for (std::uint64_t u : dead_uids)
+      if (!std::binary_search(kept_uids.begin(), kept_uids.end(), u)) skip.erase(u);
+  }
   // The reuse log: only the entries after the oldest check held are needed.
   if (occupied_log.size() > 0) {
     std::uint64_t oldest = map_epoch;
@@ -545,19 +553,18 @@ void Explorer::Impl::refreshViewpoints() {
     for (std::size_t i = 0; i < sel.size(); ++i) cands[i].dead = sel[i]->dead;
     return;
   }
-  std::unordered_map<std::uint64_t, std::size_t> old_index;
-  old_index.reserve(cands.size() * 2);
-  for (std::size_t i = 0; i < cands.size(); ++i) old_index.emplace(cands[i].uid, i);
+  UidIndex old_index(cands.size());
+  for (std::size_t i = 0; i < cands.size(); ++i) old_index.insert(cands[i].uid, i);
   std::vector<CachedViewpoint> new_cands;
   std::vector<viewpoint::Viewpoint> new_viewpoints;
   new_cands.reserve(sel.size());
   new_viewpoints.reserve(sel.size());
   for (const CachedViewpoint* cv : sel) {
-    auto it = old_index.find(cv->uid);
-    if (it != old_index.end() && cands[it->second].revision == cv->revision) {
-      new_cands.push_back(std::move(cands[it->second]));
+    const std::size_t* old = old_index.find(cv->uid);
+    if (old && cands[*old].revision == cv->revision) {
+      new_cands.push_back(std::move(cands[*old]));
       new_cands.back().dead = cv->dead;
-      new_viewpoints.push_back(std::move(viewpoints[it->second]));
+      new_viewpoints.push_back(std::move(viewpoints[*old]));
     } else {
       // The sorted keys stay with the cache (only refreshViewpoints reads them).
       CachedViewpoint copy;

@@ -14,6 +14,7 @@
 #include "bubble/core/types.hpp"
 #include "bubble/frontier/frontier_extractor.hpp"
 #include "bubble/map/occupancy_grid.hpp"
+#include "bubble/viewpoint/sphere_viewpoint_generator.hpp"
 
 namespace bubble {
 namespace viewpoint {
@@ -383,6 +384,14 @@ struct GroupScratch {
 /// per cell.
 void groupCells(const FrontierSet& F, const std::vector<std::uint32_t>& idx, double voxel_m, GroupScratch& scratch,
                 std::vector<CellGroup>& out);
+
+/// The generators' obstacle distance over the kd-tree of occupied cell
+/// centres: the nearest within max_distance_m, +infinity beyond.
+inline ObstacleDistance kdObstacleDistance(const kdtree::IkdTree<Vec3f>& obstacles) {
+  return [&obstacles](const Vec3d& q, double max_distance_m) {
+    return obstacles.nearestDistanceWithin(q, max_distance_m);
+  };
+}
 
 }  // namespace detail
 }  // namespace viewpoint

@@ -103,11 +103,7 @@ ViewpointSet SphereViewpointGenerator::generate(const std::vector<frontier::Fron
                                                 const map::OccupancyGrid& grid) const {
   // A bounded 1-NN search: beyond max_distance the answer does not matter, and
   // in open space an unbounded search would visit far more of the tree.
-  const ObstacleDistance dist = [&obstacles](const Vec3d& q, double max_distance_m) {
-    const auto nn = obstacles.knn(q, 1, max_distance_m);
-    return nn.empty() ? std::numeric_limits<double>::infinity() : std::sqrt(nn.front().squared_distance);
-  };
-  return generate(clusters, dist, grid);
+  return generate(clusters, detail::kdObstacleDistance(obstacles), grid);
 }
 
 namespace {

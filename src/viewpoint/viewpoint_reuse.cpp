@@ -154,10 +154,7 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
                                             const std::vector<frontier::FrontierCluster>& fresh,
                                             const kdtree::IkdTree<Vec3f>& obstacles,
                                             const map::OccupancyGrid& grid) const {
-  const ObstacleDistance dist = [&obstacles](const Vec3d& q, double max_distance_m) {
-    const auto nn = obstacles.knn(q, 1, max_distance_m);
-    return nn.empty() ? std::numeric_limits<double>::infinity() : std::sqrt(nn.front().squared_distance);
-  };
+  const ObstacleDistance dist = detail::kdObstacleDistance(obstacles);
   return reuse(previous, generated_coverage, fresh, dist, grid);
 }
 
@@ -174,10 +171,7 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
                                             const std::vector<frontier::FrontierCluster>& fresh,
                                             const kdtree::IkdTree<Vec3f>& obstacles, const map::OccupancyGrid& grid,
                                             const ReuseHistory& history) const {
-  const ObstacleDistance dist = [&obstacles](const Vec3d& q, double max_distance_m) {
-    const auto nn = obstacles.knn(q, 1, max_distance_m);
-    return nn.empty() ? std::numeric_limits<double>::infinity() : std::sqrt(nn.front().squared_distance);
-  };
+  const ObstacleDistance dist = detail::kdObstacleDistance(obstacles);
   return reuse(previous, generated_coverage, fresh, dist, grid, history);
 }
 

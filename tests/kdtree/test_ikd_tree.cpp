@@ -182,6 +182,27 @@ void expectQueriesAgree(const IkdTree<P>& tree, const BruteForce<P>& bf, std::mt
       ASSERT_EQ(gotb.size(), wantb.size());
       for (std::size_t i = 0; i < gotb.size(); ++i) EXPECT_DOUBLE_EQ(gotb[i].squared_distance, wantb[i]);
     }
+    // Bounded nearest distance vs brute force, at bounds below, near and
+    // above the nearest distance (the bound is inclusive: the exact nearest
+    // distance as bound finds it).
+    {
+      const auto all = bf.knnD2(q, 1, std::numeric_limits<double>::infinity());
+      const double exact = all.empty() ? 0.0 : std::sqrt(all[0]);
+      for (double maxd : {0.0, 0.3, 0.8, 2.0, exact, 0.999 * exact, std::numeric_limits<double>::infinity()}) {
+        const auto want = bf.knnD2(q, 1, maxd);
+        const double got = tree.nearestDistanceWithin(q, maxd);
+        if (want.empty()) {
+          EXPECT_EQ(got, std::numeric_limits<double>::infinity()) << "maxd " << maxd;
+        } else {
+          EXPECT_DOUBLE_EQ(got, std::sqrt(want[0])) << "maxd " << maxd;
+        }
+        const auto k1 = tree.knn(q, 1, maxd);
+        EXPECT_EQ(k1.empty(), got == std::numeric_limits<double>::infinity());
+        if (!k1.empty()) {
+          EXPECT_EQ(got, std::sqrt(k1.front().squared_distance));
+        }
+      }
+    }
     // nearest / nearestDistance.
     const auto nn = tree.nearest(q);
     const auto nd = tree.nearestDistance(q);
@@ -296,6 +317,7 @@ TEST(IkdTree, EmptyTreeQueries) {
   EXPECT_FALSE(tree.nearest(q).has_value());
   EXPECT_FALSE(tree.nearestDistance(q).has_value());
   EXPECT_TRUE(tree.knn(q, 5).empty());
+  EXPECT_EQ(tree.nearestDistanceWithin(q, 10.0), std::numeric_limits<double>::infinity());
   EXPECT_TRUE(tree.radius(q, 10.0).empty());
   EXPECT_TRUE(tree.box(Aabb(Vec3d::Constant(-100), Vec3d::Constant(100))).empty());
   EXPECT_EQ(tree.removeBox(Aabb::around(q, 1.0)), 0u);
@@ -347,6 +369,9 @@ TEST(IkdTree, BadInputsThrow) {
                bubble::InvalidArgument);
   EXPECT_THROW(tree.knn(Vec3d(0, 0, 0), 3, -1.0), bubble::InvalidArgument);
   EXPECT_THROW(tree.knn(Vec3d(0, 0, 0), 3, nan), bubble::InvalidArgument);
+  EXPECT_THROW(tree.nearestDistanceWithin(Vec3d(0, 0, 0), -1.0), bubble::InvalidArgument);
+  EXPECT_THROW(tree.nearestDistanceWithin(Vec3d(0, 0, 0), nan), bubble::InvalidArgument);
+  EXPECT_THROW(tree.nearestDistanceWithin(Vec3d(nan, 0, 0), 1.0), bubble::InvalidArgument);
   EXPECT_THROW(tree.radius(Vec3d(0, 0, 0), -0.5), bubble::InvalidArgument);
   EXPECT_THROW(tree.box(Aabb(Vec3d(nan, 0, 0), Vec3d(1, 1, 1))), bubble::InvalidArgument);
   EXPECT_THROW(tree.removeBox(Aabb(Vec3d(0, 0, 0), Vec3d(1, nan, 1))), bubble::InvalidArgument);

@@ -346,6 +346,19 @@ class IkdTree {
     return std::sqrt(s.best_d2);
   }
 
+  /// Distance to the nearest live point when it is <= max_distance, else
+  /// +infinity (also on an empty tree): the distance of knn(q, 1,
+  /// max_distance), without building a vector (the viewpoint generators'
+  /// bounded obstacle distance, thousands of queries per plan).
+  double nearestDistanceWithin(const Vec3d& q, double max_distance) const {
+    checkQuery(q);
+    BUBBLE_CHECK_PARAM(max_distance >= 0.0, "IkdTree::nearestDistanceWithin: max_distance", max_distance);
+    if (root_ == kNil) return std::numeric_limits<double>::infinity();
+    NearestSet s{strictBound(max_distance)};
+    search(q, s);
+    return s.best == kNil ? std::numeric_limits<double>::infinity() : std::sqrt(s.best_d2);
+  }
+
   /// Up to k nearest live points with distance <= max_distance, sorted by
   /// ascending distance.
   std::vector<Neighbor> knn(const Vec3d& q, std::size_t k,
