@@ -325,6 +325,38 @@ TEST(Explorer, BlindBelowSensorDescendsOnlyOverKnownCells) {
   // (The session-8 rule fails this at trial 0: a sample 3.6 mm under its
   // start touches an unseen floor cell.)
   EXPECT_GT(trajectories, 5);
+
+  // The other side of the rule: where the floor is known (seen from a low
+  // spot 3-5 m away: the blind cone hides only the floor within ~8x the
+  // sensor height), a vehicle sinking at 0.3-0.6 m/s may go below its start,
+  // and its trajectories do. So the check above runs on samples below the
+  // start here (it had none above: those states cannot sink).
+  int known_trajectories = 0, known_descending = 0;
+  for (int trial = 0; trial < 40 && known_trajectories < 8; ++trial) {
+    Explorer ex(params);
+    VehicleState a;
+    if (!scanLowOverTheFloor(scene, lidar, ex, rng, a)) continue;
+    const double bearing = M_PI * u(rng), dist = 4.0 + u(rng);
+    VehicleState st = a;
+    st.position = a.position + Vec3d(dist * std::cos(bearing), dist * std::sin(bearing), 0.0);
+    st.position.z() = 0.9 + 0.2 * u(rng);
+    if (!scene.exploration_box.contains(st.position) || !ex.grid().isFree(st.position)) continue;
+    const auto clear = ex.obstacles().nearestDistance(st.position);
+    if (clear && *clear < rad + 0.3) continue;
+    if (unknownBelow(ex.grid(), st.position - Vec3d(0.0, 0.0, 0.3), rad)) continue;  // the floor below is known
+    st.yaw_rad = M_PI * u(rng);
+    const double dir = M_PI * u(rng);
+    st.velocity = Vec3d(0.3 * std::cos(dir), 0.3 * std::sin(dir), -0.45 + 0.15 * u(rng));
+    const auto r = ex.plan(st);
+    if (!r.hasTrajectory() || r.stats.level_brake) continue;
+    ++known_trajectories;
+    ASSERT_TRUE(descendsOverKnownCells(r.trajectory, st.position, ex.grid(), rad, known_descending))
+        << "known-floor trial " << trial;
+  }
+  std::printf("[blind below, known floor] %d trajectories, %d samples below their start\n", known_trajectories,
+              known_descending);
+  EXPECT_GE(known_trajectories, 3);
+  EXPECT_GT(known_descending, 0);
 }
 
 TEST(Explorer, BlindBelowSensorEscapesNoLowerOverUnseenCells) {
