@@ -383,8 +383,9 @@ struct Explorer::Impl {
   static constexpr std::size_t kOccupiedLogMax = std::size_t{1} << 18;
   std::uint64_t map_epoch = 0;
   viewpoint::OccupiedLog occupied_log;
-  bool isDead(const map::CellKey& k) const {
-    const SeenBlock* b = seen_count.find(seenBlockKey(k));
+  bool isDead(const map::CellKey& k) const { return deadIn(seen_count.find(seenBlockKey(k)), k); }
+  /// isDead given the seen-count block of k (null: none).
+  bool deadIn(const SeenBlock* b, const map::CellKey& k) const {
     return b && b->n[seenBlockIndex(k)] >= p.frontier_dead_after_scans;
   }
   void observeFrontier(const PointCloud& scan);

@@ -367,7 +367,7 @@ void Explorer::Impl::refreshViewpoints() {
       last_block = bk;
       have_block = true;
     }
-    return last_seen && last_seen->n[seenBlockIndex(k)] >= p.frontier_dead_after_scans;
+    return deadIn(last_seen, k);
   };
   for (const auto& c : clusters) {
     alive.push_back(c.id);
@@ -751,21 +751,9 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
     order.emplace_back(w * std::exp(-lambda * c), i);
   }
   r.stats.viewpoints = order.size();
+  const auto byGain = [](const auto& x, const auto& y) { return x.first > y.first; };
   if (p.bubble_unknown_weight > 0.0) {
-    std::stable_sort(order.begin(), order.end(),
-                     [](const auto& x, const auto& y) { return x.first > y.first; });
-  } else {
-    // Only the n_q best are queued: those, in the order a stable sort by
-    // gain would give them (equal gains by candidate index, as `order` was
-    // filled), without sorting the thousands of others.
-    const std::size_t k = std::min(p.n_q, order.size());
-    std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(k), order.end(),
-                      [](const auto& x, const auto& y) {
-                        return x.first > y.first || (x.first == y.first && x.second < y.second);
-                      });
-    order.resize(k);
-  }
-  if (p.bubble_unknown_weight > 0.0 && !order.empty()) {
+    std::stable_sort(order.begin(), order.end(), byGain);
     // The factor is in [1, 1 + weight]: once a base gain times the largest
     // factor falls below the n_q-th best weighted gain so far, no later
     // viewpoint can enter the queue (only those are weighted; on
@@ -784,8 +772,17 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
       }
     }
     order.resize(k);  // the rest cannot be queued
-    std::stable_sort(order.begin(), order.end(),
-                     [](const auto& x, const auto& y) { return x.first > y.first; });
+    std::stable_sort(order.begin(), order.end(), byGain);
+  } else {
+    // Only the n_q best are queued: those, in the order a stable sort by
+    // gain would give them (equal gains by candidate index, as `order` was
+    // filled), without sorting the thousands of others.
+    const std::size_t k = std::min(p.n_q, order.size());
+    std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(k), order.end(),
+                      [](const auto& x, const auto& y) {
+                        return x.first > y.first || (x.first == y.first && x.second < y.second);
+                      });
+    order.resize(k);
   }
 
   // The queue: the n_q best (Sec. IV-C). Row 0 of the matrix: cost from the

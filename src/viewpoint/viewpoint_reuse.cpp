@@ -154,8 +154,7 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
                                             const std::vector<frontier::FrontierCluster>& fresh,
                                             const kdtree::IkdTree<Vec3f>& obstacles,
                                             const map::OccupancyGrid& grid) const {
-  const ObstacleDistance dist = detail::kdObstacleDistance(obstacles);
-  return reuse(previous, generated_coverage, fresh, dist, grid);
+  return reuse(previous, generated_coverage, fresh, detail::kdObstacleDistance(obstacles), grid);
 }
 
 ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previous,
@@ -171,8 +170,7 @@ ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previo
                                             const std::vector<frontier::FrontierCluster>& fresh,
                                             const kdtree::IkdTree<Vec3f>& obstacles, const map::OccupancyGrid& grid,
                                             const ReuseHistory& history) const {
-  const ObstacleDistance dist = detail::kdObstacleDistance(obstacles);
-  return reuse(previous, generated_coverage, fresh, dist, grid, history);
+  return reuse(previous, generated_coverage, fresh, detail::kdObstacleDistance(obstacles), grid, history);
 }
 
 ReuseResult SphereViewpointGenerator::reuse(const std::vector<Viewpoint>& previous,
