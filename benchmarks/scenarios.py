@@ -98,6 +98,8 @@ def reach(r, level):
 
 # Coverage levels of the equal-coverage comparison.
 LEVELS = [0.25, 0.5, 0.75, 0.9, 0.98]
+# Completion (#10): coverage >= 98 % of the explorable volume.
+DONE = 0.98
 
 
 def mean(xs):
@@ -224,11 +226,14 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("")
     L.append("### Exploration efficiency — mean (min–max) over seeds")
     L.append("")
-    L.append("Runs end for different reasons (status column), so the last column compares the "
-             "planners at the same simulated time: the earliest end of any run of that scene.")
+    L.append("Runs end for different reasons (status column). Completion as #10 defines it is the first "
+             f"time a run's coverage reached {100 * DONE:.0f} % of the explorable volume (the two 98 % "
+             "columns, over the runs that reached it); the last column compares the planners at the same "
+             "simulated time: the earliest end of any run of that scene.")
     L.append("")
-    L.append("| scene / sensor | planner | runs | status | completion [s] | distance [m] | coverage [%] | coverage at common t [%] |")
-    L.append("|---|---|---|---|---|---|---|---|")
+    L.append(f"| scene / sensor | planner | runs | status | end [s] | distance [m] | coverage [%] | "
+             f"{100 * DONE:.0f} % at [s] | distance to {100 * DONE:.0f} % [m] | coverage at common t [%] |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|")
     for key, g in runs.items():
         t_common = min(r["completion_time_s"] for p in PLANNERS for r in g.get(p, []))
         for p in PLANNERS:
@@ -236,11 +241,21 @@ def aggregate(out, combos, seeds, cmdline):
             if not rs:
                 continue
             st = ", ".join(sorted(set(r.get("status", "?") for r in rs)))
+            done = [reach(r, DONE) for r in rs]
+            done = [d for d in done if d]
+            nd = f" ({len(done)} of {len(rs)})" if len(done) < len(rs) else ""
             L.append(f"| {key[0]} / {key[1]} | {p} | {len(rs)} | {st} | {mmr([r['completion_time_s'] for r in rs])} | "
                      f"{mmr([r['flight_distance_m'] for r in rs])} | {mmr([100 * r['coverage'] for r in rs], 2)} | "
+                     f"{mmr([d[0] for d in done])}{nd} | {mmr([d[1] for d in done])}{nd} | "
                      f"{mmr([100 * coverage_at(r, t_common) for r in rs], 2)} (t = {t_common:.0f} s) |")
     L.append("")
     L.append("### Ours vs the paper (bubble relative to fuel)")
+    L.append("")
+    L.append(f"Over the seeds both planners ran. Distance and completion time are those to {100 * DONE:.0f} % "
+             "coverage. A fuel run that ended below it (time limit, or stopped) contributes its time and "
+             "distance at its end, less than it would need: the figure is then a lower bound (≥), and only "
+             "if that run flew at least as long as bubble's took to complete. The targets of #10: bubble's "
+             "distance ≤ 0.8× (20 % shorter) and completion time ≤ 0.7× (30 % less) fuel's.")
     L.append("")
     L.append("| scene / sensor | planner-time speed-up (ours / paper) | distance shorter (ours / paper) | completion time less (ours / paper) |")
     L.append("|---|---|---|---|")
@@ -249,18 +264,32 @@ def aggregate(out, combos, seeds, cmdline):
         if not b:
             continue
         sp = mean([planner_time(r) for r in f]) / max(1e-12, mean([planner_time(r) for r in b]))
-        dd = 1 - mean([r["flight_distance_m"] for r in b]) / max(1e-12, mean([r["flight_distance_m"] for r in f]))
-        ct = 1 - mean([r["completion_time_s"] for r in b]) / max(1e-12, mean([r["completion_time_s"] for r in f]))
         pp = PAPER.get(key, {})
-        if not all(r["finished"] for r in b + f):
-            # Distance and completion time compare only when every run finished.
-            L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / "
-                     f"{'–' if pp.get('planner_time') is None else str(pp['planner_time']) + '×'} | "
-                     "not comparable (not every run finished) | not comparable |")
-            continue
         pv = lambda k, pct: ("–" if pp.get(k) is None else (f"{100 * pp[k]:.0f}%" if pct else f"{pp[k]:.1f}×"))
-        L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / {pv('planner_time', False)} | {100 * dd:.0f}% / {pv('distance', True)} | "
-                 f"{100 * ct:.0f}% / {pv('completion', True)} |")
+        tb, db, tf, df = [], [], [], []
+        bound, why = False, None
+        for rb, rf in zip(b, f):
+            cb, cf = reach(rb, DONE), reach(rf, DONE)
+            if not cb:
+                why = f"bubble seed {seed_of(rb)} did not reach {100 * DONE:.0f} %"
+                break
+            if not cf:
+                if rf["completion_time_s"] < cb[0]:
+                    why = (f"fuel seed {seed_of(rf)} ended at {rf['completion_time_s']:.0f} s, before bubble's "
+                           f"{100 * DONE:.0f} % at {cb[0]:.0f} s")
+                    break
+                cf, bound = (rf["completion_time_s"], rf["flight_distance_m"]), True
+            tb.append(cb[0]); db.append(cb[1]); tf.append(cf[0]); df.append(cf[1])
+        if why:
+            L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / {pv('planner_time', False)} | "
+                     f"not comparable ({why}) / {pv('distance', True)} | not comparable / {pv('completion', True)} |")
+            continue
+        dd = 1 - mean(db) / max(1e-12, mean(df))
+        ct = 1 - mean(tb) / max(1e-12, mean(tf))
+        ge = "≥ " if bound else ""
+        L.append(f"| {key[0]} / {key[1]} | {sp:.2f}× / {pv('planner_time', False)} | {ge}{100 * dd:.0f}% "
+                 f"({mean(db):.0f} vs {ge}{mean(df):.0f} m) / {pv('distance', True)} | {ge}{100 * ct:.0f}% "
+                 f"({mean(tb):.0f} vs {ge}{mean(tf):.0f} s) / {pv('completion', True)} |")
     L.append("")
     L.append("### Bubble vs the baselines at equal coverage")
     L.append("")
