@@ -96,10 +96,10 @@ def reach(r, level):
     return None
 
 
-# Coverage levels of the equal-coverage comparison.
-LEVELS = [0.25, 0.5, 0.75, 0.9, 0.98]
 # Completion (#10): coverage >= 98 % of the explorable volume.
 DONE = 0.98
+# Coverage levels of the equal-coverage comparison (the last is completion).
+LEVELS = [0.25, 0.5, 0.75, 0.9, DONE]
 
 
 def mean(xs):
@@ -227,9 +227,9 @@ def aggregate(out, combos, seeds, cmdline):
     L.append("### Exploration efficiency — mean (min–max) over seeds")
     L.append("")
     L.append("Runs end for different reasons (status column). Completion as #10 defines it is the first "
-             f"time a run's coverage reached {100 * DONE:.0f} % of the explorable volume (the two 98 % "
-             "columns, over the runs that reached it); the last column compares the planners at the same "
-             "simulated time: the earliest end of any run of that scene.")
+             f"time a run's coverage reached {100 * DONE:.0f} % of the explorable volume (the two "
+             f"{100 * DONE:.0f} % columns, over the runs that reached it); the last column compares the "
+             "planners at the same simulated time: the earliest end of any run of that scene.")
     L.append("")
     L.append(f"| scene / sensor | planner | runs | status | end [s] | distance [m] | coverage [%] | "
              f"{100 * DONE:.0f} % at [s] | distance to {100 * DONE:.0f} % [m] | coverage at common t [%] |")
@@ -241,8 +241,7 @@ def aggregate(out, combos, seeds, cmdline):
             if not rs:
                 continue
             st = ", ".join(sorted(set(r.get("status", "?") for r in rs)))
-            done = [reach(r, DONE) for r in rs]
-            done = [d for d in done if d]
+            done = [d for d in (reach(r, DONE) for r in rs) if d]
             nd = f" ({len(done)} of {len(rs)})" if len(done) < len(rs) else ""
             L.append(f"| {key[0]} / {key[1]} | {p} | {len(rs)} | {st} | {mmr([r['completion_time_s'] for r in rs])} | "
                      f"{mmr([r['flight_distance_m'] for r in rs])} | {mmr([100 * r['coverage'] for r in rs], 2)} | "

@@ -33,7 +33,7 @@ def make_run(out, planner, end_t, end_cov, t98, speed, status, cpu):
     t = 0.0
     while t <= end_t + 1e-9:
         if t98 is not None:
-            c = min(0.98 * t / t98, 0.98) if t <= t98 else 0.98 + (end_cov - 0.98) * (t - t98) / max(end_t - t98, 1e-9)
+            c = 0.98 * t / t98 if t <= t98 else 0.98 + (end_cov - 0.98) * (t - t98) / max(end_t - t98, 1e-9)
         else:
             c = end_cov * t / end_t
         rows.append((t, 1000.0 * c, c, speed * t, cpu))
