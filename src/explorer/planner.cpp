@@ -176,8 +176,11 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // (whatever frontier is left is not being resolved by flying to it).
   const bool stagnant =
       stagnation_check.stalled(state.stamp_s, grid.knownCellCount(), stagnation_window_s, p.stagnation_growth);
-  // Relocation (Bubble): too little growth over the shorter window.
-  relocating = p.strategy == Strategy::Bubble && p.relocate_window_s > 0.0 &&
+  // Relocation (Bubble, Greedy: both rank by a distance decay): too little
+  // growth over the shorter window. Until session 15 Bubble only; greedy
+  // runs on Forest/MID360 then turned in place toward targets over unseen
+  // ground until the stagnation rule ended them at 25-68 %.
+  relocating = p.strategy != Strategy::Fuel && p.relocate_window_s > 0.0 &&
                relocate_check.stalled(state.stamp_s, grid.knownCellCount(), p.relocate_window_s, p.stagnation_growth);
   r.stats.relocating = relocating;
   if (!relocating) {
@@ -1084,12 +1087,14 @@ void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
 // ---------------------------------------------------------------- greedy
 
 void Explorer::Impl::planGreedy(const VehicleState& s, PlanResult& r) {
-  // Next-best-view: coverage * exp(-lambda c); the best reachable one.
+  // Next-best-view: coverage * exp(-lambda c); the best reachable one. The
+  // weaker decay while relocating, as Bubble's.
+  const double lambda = relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m;
   std::vector<std::pair<double, std::size_t>> order;
   for (std::size_t i = 0; i < cands.size(); ++i) {
     if (skipped(cands[i].uid)) continue;
     const double c = (cands[i].vp.position - s.position).norm();
-    order.emplace_back(static_cast<double>(cands[i].vp.coverage) * std::exp(-p.lambda_per_m * c), i);
+    order.emplace_back(static_cast<double>(cands[i].vp.coverage) * std::exp(-lambda * c), i);
   }
   r.stats.viewpoints = order.size();
   std::stable_sort(order.begin(), order.end(),

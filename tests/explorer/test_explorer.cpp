@@ -457,12 +457,36 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   w.state.stamp_s = 8.2;
   const auto r = w.ex->plan(w.state);
   EXPECT_FALSE(r.stats.relocating) << r.message;
-  // Other strategies never relocate; bad values are named.
-  Warm g(test_scenes::smallPillars(), Strategy::Greedy);
-  for (int k = 0; k < 6; ++k) {
-    g.state.stamp_s = 1.2 + 1.0 * k;
-    EXPECT_FALSE(g.ex->plan(g.state).stats.relocating);
+  // Greedy relocates too (since session 15): its one target is ranked by
+  // coverage * exp(-lambda d) with the weaker decay while the map stalls.
+  // Fuel (a tour over every cluster, no decay) never relocates.
+  for (Strategy st : {Strategy::Greedy, Strategy::Fuel}) {
+    Warm g(test_scenes::smallPillars(), st);
+    g.params.relocate_window_s = 3.0;
+    g.params.relocate_lambda_factor = 0.1;
+    g.params.stagnation_window_s = 1000.0;
+    g.ex = std::make_unique<Explorer>(g.params);
+    for (int i = 0; i < 12; ++i) g.scanAt(g.state.position, g.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+    bool greedy_relocated = false;
+    for (int k = 0; k < 7; ++k) {
+      g.state.stamp_s = 1.2 + 1.0 * k;
+      const auto rg = g.ex->plan(g.state);
+      SCOPED_TRACE(std::string(st == Strategy::Fuel ? "fuel" : "greedy") + " plan " + std::to_string(k) + ": " +
+                   rg.message);
+      const bool expect = st == Strategy::Greedy && g.state.stamp_s - 1.2 >= 3.0 - 1e-9;
+      EXPECT_EQ(rg.stats.relocating, expect);
+      if (st != Strategy::Greedy) continue;
+      ASSERT_EQ(rg.queue.size(), 1u) << rg.message;
+      const auto& v = rg.queue.front();
+      const double lambda = expect ? g.params.lambda_per_m * 0.1 : g.params.lambda_per_m;
+      const double gain =
+          static_cast<double>(v.coverage) * std::exp(-lambda * (v.position - g.state.position).norm());
+      EXPECT_NEAR(rg.queue_gains.front(), gain, 1e-9 * gain);
+      greedy_relocated = greedy_relocated || rg.stats.relocating;
+    }
+    EXPECT_EQ(greedy_relocated, st == Strategy::Greedy);
   }
+  // Bad values are named.
   EXPECT_EQ(ExplorerParams{}.relocate_window_s, 40.0);
   for (double bad : {-1.0, 0.5, 2.0e4, kNaN}) {
     ExplorerParams b = w.params;

@@ -259,7 +259,9 @@ struct ExplorerParams {
   /// ended 3 m before the target relocation had flown it 37 m toward, 20 s
   /// after relocation began.
   double stagnation_far_target_m = 10.0;
-  /// Bubble: when the known cells grew by less than stagnation_growth over
+  /// Bubble and Greedy (both rank targets by gain * exp(-lambda_per_m * d);
+  /// Greedy since session 15, Fuel never): when the known cells grew by
+  /// less than stagnation_growth over
   /// the last relocate_window_s of plan stamps, the queue's distance decay
   /// is lambda_per_m * relocate_lambda_factor until the map grows again: the
   /// vehicle leaves the leftovers around it (slivers that barely resolve)
@@ -340,8 +342,9 @@ struct PlanStats {
   /// flies it slowly to the nearest clear point, never closer to an obstacle
   /// than it was (checked on the explorer's own map, not by the gate).
   bool escape = false;
-  /// Bubble: the map grew too little over ExplorerParams::relocate_window_s;
-  /// the queue was ranked with the weaker distance decay.
+  /// Bubble, Greedy: the map grew too little over
+  /// ExplorerParams::relocate_window_s; the queue (Greedy: its target) was
+  /// ranked with the weaker distance decay.
   bool relocating = false;
 };
 
