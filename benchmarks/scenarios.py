@@ -306,11 +306,18 @@ def aggregate(out, combos, seeds, cmdline):
             common = sorted(set(b) & set(o))
             for lv in LEVELS if common else []:
                 tr, dr = [], []
+                at_start = 0  # seeds where the baseline had the level from its first scan (no ratio)
                 for sd in common:
                     rb, ro = reach(b[sd], lv), reach(o[sd], lv)
                     if rb and ro and ro[0] > 0 and ro[1] > 0:
                         tr.append(rb[0] / ro[0])
                         dr.append(rb[1] / ro[1])
+                    elif rb and ro:
+                        at_start += 1
+                if not tr and at_start:
+                    L.append(f"| {key[0]} / {key[1]} | {base} | {100 * lv:.0f} % | {at_start} of {len(common)} "
+                             f"at t = 0 (the first scans) | – | – |")
+                    continue
                 if not tr:
                     L.append(f"| {key[0]} / {key[1]} | {base} | {100 * lv:.0f} % | 0 of {len(common)} reached it | – | – |")
                     break

@@ -24,18 +24,18 @@ def check(cond, what):
         failures.append(what)
 
 
-def make_run(out, planner, end_t, end_cov, t98, speed, status, cpu):
-    """A run whose coverage rises linearly to 0.98 at t98 (or to end_cov at
-    end_t if t98 is None) and flies at `speed` m/s."""
+def make_run(out, planner, end_t, end_cov, t98, speed, status, cpu, c0=0.0):
+    """A run whose coverage rises linearly from c0 to 0.98 at t98 (or to
+    end_cov at end_t if t98 is None) and flies at `speed` m/s."""
     d = os.path.join(out, f"forest_avia_{planner}_s1")
     os.makedirs(d)
     rows = []
     t = 0.0
     while t <= end_t + 1e-9:
         if t98 is not None:
-            c = 0.98 * t / t98 if t <= t98 else 0.98 + (end_cov - 0.98) * (t - t98) / max(end_t - t98, 1e-9)
+            c = c0 + (0.98 - c0) * t / t98 if t <= t98 else 0.98 + (end_cov - 0.98) * (t - t98) / max(end_t - t98, 1e-9)
         else:
-            c = end_cov * t / end_t
+            c = c0 + (end_cov - c0) * t / end_t
         rows.append((t, 1000.0 * c, c, speed * t, cpu))
         t += 1.0
     with open(os.path.join(d, "timeline.csv"), "w") as f:
@@ -57,10 +57,10 @@ def paper_row(report):
     return lines[0] if lines else ""
 
 
-def report_for(bubble, fuel):
+def report_for(bubble, fuel, c0=0.0):
     with tempfile.TemporaryDirectory() as out:
-        make_run(out, "bubble", *bubble)
-        make_run(out, "fuel", *fuel)
+        make_run(out, "bubble", *bubble, c0=c0)
+        make_run(out, "fuel", *fuel, c0=c0)
         rep, _ = sc.aggregate(out, [("forest", "avia")], [1], "test")
         return rep
 
@@ -93,6 +93,16 @@ check("not comparable (fuel seed 1 ended at 400 s, before bubble's 98 % at 500 s
 rep = report_for((1200.0, 0.64, None, 0.8, "time_limit", 0.1), (1200.0, 0.60, None, 0.8, "time_limit", 0.5))
 row = paper_row(rep)
 check("not comparable (bubble seed 1 did not reach 98 %)" in row, row)
+
+# Both start above 25 % (the first scans of a small scene, as Pillars/MID360):
+# the 25 % row says so, and the higher levels are still compared (the report
+# of session 14 stopped at the 25 % row, "0 of 1 reached it").
+rep = report_for((1000.0, 0.99, 500.0, 1.0, "finished", 0.05), (1000.0, 0.99, 800.0, 1.5, "finished", 0.5), c0=0.3)
+eq = [l for l in rep.splitlines() if l.startswith("| forest / avia | fuel |")]
+check(any("| 25 % | 1 of 1 at t = 0 (the first scans) |" in l for l in eq), "25 % at t = 0: " + "\n".join(eq))
+r98 = [l for l in eq if "| 98 % | 1 of 1 |" in l]
+check(len(r98) == 1 and "0.62 (0.62–0.62) | 0.42 (0.42–0.42)" in r98[0],
+      "98 %: time 500/800, distance 500/1200: " + "\n".join(eq))
 
 if failures:
     for f in failures:
