@@ -261,9 +261,9 @@ struct ExplorerParams {
   double stagnation_far_target_m = 10.0;
   /// Bubble and Greedy (both rank targets by gain * exp(-lambda_per_m * d);
   /// Greedy since session 15, Fuel never): when the known cells grew by
-  /// less than stagnation_growth over
-  /// the last relocate_window_s of plan stamps, the queue's distance decay
-  /// is lambda_per_m * relocate_lambda_factor until the map grows again: the
+  /// less than stagnation_growth over the last relocate_window_s of plan
+  /// stamps, the queue's distance decay is lambda_per_m *
+  /// relocate_lambda_factor until the map grows again: the
   /// vehicle leaves the leftovers around it (slivers that barely resolve)
   /// for the best viewpoints anywhere, e.g. an unseen corner of the map 50 m
   /// away (exp(-0.15 * 50) = 5e-4 kept that out of the queue). Without it a
