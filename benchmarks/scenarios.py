@@ -312,7 +312,7 @@ def aggregate(out, combos, seeds, cmdline):
                     if rb and ro and ro[0] > 0 and ro[1] > 0:
                         tr.append(rb[0] / ro[0])
                         dr.append(rb[1] / ro[1])
-                    elif rb and ro:
+                    elif rb and ro and ro[0] == 0:
                         at_start += 1
                 if not tr and at_start:
                     L.append(f"| {key[0]} / {key[1]} | {base} | {100 * lv:.0f} % | {at_start} of {len(common)} "

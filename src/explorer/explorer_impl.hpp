@@ -345,8 +345,11 @@ struct Explorer::Impl {
   };
   GrowthWindow stagnation_check;  ///< over stagnation_window_s (Finished)
   GrowthWindow relocate_check;    ///< over ExplorerParams::relocate_window_s
-  /// This plan ranks the Bubble queue with the weaker decay (relocation).
+  /// This plan ranks the Bubble queue / the Greedy target with the weaker
+  /// decay (relocation).
   bool relocating = false;
+  /// The distance decay of this plan's ranking (Bubble, Greedy).
+  double rankingLambda() const { return relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m; }
   /// Stamp of the first plan of the current relocation; < 0: not relocating.
   double relocating_since_s = -1.0;
   /// The current relocation chose a target beyond stagnation_far_target_m.

@@ -743,7 +743,7 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   };
   std::vector<std::pair<double, std::size_t>> order;
   order.reserve(cands.size());
-  const double lambda = relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m;
+  const double lambda = rankingLambda();
   for (std::size_t i = 0; i < cands.size(); ++i) {
     if (skipped(cands[i].uid)) continue;
     const double c = (cands[i].vp.position - s.position).norm();
@@ -1089,7 +1089,7 @@ void Explorer::Impl::planFuel(const VehicleState& s, PlanResult& r) {
 void Explorer::Impl::planGreedy(const VehicleState& s, PlanResult& r) {
   // Next-best-view: coverage * exp(-lambda c); the best reachable one. The
   // weaker decay while relocating, as Bubble's.
-  const double lambda = relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m;
+  const double lambda = rankingLambda();
   std::vector<std::pair<double, std::size_t>> order;
   for (std::size_t i = 0; i < cands.size(); ++i) {
     if (skipped(cands[i].uid)) continue;
