@@ -119,7 +119,10 @@ struct ExplorerParams {
   /// 1 + bubble_unknown_weight * u, with u the unknown share of a 0.3 m
   /// lattice in the 1.5 m ball around the cluster centroid (inside the box):
   /// a doorway to an unseen room over a strip beside a seen wall. 0 = off
-  /// (the default). [0, 100].
+  /// (the default). [0, 100]. Measured (1,200 s, AVIA, docs/benchmarks.md,
+  /// "Session 16 (lead)"): 8 gives Building 65.1% mean over seeds 1-4
+  /// (61.1% off), but Forest reaches 98% 7-10% later (seed 1, AVIA and
+  /// MID360): a setting for indoor scenes with rooms, off by default.
   double bubble_unknown_weight = 0.0;
   /// Bubble tour costs in time, as FUEL's (eq. 3-4, Zhou et al. 2021):
   /// max(A* length / v_max, |yaw change| / yaw_rate_max), plus on the first
