@@ -51,6 +51,7 @@ const std::map<std::string, Setter>& setters() {
       {"relocate_window_s", [](P& p, double v) { p.relocate_window_s = v; }},
       {"stagnation_far_target_m", [](P& p, double v) { p.stagnation_far_target_m = v; }},
       {"relocate_lambda_factor", [](P& p, double v) { p.relocate_lambda_factor = v; }},
+      {"relocate_unknown_weight", [](P& p, double v) { p.relocate_unknown_weight = v; }},
       {"optimizer.rho_time", [](P& p, double v) { p.optimizer.rho_time = v; }},
   };
   return m;

@@ -73,6 +73,9 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(safety_margin_m >= 0.0 && safety_margin_m <= 1.0, "ExplorerParams.safety_margin_m",
                      safety_margin_m);
   sensor.validate();
+  BUBBLE_CHECK_PARAM(std::isfinite(relocate_unknown_weight) && relocate_unknown_weight >= 0.0 &&
+                         relocate_unknown_weight <= 100.0,
+                     "ExplorerParams.relocate_unknown_weight", relocate_unknown_weight);
   BUBBLE_CHECK_PARAM(std::isfinite(bubble_unknown_weight) && bubble_unknown_weight >= 0.0 &&
                          bubble_unknown_weight <= 100.0,
                      "ExplorerParams.bubble_unknown_weight", bubble_unknown_weight);

@@ -712,8 +712,11 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   // or another weight, ExplorerParams::bubble_gain).
   // The unknown share around a cluster (bubble_unknown_weight), once per
   // cluster id: a cluster the map changed near gets a new id.
+  // While relocating, relocate_unknown_weight when it is the larger.
+  const double unknown_weight =
+      relocating ? std::max(p.bubble_unknown_weight, p.relocate_unknown_weight) : p.bubble_unknown_weight;
   std::unordered_map<std::uint64_t, const frontier::FrontierCluster*> by_id;
-  if (p.bubble_unknown_weight > 0.0) {
+  if (unknown_weight > 0.0) {
     by_id.reserve(fe.clusters().size());
     for (const auto& c : fe.clusters()) by_id.emplace(c.id, &c);
     for (auto it = unknown_share.begin(); it != unknown_share.end();)
@@ -755,18 +758,18 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   }
   r.stats.viewpoints = order.size();
   const auto byGain = [](const auto& x, const auto& y) { return x.first > y.first; };
-  if (p.bubble_unknown_weight > 0.0) {
+  if (unknown_weight > 0.0) {
     std::stable_sort(order.begin(), order.end(), byGain);
     // The factor is in [1, 1 + weight]: once a base gain times the largest
     // factor falls below the n_q-th best weighted gain so far, no later
     // viewpoint can enter the queue (only those are weighted; on
     // Forest/MID360 thousands of clusters are new in every plan).
-    const double top = 1.0 + p.bubble_unknown_weight;
+    const double top = 1.0 + unknown_weight;
     std::vector<double> best;  // min-heap of the n_q best weighted gains
     std::size_t k = 0;
     for (; k < order.size(); ++k) {
       if (best.size() >= p.n_q && order[k].first * top < best.front()) break;
-      order[k].first *= 1.0 + p.bubble_unknown_weight * unknownShare(cands[order[k].second].vp.cluster_id);
+      order[k].first *= 1.0 + unknown_weight * unknownShare(cands[order[k].second].vp.cluster_id);
       best.push_back(order[k].first);
       std::push_heap(best.begin(), best.end(), std::greater<double>());
       if (best.size() > p.n_q) {

@@ -87,6 +87,22 @@ double firstSeen(const SensorModel& sensor, const explorer::PlanResult& r, const
   return std::numeric_limits<double>::infinity();
 }
 
+/// The unknown share around a cluster centroid, by its definition
+/// (ExplorerParams::bubble_unknown_weight): a 0.3 m lattice in the 1.5 m
+/// ball, points inside the box.
+double unknownShareOracle(const Explorer& ex, const Vec3d& o) {
+  int n = 0, unk = 0;
+  for (int dx = -5; dx <= 5; ++dx)
+    for (int dy = -5; dy <= 5; ++dy)
+      for (int dz = -5; dz <= 5; ++dz) {
+        const Vec3d d = 0.3 * Vec3d(dx, dy, dz);
+        if (d.norm() > 1.5 + 1e-9 || !ex.params().box.contains(o + d)) continue;
+        ++n;
+        unk += ex.grid().isUnknown(o + d) ? 1 : 0;
+      }
+  return n > 0 ? static_cast<double>(unk) / n : 0.0;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- params
@@ -361,19 +377,7 @@ TEST(Explorer, BubbleUnknownWeightFollowsItsDefinition) {
   const ExplorerParams& p = w.ex->params();
   std::map<std::uint64_t, Vec3d> centroid;
   for (const auto& c : w.ex->clusters()) centroid[c.id] = c.centroid;
-  const auto share = [&](std::uint64_t id) {
-    const Vec3d o = centroid.at(id);
-    int n = 0, unk = 0;
-    for (int dx = -5; dx <= 5; ++dx)
-      for (int dy = -5; dy <= 5; ++dy)
-        for (int dz = -5; dz <= 5; ++dz) {
-          const Vec3d d = 0.3 * Vec3d(dx, dy, dz);
-          if (d.norm() > 1.5 + 1e-9 || !p.box.contains(o + d)) continue;
-          ++n;
-          unk += w.ex->grid().isUnknown(o + d) ? 1 : 0;
-        }
-    return n > 0 ? static_cast<double>(unk) / n : 0.0;
-  };
+  const auto share = [&](std::uint64_t id) { return unknownShareOracle(*w.ex, centroid.at(id)); };
   const auto gain = [&](const viewpoint::Viewpoint& v) {
     return v.sphere_radius_m * static_cast<double>(v.coverage) * (1.0 + 2.0 * share(v.cluster_id)) *
            std::exp(-p.lambda_per_m * (v.position - w.state.position).norm());
@@ -506,6 +510,79 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   ExplorerParams off = w.params;
   off.relocate_window_s = 0.0;
   EXPECT_NO_THROW(Explorer{off});
+}
+
+// relocate_unknown_weight: while relocating (and only then), the Bubble gain
+// is also multiplied by 1 + k u (u: the unknown share around the cluster),
+// so a doorway to unseen space outranks the leftovers the weak decay alone
+// ranks by r * coverage; the queue is the n_q best by that gain.
+TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
+  Warm w(test_scenes::smallPillars());
+  w.params.relocate_window_s = 3.0;
+  w.params.relocate_lambda_factor = 0.1;
+  w.params.stagnation_window_s = 1000.0;  // no Finished in this test
+  w.params.relocate_unknown_weight = 4.0;
+  w.ex = std::make_unique<Explorer>(w.params);
+  for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+  const ExplorerParams& p = w.ex->params();
+  std::set<double> relocating_shares;
+  int relocating_plans = 0, normal_plans = 0, selection_checks = 0;
+  bool failed_before = false;
+  for (int k = 0; k < 6; ++k) {
+    w.state.stamp_s = 1.2 + 1.0 * k;
+    const auto r = w.ex->plan(w.state);
+    SCOPED_TRACE("plan " + std::to_string(k) + ": " + r.message);
+    const bool relocating = w.state.stamp_s - 1.2 >= 3.0 - 1e-9;
+    ASSERT_EQ(r.stats.relocating, relocating);
+    ASSERT_FALSE(r.queue.empty());
+    // The queue is the n_q best of all candidates only on a plan's first
+    // attempt, and until a target failed (it is skipped by the next plans);
+    // the gains of the queued viewpoints follow the definition always.
+    const bool check_selection = !failed_before && r.stats.trajectory_attempts == 1u;
+    failed_before = failed_before || r.stats.trajectory_attempts != 1u;
+    (relocating ? relocating_plans : normal_plans) += 1;
+    std::map<std::uint64_t, Vec3d> centroid;
+    for (const auto& c : w.ex->clusters()) centroid[c.id] = c.centroid;
+    const double lambda = relocating ? p.lambda_per_m * 0.1 : p.lambda_per_m;
+    const auto gain = [&](const viewpoint::Viewpoint& v) {
+      const double u = unknownShareOracle(*w.ex, centroid.at(v.cluster_id));
+      return v.sphere_radius_m * static_cast<double>(v.coverage) * (1.0 + (relocating ? 4.0 * u : 0.0)) *
+             std::exp(-lambda * (v.position - w.state.position).norm());
+    };
+    for (std::size_t i = 0; i < r.queue.size(); ++i) {
+      EXPECT_NEAR(r.queue_gains[i], gain(r.queue[i]), 1e-9 * r.queue_gains[i]) << i;
+      if (i > 0) {
+        EXPECT_GE(r.queue_gains[i - 1], r.queue_gains[i]);
+      }
+      if (relocating) relocating_shares.insert(unknownShareOracle(*w.ex, centroid.at(r.queue[i].cluster_id)));
+    }
+    if (!check_selection) continue;
+    ++selection_checks;
+    for (const auto& v : w.ex->viewpoints()) {
+      bool queued = false;
+      for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
+      if (!queued) {
+        EXPECT_LE(gain(v), r.queue_gains.back() * (1.0 + 1e-9));
+      }
+    }
+  }
+  EXPECT_GT(relocating_plans, 0);
+  EXPECT_GT(normal_plans, 0);
+  EXPECT_GE(relocating_shares.size(), 2u) << "the weight makes no difference in this scene";
+  EXPECT_GT(*relocating_shares.rbegin(), 0.0);
+  EXPECT_GT(selection_checks, 0);
+  // Off by default; bad values are named.
+  EXPECT_EQ(ExplorerParams{}.relocate_unknown_weight, 0.0);
+  for (double bad : {-1.0, 101.0, kNaN}) {
+    ExplorerParams b = w.params;
+    b.relocate_unknown_weight = bad;
+    try {
+      Explorer ex(b);
+      ADD_FAILURE() << "no throw for relocate_unknown_weight " << bad;
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("ExplorerParams.relocate_unknown_weight"), std::string::npos) << e.what();
+    }
+  }
 }
 
 // Stagnation: once the map grew by less than stagnation_growth over the

@@ -278,6 +278,14 @@ struct ExplorerParams {
   /// unchanged. relocate_lambda_factor: [0, 1].
   double relocate_window_s = 40.0;
   double relocate_lambda_factor = 0.1;
+  /// Bubble, while relocating: the weight of the unknown space around a
+  /// viewpoint's cluster (as bubble_unknown_weight, which applies when it is
+  /// larger). Once the map stalls, the doorway of an unseen room outranks
+  /// the leftovers beside furniture in rooms already seen, which the weak
+  /// decay alone ranks by r * coverage (a Building run ended Finished at
+  /// 76% among them, docs/benchmarks.md "Session 16 (lead)"). 0 = off (the
+  /// default). [0, 100].
+  double relocate_unknown_weight = 0.0;
 
   /// When Finished, fly back to the position of the first plan().
   bool return_home = false;
