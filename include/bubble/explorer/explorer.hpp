@@ -284,7 +284,9 @@ struct ExplorerParams {
   /// the leftovers beside furniture in rooms already seen, which the weak
   /// decay alone ranks by r * coverage (a Building run ended Finished at
   /// 76% among them, docs/benchmarks.md "Session 16 (lead)"). 0 = off (the
-  /// default). [0, 100].
+  /// default). [0, 100]. Measured with 8: that Building run Finished at 88.3%
+  /// (2,613 s); at 1,200 s Building's mean over seeds 1-4 61.4% (61.1% off);
+  /// Forest seed 1 (AVIA, MID360) the same flights up to 98%.
   double relocate_unknown_weight = 0.0;
 
   /// When Finished, fly back to the position of the first plan().
