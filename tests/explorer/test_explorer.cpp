@@ -103,6 +103,20 @@ double unknownShareOracle(const Explorer& ex, const Vec3d& o) {
   return n > 0 ? static_cast<double>(unk) / n : 0.0;
 }
 
+/// No candidate outside the plan's queue has a gain above the queue's last
+/// entry (by `gain`, the test's oracle), within rel * last + abs.
+template <class Gain>
+void expectQueueHoldsTheBest(const Explorer& ex, const explorer::PlanResult& r, const Gain& gain, double rel,
+                             double abs) {
+  for (const auto& v : ex.viewpoints()) {
+    bool queued = false;
+    for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
+    if (!queued) {
+      EXPECT_LE(gain(v), r.queue_gains.back() * (1.0 + rel) + abs);
+    }
+  }
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- params
@@ -276,13 +290,7 @@ TEST_P(PlanInvariants, QueueTourPathAndTrajectory) {
     };
     for (std::size_t i = 0; i < r.queue.size(); ++i) EXPECT_NEAR(r.queue_gains[i], gain(r.queue[i]), 1e-9);
     // No candidate outside the queue has a higher gain than its last entry.
-    for (const auto& v : w.ex->viewpoints()) {
-      bool queued = false;
-      for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
-      if (!queued) {
-        EXPECT_LE(gain(v), r.queue_gains.back() + 1e-9);
-      }
-    }
+    expectQueueHoldsTheBest(*w.ex, r, gain, 0.0, 1e-9);
   }
   for (std::size_t i = 1; i < r.queue_gains.size(); ++i) EXPECT_GE(r.queue_gains[i - 1], r.queue_gains[i]);
 
@@ -391,13 +399,7 @@ TEST(Explorer, BubbleUnknownWeightFollowsItsDefinition) {
     }
   }
   EXPECT_GE(shares.size(), 2u) << "the weight makes no difference in this scene";
-  for (const auto& v : w.ex->viewpoints()) {
-    bool queued = false;
-    for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
-    if (!queued) {
-      EXPECT_LE(gain(v), r.queue_gains.back() * (1.0 + 1e-9));
-    }
-  }
+  expectQueueHoldsTheBest(*w.ex, r, gain, 1e-9, 0.0);
   // Off by default; a bad value is named.
   EXPECT_EQ(ExplorerParams{}.bubble_unknown_weight, 0.0);
   ExplorerParams bad = w.params;
@@ -543,7 +545,7 @@ TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
     (relocating ? relocating_plans : normal_plans) += 1;
     std::map<std::uint64_t, Vec3d> centroid;
     for (const auto& c : w.ex->clusters()) centroid[c.id] = c.centroid;
-    const double lambda = relocating ? p.lambda_per_m * 0.1 : p.lambda_per_m;
+    const double lambda = relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m;
     const auto gain = [&](const viewpoint::Viewpoint& v) {
       const double u = unknownShareOracle(*w.ex, centroid.at(v.cluster_id));
       return v.sphere_radius_m * static_cast<double>(v.coverage) * (1.0 + (relocating ? 4.0 * u : 0.0)) *
@@ -558,13 +560,7 @@ TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
     }
     if (!check_selection) continue;
     ++selection_checks;
-    for (const auto& v : w.ex->viewpoints()) {
-      bool queued = false;
-      for (const auto& q : r.queue) queued = queued || (q.position - v.position).norm() < 1e-12;
-      if (!queued) {
-        EXPECT_LE(gain(v), r.queue_gains.back() * (1.0 + 1e-9));
-      }
-    }
+    expectQueueHoldsTheBest(*w.ex, r, gain, 1e-9, 0.0);
   }
   EXPECT_GT(relocating_plans, 0);
   EXPECT_GT(normal_plans, 0);
