@@ -422,6 +422,7 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   w.params.relocate_window_s = 3.0;
   w.params.relocate_lambda_factor = 0.1;
   w.params.stagnation_window_s = 1000.0;  // no Finished in this test
+  w.params.relocate_unknown_weight = 0.0;  // the decay alone (the weight: the next test)
   w.ex = std::make_unique<Explorer>(w.params);
   for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
   const ExplorerParams& p = w.ex->params();
@@ -567,8 +568,8 @@ TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
   EXPECT_GE(relocating_shares.size(), 2u) << "the weight makes no difference in this scene";
   EXPECT_GT(*relocating_shares.rbegin(), 0.0);
   EXPECT_GT(selection_checks, 0);
-  // Off by default; bad values are named.
-  EXPECT_EQ(ExplorerParams{}.relocate_unknown_weight, 0.0);
+  // 8 by default; bad values are named.
+  EXPECT_EQ(ExplorerParams{}.relocate_unknown_weight, 8.0);
   for (double bad : {-1.0, 101.0, kNaN}) {
     ExplorerParams b = w.params;
     b.relocate_unknown_weight = bad;

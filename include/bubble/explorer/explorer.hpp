@@ -283,11 +283,14 @@ struct ExplorerParams {
   /// larger). Once the map stalls, the doorway of an unseen room outranks
   /// the leftovers beside furniture in rooms already seen, which the weak
   /// decay alone ranks by r * coverage (a Building run ended Finished at
-  /// 76% among them, docs/benchmarks.md "Session 16 (lead)"). 0 = off (the
-  /// default). [0, 100]. Measured with 8: that Building run Finished at 88.3%
-  /// (2,613 s); at 1,200 s Building's mean over seeds 1-4 61.4% (61.1% off);
-  /// Forest seed 1 (AVIA, MID360) the same flights up to 98%.
-  double relocate_unknown_weight = 0.0;
+  /// 76% among them, docs/benchmarks.md "Session 16 (lead)"). 0 = off.
+  /// [0, 100]. The default 8, measured against 0 (docs/benchmarks.md,
+  /// "Session 17 (lead)"): that Building run Finished at 88.3% (2,613 s);
+  /// at 1,200 s Building's mean over seeds 1-4 61.4% (61.1%); on Forest,
+  /// seeds 1-4, AVIA and MID360, 98% as soon or sooner (742 / 982 / 733 s
+  /// AVIA s2-s4 against 742 / 992 / 733 s; MID360 929 / 598 / 846 s against
+  /// 940 / 598 / 909 s; seed 1 the same flights).
+  double relocate_unknown_weight = 8.0;
 
   /// When Finished, fly back to the position of the first plan().
   bool return_home = false;
