@@ -52,6 +52,8 @@ const std::map<std::string, Setter>& setters() {
       {"stagnation_far_target_m", [](P& p, double v) { p.stagnation_far_target_m = v; }},
       {"relocate_lambda_factor", [](P& p, double v) { p.relocate_lambda_factor = v; }},
       {"relocate_unknown_weight", [](P& p, double v) { p.relocate_unknown_weight = v; }},
+      {"bubble_depth_weight", [](P& p, double v) { p.bubble_depth_weight = v; }},
+      {"relocate_depth_weight", [](P& p, double v) { p.relocate_depth_weight = v; }},
       {"optimizer.rho_time", [](P& p, double v) { p.optimizer.rho_time = v; }},
   };
   return m;

@@ -73,6 +73,11 @@ void ExplorerParams::validate() const {
   BUBBLE_CHECK_PARAM(safety_margin_m >= 0.0 && safety_margin_m <= 1.0, "ExplorerParams.safety_margin_m",
                      safety_margin_m);
   sensor.validate();
+  BUBBLE_CHECK_PARAM(std::isfinite(bubble_depth_weight) && bubble_depth_weight >= 0.0 && bubble_depth_weight <= 100.0,
+                     "ExplorerParams.bubble_depth_weight", bubble_depth_weight);
+  BUBBLE_CHECK_PARAM(std::isfinite(relocate_depth_weight) && relocate_depth_weight >= 0.0 &&
+                         relocate_depth_weight <= 100.0,
+                     "ExplorerParams.relocate_depth_weight", relocate_depth_weight);
   BUBBLE_CHECK_PARAM(std::isfinite(relocate_unknown_weight) && relocate_unknown_weight >= 0.0 &&
                          relocate_unknown_weight <= 100.0,
                      "ExplorerParams.relocate_unknown_weight", relocate_unknown_weight);
@@ -344,6 +349,8 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
   const double range = std::min(p.frontier_dead_range_m, p.sensor.max_range_m);
   const double r2 = range * range;
   const double min2 = std::max(p.sensor.min_range_m, 2.0 * p.map_resolution_m);
+  static constexpr int kFaces[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  const map::OccupancyGrid::Accessor acc = grid.accessor();
   for (const auto& c : fe.clusters()) {
     if (c.bbox.squaredDistance(o) > r2) continue;
     for (std::size_t i = 0; i < c.keys.size(); ++i) {
@@ -355,10 +362,33 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
       // so the order does not change the outcome.
       if (!sensor_model.inView(o, yaw, q)) continue;
       if (isDead(c.keys[i])) continue;
-      // A ray to a cell hugging a surface clips the surface cells next to it
-      // at grazing angles; only an obstacle well before the cell occludes.
-      const auto hit = grid.castRay(o, q, /*unknown_blocks=*/false);
-      if (hit.blocked && (hit.point - q).norm() > 1.5 * p.map_resolution_m) continue;
+      // What must be in view is the cell's unknown side, not the cell: the
+      // unknown face neighbour the ray through the cell enters (the one
+      // facing most away from the sensor). Seen through a doorway at an
+      // angle, the frontier at the edge of the lit wedge is itself in view,
+      // but the room behind it is hidden by the door jamb: counting such
+      // scans declared whole rooms' frontier dead as the vehicle flew past
+      // the door (Building, docs/benchmarks.md, explorer, session 17).
+      const map::CellKey& k = c.keys[i];
+      map::CellKey u;
+      double best = -std::numeric_limits<double>::infinity();
+      for (const auto& f : kFaces) {
+        const map::CellKey n(k.x + f[0], k.y + f[1], k.z + f[2]);
+        if (acc.state(n) != map::CellState::Unknown) continue;
+        const double along = f[0] * (q.x() - o.x()) + f[1] * (q.y() - o.y()) + f[2] * (q.z() - o.z());
+        if (along > best) {
+          best = along;
+          u = n;
+        }
+      }
+      if (!(best > -std::numeric_limits<double>::infinity())) continue;  // no longer frontier
+      const Vec3d uc = grid.keyToCoord(u);
+      if (!sensor_model.inView(o, yaw, uc)) continue;
+      // A ray hugging a surface clips the surface cells next to it at
+      // grazing angles; only an obstacle well before the unknown cell (more
+      // than the frontier cell and a half beyond it) occludes.
+      const auto hit = grid.castRay(o, uc, /*unknown_blocks=*/false);
+      if (hit.blocked && (hit.point - uc).norm() > 2.5 * p.map_resolution_m) continue;
       std::uint16_t& n = seenCount(c.keys[i]);
       if (++n >= p.frontier_dead_after_scans) {
         ++dead_cells;
@@ -474,6 +504,11 @@ std::vector<trajectory::Sphere> Explorer::spheres() const {
 }
 const PlanResult& Explorer::lastPlan() const { return impl_->current; }
 bool Explorer::isKnown(const Vec3d& p) const { return impl_->grid.state(p) != map::CellState::Unknown; }
+bool Explorer::isUnobservableFrontier(const Vec3d& p) const {
+  map::CellKey k;
+  if (impl_->p.frontier_dead_after_scans == 0 || !impl_->grid.coordToKeyChecked(p, k)) return false;
+  return impl_->isDead(k);
+}
 const Explorer::ScanStats& Explorer::scanStats() const { return impl_->scan_stats; }
 
 }  // namespace explorer

@@ -293,6 +293,13 @@ struct Explorer::Impl {
   std::unordered_map<std::uint64_t, std::vector<CachedViewpoint>> vp_by_cluster;
   std::vector<CachedViewpoint> cands;             // flattened, cluster order
   std::unordered_map<std::uint64_t, double> unknown_share;  // by cluster id (bubble_unknown_weight)
+  /// Unknown depth behind a viewpoint's frontier (bubble_depth_weight), by
+  /// viewpoint uid: (d, plan it was computed in); recomputed after
+  /// kDepthMaxAgePlans plans, as the map behind the frontier fills in.
+  std::unordered_map<std::uint64_t, std::pair<double, std::size_t>> unknown_depth;
+  static constexpr std::size_t kDepthMaxAgePlans = 10;
+  static constexpr double kDepthCap_m = 4.0;
+  double unknownDepth(const viewpoint::Viewpoint& v) const;
   std::vector<viewpoint::Viewpoint> viewpoints;   // same order (for the accessor)
   std::uint64_t next_uid = 1;
   viewpoint::GeneratorStats last_gen_stats;

@@ -243,6 +243,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   for (int attempt = 0; attempt < 3 && !ok; ++attempt) {
     if (attempt == 1) first_path = r.path;
     if (attempt > 0) dropTour();
+    r.stats.targets_tried = static_cast<std::size_t>(attempt) + 1;
     switch (p.strategy) {
       case Strategy::Bubble: planBubble(state, r); break;
       case Strategy::Fuel: planFuel(state, r); break;
@@ -707,6 +708,41 @@ double Explorer::Impl::pathCostEntry(const Vec3d& pa, const Vec3d& pb, PlanStats
 
 // ---------------------------------------------------------------- Bubble
 
+double Explorer::Impl::unknownDepth(const viewpoint::Viewpoint& v) const {
+  // Up to 32 of the covered cells, evenly strided; along the ray from the
+  // viewpoint through each, the unknown cells beyond it (steps of the map
+  // resolution) until an occupied cell, the box or the cap. Free cells do
+  // not stop the ray: a LiDAR seen through a doorway clears a sparse web of
+  // free cells through the room, not its volume.
+  const std::size_t n = v.covered_cells.size();
+  if (n == 0) return 0.0;
+  const std::size_t samples = std::min<std::size_t>(n, 32);
+  const double step = p.map_resolution_m;
+  const int max_steps = static_cast<int>(std::ceil(kDepthCap_m / step));
+  const map::OccupancyGrid::Accessor acc = grid.accessor();
+  double sum = 0.0;
+  for (std::size_t j = 0; j < samples; ++j) {
+    const Vec3d& q = v.covered_cells[j * n / samples];
+    const Vec3d d = q - v.position;
+    const double len = d.norm();
+    if (!(len > 1e-9)) continue;
+    const Vec3d dir = d / len;
+    const map::CellKey kq = grid.coordToKey(q);
+    int unknown = 0;
+    for (int i = 1; i <= max_steps; ++i) {
+      const Vec3d x = q + (i * step) * dir;
+      if (!p.box.contains(x)) break;
+      const map::CellKey k = grid.coordToKey(x);
+      if (k == kq) continue;
+      const map::CellState st = acc.state(k);
+      if (st == map::CellState::Occupied) break;
+      unknown += st == map::CellState::Unknown;
+    }
+    sum += std::min(1.0, unknown * step / kDepthCap_m);
+  }
+  return sum / static_cast<double>(samples);
+}
+
 void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   // Gain (Sec. IV-C): g(v) = r(s) exp(-lambda c(v, xi)), c Euclidean (r(s)
   // or another weight, ExplorerParams::bubble_gain).
@@ -744,6 +780,30 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
     unknown_share.emplace(id, u);
     return u;
   };
+  // The unknown depth behind each viewpoint's frontier (bubble_depth_weight),
+  // by uid, recomputed when older than kDepthMaxAgePlans plans.
+  const double depth_weight =
+      relocating ? std::max(p.bubble_depth_weight, p.relocate_depth_weight) : p.bubble_depth_weight;
+  if (depth_weight > 0.0 && plan_count % kDepthMaxAgePlans == 0) {
+    std::unordered_set<std::uint64_t> live;
+    live.reserve(cands.size());
+    for (const auto& cv : cands) live.insert(cv.uid);
+    for (auto it = unknown_depth.begin(); it != unknown_depth.end();)
+      it = live.count(it->first) ? std::next(it) : unknown_depth.erase(it);
+  }
+  const auto depthOf = [&](const CachedViewpoint& cv) {
+    auto it = unknown_depth.find(cv.uid);
+    if (it != unknown_depth.end() && plan_count - it->second.second < kDepthMaxAgePlans) return it->second.first;
+    const double d = unknownDepth(cv.vp);
+    unknown_depth[cv.uid] = {d, plan_count};
+    return d;
+  };
+  const auto factor = [&](const CachedViewpoint& cv) {
+    double f = 1.0;
+    if (unknown_weight > 0.0) f *= 1.0 + unknown_weight * unknownShare(cv.vp.cluster_id);
+    if (depth_weight > 0.0) f *= 1.0 + depth_weight * depthOf(cv);
+    return f;
+  };
   std::vector<std::pair<double, std::size_t>> order;
   order.reserve(cands.size());
   const double lambda = rankingLambda();
@@ -758,18 +818,18 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   }
   r.stats.viewpoints = order.size();
   const auto byGain = [](const auto& x, const auto& y) { return x.first > y.first; };
-  if (unknown_weight > 0.0) {
+  if (unknown_weight > 0.0 || depth_weight > 0.0) {
     std::stable_sort(order.begin(), order.end(), byGain);
-    // The factor is in [1, 1 + weight]: once a base gain times the largest
-    // factor falls below the n_q-th best weighted gain so far, no later
-    // viewpoint can enter the queue (only those are weighted; on
-    // Forest/MID360 thousands of clusters are new in every plan).
-    const double top = 1.0 + unknown_weight;
+    // The factor is in [1, (1 + weight) (1 + depth weight)]: once a base
+    // gain times the largest factor falls below the n_q-th best weighted
+    // gain so far, no later viewpoint can enter the queue (only those are
+    // weighted; on Forest/MID360 thousands of clusters are new in every plan).
+    const double top = (1.0 + unknown_weight) * (1.0 + depth_weight);
     std::vector<double> best;  // min-heap of the n_q best weighted gains
     std::size_t k = 0;
     for (; k < order.size(); ++k) {
       if (best.size() >= p.n_q && order[k].first * top < best.front()) break;
-      order[k].first *= 1.0 + unknown_weight * unknownShare(cands[order[k].second].vp.cluster_id);
+      order[k].first *= factor(cands[order[k].second]);
       best.push_back(order[k].first);
       std::push_heap(best.begin(), best.end(), std::greater<double>());
       if (best.size() > p.n_q) {

@@ -103,6 +103,34 @@ double unknownShareOracle(const Explorer& ex, const Vec3d& o) {
   return n > 0 ? static_cast<double>(unk) / n : 0.0;
 }
 
+/// The unknown depth behind a viewpoint's frontier (ExplorerParams::
+/// bubble_depth_weight), from its definition: over up to 32 covered cells
+/// (evenly strided), the unknown cells beyond each along the ray from the
+/// viewpoint, in map-resolution steps, until an occupied cell, the box or
+/// 4 m; the mean, as a length over the 4 m.
+double unknownDepthOracle(const Explorer& ex, const viewpoint::Viewpoint& v) {
+  const std::size_t n = v.covered_cells.size();
+  if (n == 0) return 0.0;
+  const std::size_t m = std::min<std::size_t>(n, 32);
+  const double step = ex.grid().resolution(), cap = 4.0;
+  double sum = 0.0;
+  for (std::size_t j = 0; j < m; ++j) {
+    const Vec3d q = v.covered_cells[j * n / m];
+    const Vec3d dir = (q - v.position).normalized();
+    const map::CellKey kq = ex.grid().coordToKey(q);
+    double unknown = 0.0;
+    for (int i = 1; i * step <= cap + 1e-9; ++i) {
+      const Vec3d x = q + (i * step) * dir;
+      if (!ex.params().box.contains(x)) break;
+      if (ex.grid().coordToKey(x) == kq) continue;
+      if (ex.grid().isOccupied(x)) break;
+      unknown += ex.grid().isUnknown(x) ? step : 0.0;
+    }
+    sum += std::min(1.0, unknown / cap);
+  }
+  return sum / static_cast<double>(m);
+}
+
 /// No candidate outside the plan's queue has a gain above the queue's last
 /// entry (by `gain`, the test's oracle), within rel * last + abs.
 template <class Gain>
@@ -375,13 +403,18 @@ INSTANTIATE_TEST_SUITE_P(Strategies, PlanInvariants,
 TEST(Explorer, BubbleUnknownWeightFollowsItsDefinition) {
   Warm w(test_scenes::smallPillars());
   w.params.bubble_unknown_weight = 2.0;
-  w.ex = std::make_unique<Explorer>(w.params);
-  for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
-  const auto r = w.ex->plan(w.state);
+  // A first target whose trajectory fails is skipped by the next attempt:
+  // the check against every candidate below holds for the first attempt, so
+  // the warm-up (spin of 8-16 scans) is the first whose plan needs one.
+  explorer::PlanResult r;
+  for (const int scans : {12, 10, 14, 8, 16, 20, 24, 30, 36}) {
+    w.ex = std::make_unique<Explorer>(w.params);
+    for (int i = 0; i < scans; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+    r = w.ex->plan(w.state);
+    if (r.stats.targets_tried == 1) break;
+  }
   ASSERT_FALSE(r.queue.empty()) << r.message;
-  // (A first target whose trajectory failed is skipped by the next attempt:
-  // the check against every candidate below holds for the first attempt.)
-  ASSERT_EQ(r.stats.trajectory_attempts, 1u);
+  ASSERT_EQ(r.stats.targets_tried, 1u);
   const ExplorerParams& p = w.ex->params();
   std::map<std::uint64_t, Vec3d> centroid;
   for (const auto& c : w.ex->clusters()) centroid[c.id] = c.centroid;
@@ -515,6 +548,104 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   EXPECT_NO_THROW(Explorer{off});
 }
 
+// The unobservable-frontier rule (frontier_dead_after_scans): a frontier
+// cell is ignored once its unknown side was in view and unoccluded in that
+// many scans and stayed unknown. Seen through a doorway at an angle, the
+// frontier at the edge of the lit wedge is itself in plain view, but the
+// room behind it is hidden by the door jamb: such cells must stay alive
+// (they once died as the vehicle flew past, and with them whole rooms of
+// the Building scene). Positive control: with a believed FoV wider than the
+// LiDAR's, the cells whose unknown side lies in the believed FoV, in plain
+// view, but which no ray reaches, do die.
+namespace {
+sim::Scene corridorWithDoor() {
+  sim::Scene s;
+  s.name = "corridor_with_door";
+  s.occupancy = sim::VoxelGrid(Aabb(Vec3d(-0.2, -0.2, -0.2), Vec3d(10.2, 7.2, 2.7)), 0.1);
+  s.occupancy.fillBox(Aabb(Vec3d(-0.2, -0.2, -0.2), Vec3d(10.2, 7.2, 0.0)));  // floor
+  s.occupancy.fillBox(Aabb(Vec3d(-0.2, -0.2, 2.5), Vec3d(10.2, 7.2, 2.7)));   // ceiling
+  s.occupancy.fillBox(Aabb(Vec3d(-0.2, -0.2, 0.0), Vec3d(0.0, 7.2, 2.5)));    // outer walls
+  s.occupancy.fillBox(Aabb(Vec3d(10.0, -0.2, 0.0), Vec3d(10.2, 7.2, 2.5)));
+  s.occupancy.fillBox(Aabb(Vec3d(-0.2, -0.2, 0.0), Vec3d(10.2, 0.0, 2.5)));
+  s.occupancy.fillBox(Aabb(Vec3d(-0.2, 7.0, 0.0), Vec3d(10.2, 7.2, 2.5)));
+  // The corridor y in [0, 2] and the room y in [2.2, 7] share a wall with a
+  // 1 m doorway x in [4, 5] (2.1 m high).
+  s.occupancy.fillBox(Aabb(Vec3d(0.0, 2.0, 0.0), Vec3d(4.0, 2.2, 2.5)));
+  s.occupancy.fillBox(Aabb(Vec3d(5.0, 2.0, 0.0), Vec3d(10.0, 2.2, 2.5)));
+  s.occupancy.fillBox(Aabb(Vec3d(4.0, 2.0, 2.1), Vec3d(5.0, 2.2, 2.5)));
+  s.exploration_box = Aabb(Vec3d(0.0, 0.0, 0.0), Vec3d(10.0, 7.0, 2.5));
+  s.start_position = Vec3d(2.5, 1.0, 1.2);
+  s.start_yaw_rad = std::atan2(2.1 - 1.0, 4.5 - 2.5);  // the doorway in view, at an angle
+  s.finalize();
+  return s;
+}
+}  // namespace
+
+TEST(Explorer, FrontierBehindADoorJambStaysObservableAndUnreachableSidesDie) {
+  const sim::Scene scene = corridorWithDoor();
+  const sim::LidarModel lidar = test_scenes::testLidar();
+  const int kFaces[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  for (const bool wide_belief : {false, true}) {
+    SCOPED_TRACE(wide_belief ? "believed FoV 70 x 150 deg" : "believed FoV = the LiDAR's");
+    ExplorerParams params = test_scenes::explorerParamsFor(scene);
+    if (wide_belief) params.sensor.vertical_fov_rad = 150.0 * M_PI / 180.0;
+    ASSERT_EQ(params.frontier_dead_after_scans, 3u);
+    Explorer ex(params);
+    const Pose pose = lidar.sensorPose(scene.start_position, scene.start_yaw_rad);
+    const Vec3d o = pose.position;
+    for (int i = 0; i < 8; ++i) {
+      PointCloud pc;
+      lidar.scan(scene.occupancy, pose, 0.1 * i, pc);
+      ASSERT_TRUE(ex.addScan(pc));
+    }
+    const SensorModel model(params.sensor);
+    const double res = ex.grid().resolution();
+    // Ground truth: the segment o -> u meets a wall more than 0.35 m before u.
+    const auto hidden = [&](const Vec3d& u) {
+      const double len = (u - o).norm();
+      for (double s = 0.0; s < len - 0.35; s += 0.02)
+        if (scene.occupancy.isOccupied(Vec3d(o + (u - o) * (s / len)))) return true;
+      return false;
+    };
+    std::size_t behind_jamb = 0, plain = 0, dead = 0, dead_plain = 0;
+    for (const auto& c : ex.clusters()) {
+      for (std::size_t i = 0; i < c.keys.size(); ++i) {
+        const Vec3d q = c.cellCentre(i);
+        const bool is_dead = ex.isUnobservableFrontier(q);
+        dead += is_dead;
+        if ((q - o).norm() > params.frontier_dead_range_m - 0.2 || !model.inView(o, pose.yaw(), q)) continue;
+        bool all_hidden = true, any_plain = false;
+        for (const auto& f : kFaces) {
+          const Vec3d u = q + res * Vec3d(f[0], f[1], f[2]);
+          if (!ex.grid().isUnknown(u)) continue;
+          const bool h = hidden(u);
+          all_hidden = all_hidden && h;
+          any_plain = any_plain || (!h && model.inView(o, pose.yaw(), u));
+        }
+        if (all_hidden && q.y() > 2.25) {
+          ++behind_jamb;
+          EXPECT_FALSE(is_dead) << "frontier in the room at " << q.transpose()
+                                << " died though its unknown side is hidden by the wall";
+        }
+        if (any_plain && !all_hidden) {
+          ++plain;
+          dead_plain += is_dead;
+        }
+      }
+    }
+    // Not vacuous: the wedge's edges in the room are in range and in view.
+    EXPECT_GE(behind_jamb, 20u);
+    if (wide_belief) {
+      // Under the LiDAR's real FoV the floor close in front is never lit:
+      // the edge of what it cleared has its unknown side in the believed FoV.
+      EXPECT_GE(dead_plain, 20u);
+      EXPECT_GT(dead_plain * 2, plain) << dead_plain << " of " << plain;
+    }
+    std::printf("[ believed %s ] behind the jamb %zu (alive), plain-view %zu (dead %zu), dead in all %zu\n",
+                wide_belief ? "wide" : "true", behind_jamb, plain, dead_plain, dead);
+  }
+}
+
 // relocate_unknown_weight: while relocating (and only then), the Bubble gain
 // is also multiplied by 1 + k u (u: the unknown share around the cluster),
 // so a doorway to unseen space outranks the leftovers the weak decay alone
@@ -541,8 +672,8 @@ TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
     // The queue is the n_q best of all candidates only on a plan's first
     // attempt, and until a target failed (it is skipped by the next plans);
     // the gains of the queued viewpoints follow the definition always.
-    const bool check_selection = !failed_before && r.stats.trajectory_attempts == 1u;
-    failed_before = failed_before || r.stats.trajectory_attempts != 1u;
+    const bool check_selection = !failed_before && r.stats.targets_tried == 1u;
+    failed_before = failed_before || r.stats.targets_tried != 1u;
     (relocating ? relocating_plans : normal_plans) += 1;
     std::map<std::uint64_t, Vec3d> centroid;
     for (const auto& c : w.ex->clusters()) centroid[c.id] = c.centroid;
@@ -580,6 +711,82 @@ TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
       EXPECT_NE(std::string(e.what()).find("ExplorerParams.relocate_unknown_weight"), std::string::npos) << e.what();
     }
   }
+}
+
+// bubble_depth_weight / relocate_depth_weight: the Bubble gain times
+// 1 + k d, d the unknown depth behind the viewpoint's frontier (the oracle
+// above); always (bubble_depth_weight) or only while relocating; the queue
+// is the n_q best by that gain.
+TEST(Explorer, DepthWeightsFollowTheirDefinition) {
+  for (const bool only_relocating : {false, true})
+  for (const int scans : {12, 16, 20, 24, 30, 36}) {
+    // The warm-up spin: the first whose plans check the selection (a first
+    // target whose trajectory fails makes the later plans skip it).
+    SCOPED_TRACE(std::string(only_relocating ? "relocate_depth_weight = 4" : "bubble_depth_weight = 4") +
+                 ", warm-up of " + std::to_string(scans) + " scans");
+    Warm w(test_scenes::smallPillars());
+    w.params.relocate_window_s = 3.0;
+    w.params.relocate_lambda_factor = 0.1;
+    w.params.stagnation_window_s = 1000.0;  // no Finished in this test
+    w.params.relocate_unknown_weight = 0.0;  // the depth weight alone
+    (only_relocating ? w.params.relocate_depth_weight : w.params.bubble_depth_weight) = 4.0;
+    w.ex = std::make_unique<Explorer>(w.params);
+    for (int i = 0; i < scans; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+    const double t0 = 0.1 * scans;
+    const ExplorerParams& p = w.ex->params();
+    std::set<double> depths;
+    int weighted_plans = 0, selection_checks = 0;
+    bool failed_before = false;
+    for (int k = 0; k < 6; ++k) {
+      w.state.stamp_s = t0 + 1.0 * k;
+      const auto r = w.ex->plan(w.state);
+      SCOPED_TRACE("plan " + std::to_string(k) + ": " + r.message);
+      ASSERT_EQ(r.stats.relocating, w.state.stamp_s - t0 >= 3.0 - 1e-9);
+      ASSERT_FALSE(r.queue.empty());
+      const bool weighted = !only_relocating || r.stats.relocating;
+      weighted_plans += weighted;
+      // As in the unknown-weight tests: the selection holds on a first
+      // attempt until a target failed; the queued gains always.
+      const bool check_selection = !failed_before && r.stats.targets_tried == 1u;
+      failed_before = failed_before || r.stats.targets_tried != 1u;
+      const double lambda = r.stats.relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m;
+      const auto gain = [&](const viewpoint::Viewpoint& v) {
+        return v.sphere_radius_m * static_cast<double>(v.coverage) *
+               (1.0 + (weighted ? 4.0 * unknownDepthOracle(*w.ex, v) : 0.0)) *
+               std::exp(-lambda * (v.position - w.state.position).norm());
+      };
+      for (std::size_t i = 0; i < r.queue.size(); ++i) {
+        EXPECT_NEAR(r.queue_gains[i], gain(r.queue[i]), 1e-9 * r.queue_gains[i]) << i;
+        if (i > 0) {
+          EXPECT_GE(r.queue_gains[i - 1], r.queue_gains[i]);
+        }
+        if (weighted) depths.insert(unknownDepthOracle(*w.ex, r.queue[i]));
+      }
+      if (!check_selection) continue;
+      ++selection_checks;
+      expectQueueHoldsTheBest(*w.ex, r, gain, 1e-9, 0.0);
+    }
+    EXPECT_EQ(weighted_plans, only_relocating ? 3 : 6);
+    EXPECT_GE(depths.size(), 2u) << "the weight makes no difference in this scene";
+    EXPECT_GT(*depths.rbegin(), 0.1);
+    if (selection_checks > 0) break;
+    ASSERT_NE(scans, 36) << "no warm-up gave a plan whose first target was flown";
+  }
+  // Off by default; bad values are named.
+  EXPECT_EQ(ExplorerParams{}.bubble_depth_weight, 0.0);
+  EXPECT_EQ(ExplorerParams{}.relocate_depth_weight, 0.0);
+  for (const bool reloc : {false, true})
+    for (double bad : {-1.0, 101.0, kNaN}) {
+      ExplorerParams b = test_scenes::explorerParamsFor(test_scenes::smallPillars());
+      (reloc ? b.relocate_depth_weight : b.bubble_depth_weight) = bad;
+      const std::string field = reloc ? "ExplorerParams.relocate_depth_weight" : "ExplorerParams.bubble_depth_weight";
+      try {
+        Explorer ex(b);
+        ADD_FAILURE() << "no throw for " << field << " " << bad;
+      } catch (const InvalidArgument& e) {
+        EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+      }
+    }
 }
 
 // Stagnation: once the map grew by less than stagnation_growth over the

@@ -291,6 +291,19 @@ struct ExplorerParams {
   /// AVIA s2-s4 against 742 / 992 / 733 s; MID360 929 / 598 / 846 s against
   /// 940 / 598 / 909 s; seed 1 the same flights).
   double relocate_unknown_weight = 8.0;
+  /// Bubble: weight of the unknown depth behind a viewpoint's frontier,
+  /// w *= 1 + bubble_depth_weight * d, with d in [0, 1] the mean, over up to
+  /// 32 of the cells it covers, of the unknown cells beyond the cell along
+  /// the ray from the viewpoint (until an occupied cell, the box or 4 m),
+  /// as a length over the 4 m. A doorway to an unseen room scores near 1; a
+  /// leftover beside a seen wall near 0, because the wall's surface is
+  /// known and stops the ray (the unknown share above counts the wall's
+  /// never-seen inside too). Combines with the unknown weight by product.
+  /// 0 = off (the default). [0, 100].
+  double bubble_depth_weight = 0.0;
+  /// The same weight while relocating (the larger of the two applies).
+  /// 0 = off (the default). [0, 100].
+  double relocate_depth_weight = 0.0;
 
   /// When Finished, fly back to the position of the first plan().
   bool return_home = false;
@@ -329,7 +342,11 @@ struct PlanStats {
   std::size_t straight_line_costs = 0; ///< entries settled by the straight-line shortcut
   std::size_t cached_costs = 0;        ///< entries reused from earlier plans
   std::size_t unreachable = 0;         ///< candidates dropped as unreachable
-  std::size_t trajectory_attempts = 0;
+  std::size_t trajectory_attempts = 0; ///< seeds tried through corridor, optimiser and checks
+  /// Targets tried: one whose trajectory fails is skipped and the strategy
+  /// asked again (up to 3 per plan); 1 = the queue and tour are the first
+  /// the strategy made.
+  std::size_t targets_tried = 0;
   /// Attempts rejected before the optimiser: a sensor blind below (MID360)
   /// whose seed path goes over ground it has not seen (see planTrajectory).
   std::size_t seed_below_rejections = 0;
@@ -450,6 +467,10 @@ class Explorer {
   const PlanResult& lastPlan() const;
   /// True when the known grid says the cell centre is Free or Occupied.
   bool isKnown(const Vec3d& p) const;
+  /// True when the cell holding `p` was declared unobservable frontier
+  /// (ExplorerParams::frontier_dead_after_scans): the planner ignores it.
+  /// False for non-finite points and when the rule is off.
+  bool isUnobservableFrontier(const Vec3d& p) const;
 
   struct ScanStats {
     std::size_t scans = 0;
