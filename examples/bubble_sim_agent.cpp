@@ -23,6 +23,7 @@ const std::map<std::string, Setter>& setters() {
   using P = bubble::explorer::ExplorerParams;
   static const std::map<std::string, Setter> m = {
       {"fly_through", [](P& p, double v) { p.fly_through = v != 0.0; }},
+      {"frontier_dead_unknown_side", [](P& p, double v) { p.frontier_dead_unknown_side = v != 0.0; }},
       {"bubble_gain", [](P& p, double v) {
          // 0 sphere_radius, 1 coverage, 2 radius_times_coverage
          if (v != 0.0 && v != 1.0 && v != 2.0) throw std::runtime_error("--param bubble_gain expects 0, 1 or 2");

@@ -362,33 +362,40 @@ void Explorer::Impl::observeFrontier(const PointCloud& scan) {
       // so the order does not change the outcome.
       if (!sensor_model.inView(o, yaw, q)) continue;
       if (isDead(c.keys[i])) continue;
-      // What must be in view is the cell's unknown side, not the cell: the
-      // unknown face neighbour the ray through the cell enters (the one
-      // facing most away from the sensor). Seen through a doorway at an
-      // angle, the frontier at the edge of the lit wedge is itself in view,
-      // but the room behind it is hidden by the door jamb: counting such
-      // scans declared whole rooms' frontier dead as the vehicle flew past
-      // the door (Building, docs/benchmarks.md, explorer, session 17).
-      const map::CellKey& k = c.keys[i];
-      map::CellKey u;
-      double best = -std::numeric_limits<double>::infinity();
-      for (const auto& f : kFaces) {
-        const map::CellKey n(k.x + f[0], k.y + f[1], k.z + f[2]);
-        if (acc.state(n) != map::CellState::Unknown) continue;
-        const double along = f[0] * (q.x() - o.x()) + f[1] * (q.y() - o.y()) + f[2] * (q.z() - o.z());
-        if (along > best) {
-          best = along;
-          u = n;
+      if (!p.frontier_dead_unknown_side) {
+        // A ray to a cell hugging a surface clips the surface cells next to
+        // it at grazing angles; only an obstacle well before the cell occludes.
+        const auto hit = grid.castRay(o, q, /*unknown_blocks=*/false);
+        if (hit.blocked && (hit.point - q).norm() > 1.5 * p.map_resolution_m) continue;
+      } else {
+        // What must be in view is the cell's unknown side, not the cell: the
+        // unknown face neighbour the ray through the cell enters (the one
+        // facing most away from the sensor). Seen through a doorway at an
+        // angle, the frontier at the edge of the lit wedge is itself in view,
+        // but the room behind it is hidden by the door jamb (the first
+        // branch counts such scans, and the room's frontier dies as the
+        // vehicle flies past the door).
+        const map::CellKey& k = c.keys[i];
+        map::CellKey u;
+        double best = -std::numeric_limits<double>::infinity();
+        for (const auto& f : kFaces) {
+          const map::CellKey n(k.x + f[0], k.y + f[1], k.z + f[2]);
+          if (acc.state(n) != map::CellState::Unknown) continue;
+          const double along = f[0] * (q.x() - o.x()) + f[1] * (q.y() - o.y()) + f[2] * (q.z() - o.z());
+          if (along > best) {
+            best = along;
+            u = n;
+          }
         }
+        if (!(best > -std::numeric_limits<double>::infinity())) continue;  // no longer frontier
+        const Vec3d uc = grid.keyToCoord(u);
+        if (!sensor_model.inView(o, yaw, uc)) continue;
+        // A ray hugging a surface clips the surface cells next to it at
+        // grazing angles; only an obstacle well before the unknown cell (more
+        // than the frontier cell and a half beyond it) occludes.
+        const auto hit = grid.castRay(o, uc, /*unknown_blocks=*/false);
+        if (hit.blocked && (hit.point - uc).norm() > 2.5 * p.map_resolution_m) continue;
       }
-      if (!(best > -std::numeric_limits<double>::infinity())) continue;  // no longer frontier
-      const Vec3d uc = grid.keyToCoord(u);
-      if (!sensor_model.inView(o, yaw, uc)) continue;
-      // A ray hugging a surface clips the surface cells next to it at
-      // grazing angles; only an obstacle well before the unknown cell (more
-      // than the frontier cell and a half beyond it) occludes.
-      const auto hit = grid.castRay(o, uc, /*unknown_blocks=*/false);
-      if (hit.blocked && (hit.point - uc).norm() > 2.5 * p.map_resolution_m) continue;
       std::uint16_t& n = seenCount(c.keys[i]);
       if (++n >= p.frontier_dead_after_scans) {
         ++dead_cells;

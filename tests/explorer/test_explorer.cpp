@@ -548,15 +548,15 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   EXPECT_NO_THROW(Explorer{off});
 }
 
-// The unobservable-frontier rule (frontier_dead_after_scans): a frontier
-// cell is ignored once its unknown side was in view and unoccluded in that
-// many scans and stayed unknown. Seen through a doorway at an angle, the
-// frontier at the edge of the lit wedge is itself in plain view, but the
-// room behind it is hidden by the door jamb: such cells must stay alive
-// (they once died as the vehicle flew past, and with them whole rooms of
-// the Building scene). Positive control: with a believed FoV wider than the
-// LiDAR's, the cells whose unknown side lies in the believed FoV, in plain
-// view, but which no ray reaches, do die.
+// The unobservable-frontier rule (frontier_dead_after_scans) with
+// frontier_dead_unknown_side: a frontier cell is ignored once its unknown
+// side was in view and unoccluded in that many scans and stayed unknown.
+// Seen through a doorway at an angle, the frontier at the edge of the lit
+// wedge is itself in plain view, but the room behind it is hidden by the
+// door jamb: such cells must stay alive (with the default rule, which asks
+// only for the cell in view, some die: checked too). Positive control: with
+// a believed FoV wider than the LiDAR's, the cells whose unknown side lies
+// in the believed FoV, in plain view, but which no ray reaches, do die.
 namespace {
 sim::Scene corridorWithDoor() {
   sim::Scene s;
@@ -581,13 +581,16 @@ sim::Scene corridorWithDoor() {
 }
 }  // namespace
 
-TEST(Explorer, FrontierBehindADoorJambStaysObservableAndUnreachableSidesDie) {
+TEST(Explorer, UnknownSideRuleKeepsFrontierBehindADoorJambAndUnreachableSidesDie) {
   const sim::Scene scene = corridorWithDoor();
   const sim::LidarModel lidar = test_scenes::testLidar();
   const int kFaces[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
-  for (const bool wide_belief : {false, true}) {
-    SCOPED_TRACE(wide_belief ? "believed FoV 70 x 150 deg" : "believed FoV = the LiDAR's");
+  EXPECT_FALSE(ExplorerParams{}.frontier_dead_unknown_side);
+  for (const int mode : {0, 1, 2}) {  // unknown side: believed FoV = the LiDAR's, wider; 2: the cell (default)
+    const bool wide_belief = mode == 1;
+    SCOPED_TRACE(mode == 2 ? "the default rule" : wide_belief ? "believed FoV 70 x 150 deg" : "believed FoV = the LiDAR's");
     ExplorerParams params = test_scenes::explorerParamsFor(scene);
+    params.frontier_dead_unknown_side = mode != 2;
     if (wide_belief) params.sensor.vertical_fov_rad = 150.0 * M_PI / 180.0;
     ASSERT_EQ(params.frontier_dead_after_scans, 3u);
     Explorer ex(params);
@@ -607,7 +610,7 @@ TEST(Explorer, FrontierBehindADoorJambStaysObservableAndUnreachableSidesDie) {
         if (scene.occupancy.isOccupied(Vec3d(o + (u - o) * (s / len)))) return true;
       return false;
     };
-    std::size_t behind_jamb = 0, plain = 0, dead = 0, dead_plain = 0;
+    std::size_t behind_jamb = 0, plain = 0, dead = 0, dead_plain = 0, dead_behind = 0;
     for (const auto& c : ex.clusters()) {
       for (std::size_t i = 0; i < c.keys.size(); ++i) {
         const Vec3d q = c.cellCentre(i);
@@ -624,8 +627,11 @@ TEST(Explorer, FrontierBehindADoorJambStaysObservableAndUnreachableSidesDie) {
         }
         if (all_hidden && q.y() > 2.25) {
           ++behind_jamb;
-          EXPECT_FALSE(is_dead) << "frontier in the room at " << q.transpose()
-                                << " died though its unknown side is hidden by the wall";
+          dead_behind += is_dead;
+          if (mode != 2) {
+            EXPECT_FALSE(is_dead) << "frontier in the room at " << q.transpose()
+                                  << " died though its unknown side is hidden by the wall";
+          }
         }
         if (any_plain && !all_hidden) {
           ++plain;
@@ -635,14 +641,17 @@ TEST(Explorer, FrontierBehindADoorJambStaysObservableAndUnreachableSidesDie) {
     }
     // Not vacuous: the wedge's edges in the room are in range and in view.
     EXPECT_GE(behind_jamb, 20u);
+    if (mode == 2) {
+      EXPECT_GE(dead_behind, 20u) << "the default rule asks for the cell only";
+    }
     if (wide_belief) {
       // Under the LiDAR's real FoV the floor close in front is never lit:
       // the edge of what it cleared has its unknown side in the believed FoV.
       EXPECT_GE(dead_plain, 20u);
       EXPECT_GT(dead_plain * 2, plain) << dead_plain << " of " << plain;
     }
-    std::printf("[ believed %s ] behind the jamb %zu (alive), plain-view %zu (dead %zu), dead in all %zu\n",
-                wide_belief ? "wide" : "true", behind_jamb, plain, dead_plain, dead);
+    std::printf("[ mode %d ] behind the jamb %zu (dead %zu), plain-view %zu (dead %zu), dead in all %zu\n", mode,
+                behind_jamb, dead_behind, plain, dead_plain, dead);
   }
 }
 

@@ -236,6 +236,17 @@ struct ExplorerParams {
   /// surfaces, slits). 0 = never. [0, 60000].
   std::size_t frontier_dead_after_scans = 3;
   double frontier_dead_range_m = 4.0;  ///< > 0
+  /// What must be in view and unoccluded for a scan to count: false (the
+  /// default) the frontier cell; true its unknown side (the unknown face
+  /// neighbour the ray through the cell enters next). Seen through a doorway
+  /// at an angle, the frontier at the edge of the lit wedge is in plain view
+  /// while the room behind it is hidden by the door jamb: with false such
+  /// cells die as the vehicle flies past. true keeps them, but also keeps the
+  /// shadow edges behind every trunk: Forest seed 1 reached 98% at 923 s
+  /// (AVIA) and 692 s (MID360) against 747 s and 659 s; Building seed 1
+  /// 63.3% at 1,200 s (64.0%), without a limit Finished at 85.7% (88.3%)
+  /// (docs/benchmarks.md, explorer, "Session 17 (lead)").
+  bool frontier_dead_unknown_side = false;
 
   /// Finished also when the number of known cells grew by less than
   /// stagnation_growth (relative, >= 0) over the last stagnation_window_s of
