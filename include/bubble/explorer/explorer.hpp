@@ -310,7 +310,11 @@ struct ExplorerParams {
   /// leftover beside a seen wall near 0, because the wall's surface is
   /// known and stops the ray (the unknown share above counts the wall's
   /// never-seen inside too). Combines with the unknown weight by product.
-  /// 0 = off (the default). [0, 100].
+  /// 0 = off (the default). [0, 100]. Measured with 8 (1,200 s, AVIA unless
+  /// named; docs/benchmarks.md, explorer, "Session 17 (lead)"): Building
+  /// seeds 1-4 66.8 / 61.1 / 65.7 / 64.3%, mean 64.5% (61.4% off); Forest
+  /// seed 1 98% at 691 s (747 s off), MID360 at 732 s (659 s off): a
+  /// setting for indoor scenes, off by default.
   double bubble_depth_weight = 0.0;
   /// The same weight while relocating (the larger of the two applies).
   /// 0 = off (the default). [0, 100].
