@@ -748,9 +748,11 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   // or another weight, ExplorerParams::bubble_gain).
   // The unknown share around a cluster (bubble_unknown_weight), once per
   // cluster id: a cluster the map changed near gets a new id.
-  // While relocating, relocate_unknown_weight when it is the larger.
-  const double unknown_weight =
-      relocating ? std::max(p.bubble_unknown_weight, p.relocate_unknown_weight) : p.bubble_unknown_weight;
+  // While relocating, the relocate_* weights when they are the larger.
+  const auto inForce = [&](double always, double while_relocating) {
+    return relocating ? std::max(always, while_relocating) : always;
+  };
+  const double unknown_weight = inForce(p.bubble_unknown_weight, p.relocate_unknown_weight);
   std::unordered_map<std::uint64_t, const frontier::FrontierCluster*> by_id;
   if (unknown_weight > 0.0) {
     by_id.reserve(fe.clusters().size());
@@ -782,8 +784,7 @@ void Explorer::Impl::planBubble(const VehicleState& s, PlanResult& r) {
   };
   // The unknown depth behind each viewpoint's frontier (bubble_depth_weight),
   // by uid, recomputed when older than kDepthMaxAgePlans plans.
-  const double depth_weight =
-      relocating ? std::max(p.bubble_depth_weight, p.relocate_depth_weight) : p.bubble_depth_weight;
+  const double depth_weight = inForce(p.bubble_depth_weight, p.relocate_depth_weight);
   if (depth_weight > 0.0 && plan_count % kDepthMaxAgePlans == 0) {
     std::unordered_set<std::uint64_t> live;
     live.reserve(cands.size());

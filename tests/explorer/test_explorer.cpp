@@ -131,6 +131,16 @@ double unknownDepthOracle(const Explorer& ex, const viewpoint::Viewpoint& v) {
   return sum / static_cast<double>(m);
 }
 
+/// Constructing an Explorer from `p` throws InvalidArgument naming `field`.
+void expectRejected(const ExplorerParams& p, const std::string& field) {
+  try {
+    Explorer ex(p);
+    ADD_FAILURE() << "no throw for " << field;
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+  }
+}
+
 /// No candidate outside the plan's queue has a gain above the queue's last
 /// entry (by `gain`, the test's oracle), within rel * last + abs.
 template <class Gain>
@@ -161,12 +171,7 @@ TEST(ExplorerParams, DefaultsAreValidWithABox) {
 TEST(ExplorerParams, BadFieldsAreNamed) {
   const auto expectField = [](ExplorerParams p, const std::string& field) {
     p.box = Aabb(Vec3d(0, 0, 0), Vec3d(4, 4, 2));
-    try {
-      Explorer ex(p);
-      ADD_FAILURE() << "no throw for " << field;
-    } catch (const InvalidArgument& e) {
-      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
-    }
+    expectRejected(p, field);
   };
   ExplorerParams p;
   p.v_max_mps = -1;
@@ -435,15 +440,11 @@ TEST(Explorer, BubbleUnknownWeightFollowsItsDefinition) {
   expectQueueHoldsTheBest(*w.ex, r, gain, 1e-9, 0.0);
   // Off by default; a bad value is named.
   EXPECT_EQ(ExplorerParams{}.bubble_unknown_weight, 0.0);
-  ExplorerParams bad = w.params;
-  bad.bubble_unknown_weight = -1.0;
-  EXPECT_THROW(Explorer{bad}, InvalidArgument);
-  bad.bubble_unknown_weight = kNaN;
-  try {
-    Explorer ex(bad);
-    ADD_FAILURE() << "no throw";
-  } catch (const InvalidArgument& e) {
-    EXPECT_NE(std::string(e.what()).find("ExplorerParams.bubble_unknown_weight"), std::string::npos) << e.what();
+  for (double bad : {-1.0, kNaN}) {
+    ExplorerParams b = w.params;
+    b.bubble_unknown_weight = bad;
+    SCOPED_TRACE(bad);
+    expectRejected(b, "ExplorerParams.bubble_unknown_weight");
   }
 }
 
@@ -531,17 +532,14 @@ TEST(Explorer, RelocationWeakensTheDistanceDecayOnlyWhileTheMapDoesNotGrow) {
   for (double bad : {-1.0, 0.5, 2.0e4, kNaN}) {
     ExplorerParams b = w.params;
     b.relocate_window_s = bad;
-    try {
-      Explorer ex(b);
-      ADD_FAILURE() << "no throw for relocate_window_s " << bad;
-    } catch (const InvalidArgument& e) {
-      EXPECT_NE(std::string(e.what()).find("ExplorerParams.relocate_window_s"), std::string::npos) << e.what();
-    }
+    SCOPED_TRACE(bad);
+    expectRejected(b, "ExplorerParams.relocate_window_s");
   }
   for (double bad : {-0.1, 1.5, kNaN}) {
     ExplorerParams b = w.params;
     b.relocate_lambda_factor = bad;
-    EXPECT_THROW(Explorer{b}, InvalidArgument) << bad;
+    SCOPED_TRACE(bad);
+    expectRejected(b, "ExplorerParams.relocate_lambda_factor");
   }
   ExplorerParams off = w.params;
   off.relocate_window_s = 0.0;
@@ -713,12 +711,8 @@ TEST(Explorer, RelocationWeighsTheUnknownSpaceAroundClustersWhenAsked) {
   for (double bad : {-1.0, 101.0, kNaN}) {
     ExplorerParams b = w.params;
     b.relocate_unknown_weight = bad;
-    try {
-      Explorer ex(b);
-      ADD_FAILURE() << "no throw for relocate_unknown_weight " << bad;
-    } catch (const InvalidArgument& e) {
-      EXPECT_NE(std::string(e.what()).find("ExplorerParams.relocate_unknown_weight"), std::string::npos) << e.what();
-    }
+    SCOPED_TRACE(bad);
+    expectRejected(b, "ExplorerParams.relocate_unknown_weight");
   }
 }
 
@@ -788,13 +782,8 @@ TEST(Explorer, DepthWeightsFollowTheirDefinition) {
     for (double bad : {-1.0, 101.0, kNaN}) {
       ExplorerParams b = test_scenes::explorerParamsFor(test_scenes::smallPillars());
       (reloc ? b.relocate_depth_weight : b.bubble_depth_weight) = bad;
-      const std::string field = reloc ? "ExplorerParams.relocate_depth_weight" : "ExplorerParams.bubble_depth_weight";
-      try {
-        Explorer ex(b);
-        ADD_FAILURE() << "no throw for " << field << " " << bad;
-      } catch (const InvalidArgument& e) {
-        EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
-      }
+      SCOPED_TRACE(bad);
+      expectRejected(b, reloc ? "ExplorerParams.relocate_depth_weight" : "ExplorerParams.bubble_depth_weight");
     }
 }
 
@@ -864,12 +853,8 @@ TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTargetOrRelocating) {
   for (double bad : {-0.1, kNaN, std::numeric_limits<double>::infinity()}) {
     ExplorerParams b = test_scenes::explorerParamsFor(test_scenes::smallPillars());
     b.stagnation_far_target_m = bad;
-    try {
-      Explorer ex(b);
-      ADD_FAILURE() << "no throw for stagnation_far_target_m " << bad;
-    } catch (const InvalidArgument& e) {
-      EXPECT_NE(std::string(e.what()).find("ExplorerParams.stagnation_far_target_m"), std::string::npos) << e.what();
-    }
+    SCOPED_TRACE(bad);
+    expectRejected(b, "ExplorerParams.stagnation_far_target_m");
   }
 }
 
