@@ -361,6 +361,11 @@ struct Explorer::Impl {
   double relocating_since_s = -1.0;
   /// The current relocation chose a target beyond stagnation_far_target_m.
   bool relocation_trip = false;
+  /// That trip: the stamp and A* path length of the plan that began it, and
+  /// whether the vehicle has arrived at (or passed) a target since.
+  double trip_since_s = -1.0;
+  double trip_length_m = 0.0;
+  bool trip_arrived = false;
   /// Stamp of the last plan that returned an Exploring trajectory (or of the first plan).
   double last_exploring_s = 0.0;
   // Frontier cells looked at from close range, unoccluded, in many scans but

@@ -165,6 +165,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     ++sk.visits;
     sk.until_plan = sk.visits >= 2 ? std::numeric_limits<std::size_t>::max()
                                    : plan_count + 1 + p.unreachable_skip_plans;
+    if (relocation_trip) trip_arrived = true;
   }
 
   {
@@ -186,6 +187,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   if (!relocating) {
     relocating_since_s = -1.0;
     relocation_trip = false;
+    trip_arrived = false;
   } else if (relocating_since_s < 0.0) {
     relocating_since_s = state.stamp_s;
   }
@@ -211,8 +213,16 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // vehicle on a trip (a target beyond stagnation_far_target_m: a Building
   // run ended 3 m before the target relocation had flown it 37 m toward,
   // 20 s after relocation began), or the plan below crosses to a far target.
+  // A trip that has not arrived yet also holds the end off until it could
+  // have been flown at a quarter of v_max (Building/AVIA seed 4 with
+  // bubble_depth_weight=8 ended 7 m short of a 56 m trip, one window after
+  // relocation began: the target had come nearer than the far threshold).
+  const bool trip_flying =
+      relocation_trip && !trip_arrived &&
+      state.stamp_s - trip_since_s < stagnation_window_s + 4.0 * trip_length_m / p.v_max_mps;
   const bool relocation_young =
-      relocating && relocation_trip && state.stamp_s - relocating_since_s < stagnation_window_s;
+      relocating && relocation_trip &&
+      (state.stamp_s - relocating_since_s < stagnation_window_s || trip_flying);
   const bool stagnant_end = stagnant && !relocation_young;
   const bool cross_if_far = stagnant_end && p.stagnation_far_target_m > 0.0;
   if (stagnant_end && !cross_if_far) return finishExploration("the map stopped growing");
@@ -270,8 +280,13 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     // Do not insist on a target we cannot fly to now.
     if (!ok) markUnreachable(target_uid);
   }
-  if (relocating && ok && p.stagnation_far_target_m > 0.0 && r.stats.path_length_m > p.stagnation_far_target_m)
+  if (relocating && ok && p.stagnation_far_target_m > 0.0 && r.stats.path_length_m > p.stagnation_far_target_m &&
+      !relocation_trip) {
     relocation_trip = true;
+    trip_since_s = state.stamp_s;
+    trip_length_m = r.stats.path_length_m;
+    trip_arrived = false;
+  }
   if (cross_if_far) {
     if (!ok || !(r.stats.path_length_m > p.stagnation_far_target_m)) {
       // Nothing far to cross to: Finished, with nothing of this plan's.

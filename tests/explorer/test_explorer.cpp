@@ -805,8 +805,11 @@ TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTargetOrRelocating) {
   // from 4.2. Relocation window 2 s: relocating from 3.2, young until 6.2 —
   // which delays the end only when relocation chose a target beyond the
   // threshold (a trip; with 1e3 it never does).
+  // A trip that has not arrived (the vehicle holds) holds the end off
+  // further, until 3.2 + 3 + 4 x its path length / v_max (end_s -1; see
+  // StagnantRelocationTripIsFlownToItsEnd).
   for (const Case c : {Case{0.0, 0.0, 4.2}, Case{1.0e3, 0.0, 4.2}, Case{-1.0, 0.0, 4.2}, Case{1.0e3, 2.0, 4.2},
-                       Case{-1.0, 2.0, 6.2}}) {
+                       Case{-1.0, 2.0, -1.0}}) {
     Warm w(test_scenes::smallPillars());
     w.params.stagnation_window_s = 3.0;
     w.params.relocate_window_s = c.reloc;
@@ -817,16 +820,24 @@ TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTargetOrRelocating) {
                  ", relocate_window_s " + std::to_string(c.reloc));
     // No scan between the plans: the map does not grow; the vehicle holds
     // its position.
-    for (int k = 0; k < 7; ++k) {
+    double end_s = c.end_s;
+    bool ended = false;
+    for (int k = 0; k < 30 && !ended; ++k) {
       w.state.stamp_s = 1.2 + 1.0 * k;
       const auto r = w.ex->plan(w.state);
       SCOPED_TRACE("plan " + std::to_string(k) + ": " + r.message);
-      if (w.state.stamp_s < c.end_s - 1e-9) {
+      if (end_s < 0.0 && r.stats.relocating) {
+        ASSERT_GT(r.stats.path_length_m, w.params.stagnation_far_target_m);  // the trip
+        end_s = w.state.stamp_s + w.params.stagnation_window_s + 4.0 * r.stats.path_length_m / w.params.v_max_mps;
+        ASSERT_GT(end_s, 6.2 + 1.0);
+      }
+      if (end_s < 0.0 || w.state.stamp_s < end_s - 1e-9) {
         EXPECT_EQ(r.status, PlanStatus::Exploring);
         EXPECT_FALSE(r.stats.crossing);
         if (k == 0) path_m = std::max(path_m, r.stats.path_length_m);
         continue;
       }
+      ended = true;
       if (c.far < 0.0) {
         // The target is farther than the threshold: cross to it.
         ASSERT_EQ(r.status, PlanStatus::Exploring);
@@ -844,9 +855,9 @@ TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTargetOrRelocating) {
         EXPECT_TRUE(r.tour.empty());
         EXPECT_TRUE(r.path.empty());
         EXPECT_FALSE(w.ex->lastPlan().hasTrajectory());
-        break;
       }
     }
+    EXPECT_TRUE(ended);
     ASSERT_GT(path_m, 1.0) << "the first target is too near for the test";
   }
   EXPECT_EQ(ExplorerParams{}.stagnation_far_target_m, 10.0);
@@ -855,6 +866,102 @@ TEST(Explorer, StagnantMapFinishesUnlessCrossingToAFarTargetOrRelocating) {
     b.stagnation_far_target_m = bad;
     SCOPED_TRACE(bad);
     expectRejected(b, "ExplorerParams.stagnation_far_target_m");
+  }
+}
+
+// A relocation trip that has not arrived holds the stagnation end off past
+// the window, also once its target has come nearer than
+// stagnation_far_target_m (Building/AVIA seed 4 ended 7 m short of a 56 m
+// trip), until arrival or until the trip could have been flown at a quarter
+// of v_max. The vehicle is put along the trip's path between plans; no scan,
+// so the map never grows.
+TEST(Explorer, StagnantRelocationTripIsFlownToItsEnd) {
+  // The first target's path length, for the far threshold (as above).
+  double path_m = -1.0;
+  {
+    Warm w(test_scenes::smallPillars());
+    w.state.stamp_s = 1.2;
+    path_m = w.ex->plan(w.state).stats.path_length_m;
+  }
+  ASSERT_GT(path_m, 2.0) << "the first target is too near for the test";
+  // arrive: the vehicle is put on the goal once the target has come near;
+  // else it stays short of it until the cap.
+  for (const bool arrive : {true, false}) {
+    SCOPED_TRACE(arrive ? "arrives" : "never arrives");
+    Warm w(test_scenes::smallPillars());
+    w.params.stagnation_window_s = 3.0;
+    w.params.relocate_window_s = 2.0;
+    w.params.stagnation_far_target_m = 0.5 * path_m;
+    w.ex = std::make_unique<Explorer>(w.params);
+    for (int i = 0; i < 12; ++i) w.scanAt(w.state.position, w.scene.start_yaw_rad + 0.5 * i, 0.1 * i);
+    const double far = w.params.stagnation_far_target_m;
+    // Stamps 1.2 + k: relocating from 3.2 (the trip begins there), stagnant
+    // from 4.2, relocation older than the window from 6.2.
+    double trip_m = -1.0, trip_cap_s = -1.0;
+    std::vector<Vec3d> trip_path;
+    bool near_seen = false, ended = false;
+    for (int k = 0; k < 40 && !ended; ++k) {
+      w.state.stamp_s = 1.2 + 1.0 * k;
+      if (w.state.stamp_s > 6.1 && !trip_path.empty() && !near_seen) {
+        // Along the trip's path, to where 0.7 x the far threshold is left.
+        double to_go = map::pathLength(trip_path) - 0.7 * far;
+        for (std::size_t i = 0; i + 1 < trip_path.size(); ++i) {
+          const double l = (trip_path[i + 1] - trip_path[i]).norm();
+          if (to_go <= l) {
+            w.state.position = trip_path[i] + (trip_path[i + 1] - trip_path[i]) * (to_go / l);
+            break;
+          }
+          to_go -= l;
+        }
+      }
+      const auto r = w.ex->plan(w.state);
+      SCOPED_TRACE("plan at " + std::to_string(w.state.stamp_s) + ": " + r.message);
+      if (w.state.stamp_s < 3.1) {
+        EXPECT_EQ(r.status, PlanStatus::Exploring);
+        continue;
+      }
+      if (trip_m < 0.0) {
+        // The first relocating plan goes beyond the threshold: the trip.
+        ASSERT_TRUE(r.stats.relocating);
+        ASSERT_EQ(r.status, PlanStatus::Exploring);
+        ASSERT_GT(r.stats.path_length_m, far);
+        trip_m = r.stats.path_length_m;
+        trip_path = r.path;
+        trip_cap_s = w.state.stamp_s + w.params.stagnation_window_s + 4.0 * trip_m / w.params.v_max_mps;
+        continue;
+      }
+      if (w.state.stamp_s < 6.1) {
+        EXPECT_EQ(r.status, PlanStatus::Exploring);  // relocation younger than the window
+        continue;
+      }
+      const bool end = r.status == PlanStatus::Finished || r.stats.crossing;
+      if (!near_seen) {
+        // The target has come nearer than the threshold, the trip has not
+        // arrived: the old rule ended the exploration here.
+        ASSERT_EQ(r.status, PlanStatus::Exploring);
+        ASSERT_LT(r.stats.path_length_m, far);
+        EXPECT_FALSE(r.stats.crossing);
+        ASSERT_TRUE(r.hasTrajectory());
+        near_seen = true;
+        if (arrive) w.state.position = r.goal;  // the next plan sees the arrival
+        continue;
+      }
+      if (arrive) {
+        // Arrived (the plan before flew to its goal): the stagnation rule again.
+        EXPECT_TRUE(end) << "status " << explorer::toString(r.status);
+        ended = true;
+        continue;
+      }
+      if (w.state.stamp_s < trip_cap_s - 1e-9) {
+        EXPECT_FALSE(end);
+        EXPECT_NE(r.status, PlanStatus::Finished);
+      } else {
+        EXPECT_TRUE(end) << "status " << explorer::toString(r.status) << ", cap " << trip_cap_s;
+        ended = true;
+      }
+    }
+    EXPECT_TRUE(near_seen);
+    EXPECT_TRUE(ended);
   }
 }
 

@@ -271,7 +271,11 @@ struct ExplorerParams {
   /// it Finished while relocation (below) is younger than the stagnation
   /// window and has chosen a target beyond this distance: a Building run
   /// ended 3 m before the target relocation had flown it 37 m toward, 20 s
-  /// after relocation began.
+  /// after relocation began. Nor, after that, while such a trip has not
+  /// arrived at (or passed) a target, until it could have been flown at a
+  /// quarter of v_max: stamp - trip start < stagnation window + 4 * (path
+  /// length at the trip's start) / v_max_mps (a Building run ended 7 m short
+  /// of a 56 m trip whose target had come nearer than this distance).
   double stagnation_far_target_m = 10.0;
   /// Bubble and Greedy (both rank targets by gain * exp(-lambda_per_m * d);
   /// Greedy since session 15, Fuel never): when the known cells grew by
