@@ -359,13 +359,13 @@ struct Explorer::Impl {
   double rankingLambda() const { return relocating ? p.lambda_per_m * p.relocate_lambda_factor : p.lambda_per_m; }
   /// Stamp of the first plan of the current relocation; < 0: not relocating.
   double relocating_since_s = -1.0;
-  /// The current relocation chose a target beyond stagnation_far_target_m.
-  bool relocation_trip = false;
-  /// That trip: the stamp and A* path length of the plan that began it, and
+  /// The current relocation's trip (a target beyond stagnation_far_target_m):
+  /// the stamp (< 0: none) and A* path length of the plan that began it, and
   /// whether the vehicle has arrived at (or passed) a target since.
   double trip_since_s = -1.0;
   double trip_length_m = 0.0;
   bool trip_arrived = false;
+  bool relocationTrip() const { return trip_since_s >= 0.0; }
   /// Stamp of the last plan that returned an Exploring trajectory (or of the first plan).
   double last_exploring_s = 0.0;
   // Frontier cells looked at from close range, unoccluded, in many scans but

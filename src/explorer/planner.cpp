@@ -165,7 +165,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     ++sk.visits;
     sk.until_plan = sk.visits >= 2 ? std::numeric_limits<std::size_t>::max()
                                    : plan_count + 1 + p.unreachable_skip_plans;
-    if (relocation_trip) trip_arrived = true;
+    if (relocationTrip()) trip_arrived = true;
   }
 
   {
@@ -186,8 +186,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   r.stats.relocating = relocating;
   if (!relocating) {
     relocating_since_s = -1.0;
-    relocation_trip = false;
-    trip_arrived = false;
+    trip_since_s = -1.0;
   } else if (relocating_since_s < 0.0) {
     relocating_since_s = state.stamp_s;
   }
@@ -218,10 +217,10 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
   // bubble_depth_weight=8 ended 7 m short of a 56 m trip, one window after
   // relocation began: the target had come nearer than the far threshold).
   const bool trip_flying =
-      relocation_trip && !trip_arrived &&
+      relocationTrip() && !trip_arrived &&
       state.stamp_s - trip_since_s < stagnation_window_s + 4.0 * trip_length_m / p.v_max_mps;
   const bool relocation_young =
-      relocating && relocation_trip &&
+      relocating && relocationTrip() &&
       (state.stamp_s - relocating_since_s < stagnation_window_s || trip_flying);
   const bool stagnant_end = stagnant && !relocation_young;
   const bool cross_if_far = stagnant_end && p.stagnation_far_target_m > 0.0;
@@ -281,8 +280,7 @@ PlanResult Explorer::Impl::plan(const VehicleState& state) {
     if (!ok) markUnreachable(target_uid);
   }
   if (relocating && ok && p.stagnation_far_target_m > 0.0 && r.stats.path_length_m > p.stagnation_far_target_m &&
-      !relocation_trip) {
-    relocation_trip = true;
+      !relocationTrip()) {
     trip_since_s = state.stamp_s;
     trip_length_m = r.stats.path_length_m;
     trip_arrived = false;

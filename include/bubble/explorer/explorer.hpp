@@ -317,8 +317,9 @@ struct ExplorerParams {
   /// 0 = off (the default). [0, 100]. Measured with 8 (1,200 s, AVIA unless
   /// named; docs/benchmarks.md, explorer, "Session 17 (lead)"): Building
   /// seeds 1-4 66.8 / 61.1 / 65.7 / 64.3%, mean 64.5% (61.4% off); Forest
-  /// seed 1 98% at 691 s (747 s off), MID360 at 732 s (659 s off): a
-  /// setting for indoor scenes, off by default.
+  /// seed 1 98% at 691 s (747 s off), MID360 at 732 s (659 s off). Session
+  /// 18, Forest seeds 1-4: AVIA 98% sooner on 4 of 4 (-12%), MID360 later on
+  /// 2 of 3 (and on Pillars): a setting for narrow-FoV sensors, off by default.
   double bubble_depth_weight = 0.0;
   /// The same weight while relocating (the larger of the two applies).
   /// 0 = off (the default). [0, 100].
